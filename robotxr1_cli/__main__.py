@@ -1,0 +1,3 @@
+from robotxr1_cli.cli import main
+
+main()

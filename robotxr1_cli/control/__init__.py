@@ -1,0 +1,1 @@
+"""Controllers: the CasADi MPC."""

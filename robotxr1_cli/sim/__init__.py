@@ -1,0 +1,1 @@
+"""Vehicle simulator: dynamic single-track model with Pacejka tyres, blended to kinematic at low speed."""
