@@ -1,0 +1,61 @@
+"""The rxr command line: typer app, rich console, and the single error boundary.
+
+Heavy imports (casadi, numpy, matplotlib) happen inside commands so that
+``rxr --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import typer
+
+from robotxr1_cli.cli import bench_cmd, eval_cmd, tracks_cmd
+from robotxr1_cli.cli.console import console, err_console
+
+app = typer.Typer(
+    name="rxr",
+    help="Teach small language models to drive a robot car through closed-loop RL (RobotxR1).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(tracks_cmd.app, name="tracks")
+app.add_typer(bench_cmd.app, name="bench")
+app.command("eval-control")(eval_cmd.eval_control)
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.")):
+    if version:
+        from robotxr1_cli import __version__
+
+        console.print(f"rxr {__version__}")
+        raise typer.Exit()
+
+
+def main() -> None:
+    from robotxr1_cli.errors import RxrError
+
+    try:
+        app(standalone_mode=False)
+    except RxrError as e:
+        if os.environ.get("RXR_DEBUG"):
+            raise
+        err_console.print(f"[bold red]error:[/] {e}", highlight=False, soft_wrap=True)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        err_console.print("[red]interrupted[/]")
+        sys.exit(130)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        sys.exit(1)
+    except Exception as e:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(e, click.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise

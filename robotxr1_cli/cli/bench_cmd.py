@@ -1,0 +1,34 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from robotxr1_cli.cli.console import console
+
+app = typer.Typer(help="Benchmarks that print figures and ratios.", no_args_is_help=True)
+
+
+@app.command()
+def sim(
+    track: str = typer.Option("grand_tour", "--track"),
+    workers: int = typer.Option(None, "--workers", help="Worker processes for rollouts/s (default: all cores)."),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
+):
+    """MPC solve time, solver failures, real-time factor of one 25 s rollout, rollouts/s with all workers."""
+    from rich.table import Table
+
+    from robotxr1_cli.bench import bench_sim
+    from robotxr1_cli.io import write_json
+
+    with console.status("benchmarking simulator + MPC ..."):
+        out = bench_sim(track, workers)
+    t = Table(title=f"rxr bench sim ({track})")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in out.items():
+        t.add_row(k, str(v))
+    console.print(t)
+    if json_out:
+        write_json(json_out, out)
+        console.print(f"wrote {json_out}")

@@ -1,0 +1,15 @@
+from rich.console import Console
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+def progress_bar(description: str, total: int):
+    """A rich progress bar; use as a context manager, call ``advance_to(n)``."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    console=err_console, transient=True)
+    task = prog.add_task(description, total=total)
+    prog.advance_to = lambda n: prog.update(task, completed=n)  # type: ignore[attr-defined]
+    return prog

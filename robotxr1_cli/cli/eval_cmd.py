@@ -1,0 +1,75 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from robotxr1_cli.cli.console import console, progress_bar
+
+
+def eval_control(
+    model: str = typer.Option("default", "--model", help="Parameter source: 'default' (the paper's baseline) or 'params:FILE.json'."),
+    track: str = typer.Option("grand_tour", "--track", help="Track to drive (B' prompts on grand_tour, B on circle)."),
+    prompts: str = typer.Option(None, "--prompts", help="Behaviour set: B, B' or a JSON file (default: by track)."),
+    workers: int = typer.Option(None, "--workers", help="Rollout worker processes (default: all cores)."),
+    json_out: Path = typer.Option(None, "--json", help="Write the full report as JSON."),
+    csv_out: Path = typer.Option(None, "--csv", help="Write one row per prompt as CSV."),
+    plot: Path = typer.Option(None, "--plot", help="Folder for one PNG per behaviour."),
+    show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
+):
+    """Control adaptability (the paper's Table 2): roll out every prompt's parameters and compare with the default MPC."""
+    from robotxr1_cli.evaluate import EvalControlConfig, public, run_eval_control
+    from robotxr1_cli.io import write_csv, write_json
+
+    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
+    from robotxr1_cli.backends.fixed import resolve_model
+    from robotxr1_cli.tracks import load_track
+
+    backend = resolve_model(cfg.model)  # fail fast on a bad --model
+    trk = load_track(cfg.track)
+    with progress_bar("rollouts", total=1) as bar:
+        def progress(n):
+            bar.advance_to(n)
+        report = run_eval_control(cfg, backend, progress=progress, keep_traces=plot is not None)
+    _print_report(report, show_prompts)
+    if json_out:
+        write_json(json_out, public(report))
+        console.print(f"wrote {json_out}")
+    if csv_out:
+        rows = [{k: v for k, v in r.items() if not k.startswith("_")} for r in report["_rows"]]
+        write_csv(csv_out, rows)
+        console.print(f"wrote {csv_out}")
+    if plot:
+        from robotxr1_cli.plots import plot_eval
+
+        for p in plot_eval(report, trk, plot):
+            console.print(f"wrote {p}")
+
+
+def _fmt(x, spec=".3f"):
+    return "-" if x is None else format(x, spec)
+
+
+def _print_report(report: dict, show_prompts: bool) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"Control adaptability on {report['track']}: {report['model']}")
+    for col in ("behaviour", "metric", "paper default", "default (rxr)", "model", "improvement %", "failures"):
+        t.add_column(col, justify="right" if col not in ("behaviour",) else "left")
+    for b, v in report["behaviours"].items():
+        paper = [p.get("paper_baseline") for p in report["_rows"] if p["behaviour"] == b]
+        paper = [x for x in paper if x is not None]
+        t.add_row(b, v["metric"], _fmt(sum(paper) / len(paper)) if paper else "-", _fmt(v["baseline"]),
+                  _fmt(v["error"]), _fmt(v["improvement_pct"], "+.1f"), str(v["failures"]) + (" †" if v["failures"] else ""))
+    console.print(t)
+    if show_prompts:
+        pt = Table(title="per prompt")
+        for col in ("prompt", "ref", "paper default", "default (rxr)", "model", "improvement %", "crashed"):
+            pt.add_column(col)
+        for r in report["_rows"]:
+            pt.add_row(r["prompt"], f"{r['reference']:g}", _fmt(r["paper_baseline"]), _fmt(r["baseline"]), _fmt(r["error"]),
+                       _fmt(r["improvement_pct"], "+.1f"), "-" if r["crashed"] is None else str(r["crashed"]))
+        console.print(pt)
+    console.print(f"[bold]overall improvement: {_fmt(report['improvement_pct'], '+.1f')} %[/]   "
+                  f"extraction failures: {report['extraction_failures']}   rollouts: {report['rollouts']}   "
+                  f"wall: {report['wall_seconds']:.1f} s")
