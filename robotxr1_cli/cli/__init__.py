@@ -52,10 +52,10 @@ def main() -> None:
         sys.exit(e.exit_code)
     except typer.Abort:
         sys.exit(1)
-    except Exception as e:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(e, click.ClickException):
-            e.show()
-            sys.exit(e.exit_code)
-        raise
+    except typer.TyperException as e:  # usage errors carry their own exit code (2)
+        show = getattr(e, "show", None)
+        if show:
+            show()
+        else:
+            err_console.print(f"[bold red]error:[/] {e}")
+        sys.exit(getattr(e, "exit_code", 2))

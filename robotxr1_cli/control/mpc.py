@@ -42,6 +42,7 @@ class MPCConfig:
     iterations: int = 1  # SQP iterations per solve (RTI = 1)
     warmup_iterations: int = 5  # on the first solve from a cold start
     hpipm_mode: str = "speed_abs"
+    qp_tol: float = 1e-5  # HPIPM residual tolerances (RTI needs no tighter QP than this)
     speed_lookahead: int = 1  # plan stage whose speed is sent as the command
     accel_feedforward: float = 1.0  # share of the planned acceleration sent as feed-forward
 
@@ -159,7 +160,8 @@ class MPC:
             "nu": [NU] * c.N + [0],
             "ng": [4] * c.N + [0],
             "inf": 1e3,
-            "hpipm": {"mode": c.hpipm_mode, "iter_max": 50, "warm_start": 1},
+            "hpipm": {"mode": c.hpipm_mode, "iter_max": 50, "warm_start": 1,
+                      "res_g_max": c.qp_tol, "res_b_max": c.qp_tol, "res_d_max": c.qp_tol, "res_m_max": c.qp_tol},
             "error_on_fail": False,
         }
         self.qp = ca.conic("kmpc", "hpipm", {"h": H_sp, "a": A_sp}, opts)

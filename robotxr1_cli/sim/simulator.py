@@ -123,6 +123,8 @@ class Simulator:
         self.x = xs[:, k].copy()
         self.s, self.n, self.progress = float(s[k]), float(n[k]), float(prog[k])
         if first_hit < self.chunks:
+            if record and self.samples:
+                self.samples[-1][COL["collision"]] = 1.0
             self.collided = True
             self.x[3:6] = 0.0  # the race stack's simulator stops the car on collision
             self.t_chunks += self.chunks - 1 - first_hit

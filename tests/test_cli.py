@@ -1,0 +1,90 @@
+import json
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from robotxr1_cli.cli import app
+
+runner = CliRunner()
+
+
+def test_tracks_list_and_show(tmp_path):
+    r = runner.invoke(app, ["tracks", "list"])
+    assert r.exit_code == 0 and "oval" in r.output
+    png = tmp_path / "oval.png"
+    r = runner.invoke(app, ["tracks", "show", "oval", "--plot", str(png)])
+    assert r.exit_code == 0 and "raceline_m" in r.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_tracks_generate_and_import(tmp_path):
+    r = runner.invoke(app, ["tracks", "generate", "--name", "small", "--straight", "4", "--radius", "2", "--width", "2", "--out", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    f = tmp_path / "small" / "global_waypoints.json"
+    r = runner.invoke(app, ["tracks", "import", str(f), "--name", "copy", "--dest", str(tmp_path / "lib")])
+    assert r.exit_code == 0 and (tmp_path / "lib" / "copy" / "global_waypoints.json").is_file()
+
+
+def _rxr(*args):
+    return subprocess.run([sys.executable, "-m", "robotxr1_cli", *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["tracks", "show", "nowhere"], "rxr tracks import"),                       # missing track: how to import
+    (["eval-control", "--model", "gpt-9"], "unknown --model 'gpt-9'"),          # unknown model names the options
+    (["eval-control", "--model", "params:/no/such.json"], "not found"),
+    (["tracks", "generate", "--width", "9", "--radius", "2", "--out", "/tmp"], "too wide"),
+])
+def test_errors_are_one_red_line_and_exit_1(args, message):
+    p = _rxr(*args)
+    assert p.returncode == 1
+    assert message in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_bad_params_file(tmp_path):
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps({"speed": {"v_max": 42}}))
+    p = _rxr("eval-control", "--model", f"params:{f}", "--track", "oval")
+    assert p.returncode == 1 and "outside its range" in p.stderr
+    f.write_text(json.dumps({"speed": {"vmax": "fast"}}))
+    p = _rxr("eval-control", "--model", f"params:{f}", "--track", "oval")
+    assert p.returncode == 1 and "did you mean 'v_max'" in p.stderr
+
+
+def test_usage_error_exit_2():
+    assert _rxr("eval-control", "--workers", "x").returncode == 2
+
+
+def test_eval_control_on_oval_writes_json_csv_and_plots(tmp_path):
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"speed": {"v_min": "ref-1.5", "v_max": "ref"}, "reverse": {"v_min": -2, "v_max": -1}}))
+    js, cs, pl = tmp_path / "r.json", tmp_path / "r.csv", tmp_path / "plots"
+    r = runner.invoke(app, ["eval-control", "--model", f"params:{params}", "--track", "oval", "--workers", "2",
+                            "--json", str(js), "--csv", str(cs), "--plot", str(pl)])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(js.read_text())
+    assert set(rep) >= {"track", "model", "improvement_pct", "extraction_failures", "wall_seconds", "behaviours"}
+    assert set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"}
+    b = rep["behaviours"]["reverse"]
+    assert set(b) >= {"metric", "baseline", "error", "improvement_pct", "failures", "prompts"}
+    assert b["improvement_pct"] > 90 and len(b["prompts"]) == 5
+    assert set(b["prompts"][0]) == {"prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed"}
+    assert rep["behaviours"]["centerline"]["improvement_pct"] == 0.0  # no params given: the default
+    assert rep["behaviours"]["speed"]["prompts"][0]["params"] == {"v_min": 2.0, "v_max": 3.5}
+    assert len(cs.read_text().strip().splitlines()) == 21
+    assert sorted(p.name for p in pl.iterdir()) == ["centerline.png", "reverse.png", "smooth.png", "speed.png"]
+    assert "overall improvement" in r.output
+
+
+@pytest.mark.slow
+def test_bench_sim_json(tmp_path, grand_tour):
+    out = tmp_path / "b.json"
+    r = runner.invoke(app, ["bench", "sim", "--workers", "2", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    b = json.loads(out.read_text())
+    for k in ("mpc_solve_ms_median", "mpc_solve_ms_p95", "solver_failures", "realtime_factor", "rollout_wall_s", "rollouts_per_s", "workers"):
+        assert k in b
+    assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], rel=0.01)

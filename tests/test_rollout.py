@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+
+from robotxr1_cli.bench import random_params
+from robotxr1_cli.rollout import Roller, RolloutConfig, rollout_many
+from robotxr1_cli.sim.simulator import COL
+
+# the paper's default-MPC errors on the Grand Tour
+PAPER = {"E_C": 0.679, "E_R": 5.439, "E_V": {3.5: 1.362, 2.2: 2.417, 1.25: 3.301, 2.9: 1.808, 4.5: 1.045}}
+
+
+def test_default_baseline_fidelity(gt_roller, grand_tour):
+    from robotxr1_cli.behaviours import metrics
+
+    res = gt_roller.run({}, keep_trace=True)
+    assert not res.crashed and res.solver_failures == 0
+    assert res.trace[-1, COL["laps"]] - res.trace[0, COL["laps"]] > 1.0  # laps the track in the 20 s record
+    m = metrics(res.trace, grand_tour)
+    assert m["E_C"] == pytest.approx(PAPER["E_C"], rel=0.25)
+    assert m["E_R"] == pytest.approx(PAPER["E_R"], rel=0.25)
+    ev = {v: metrics(res.trace, grand_tour, v)["E_V"] for v in PAPER["E_V"]}
+    assert np.mean(list(ev.values())) == pytest.approx(np.mean(list(PAPER["E_V"].values())), rel=0.25)
+    for v in (3.5, 2.2, 1.25, 2.9):
+        assert ev[v] == pytest.approx(PAPER["E_V"][v], rel=0.25)
+    assert ev[4.5] == pytest.approx(PAPER["E_V"][4.5], rel=0.6)  # documented: our car slows less in corners
+
+
+def test_default_laps_circle_without_collision(circle):
+    res = Roller(RolloutConfig(track="circle"), track=circle).run({}, keep_trace=True)
+    assert not res.crashed and res.trace[-1, COL["laps"]] > 3
+
+
+def test_reverse_drives_backwards_at_minus_one(gt_roller):
+    res = gt_roller.run({"v_min": -2, "v_max": -1}, keep_trace=True)
+    assert not res.crashed
+    assert np.mean(res.trace[:, COL["s_speed"]]) == pytest.approx(-1.0, abs=0.05)
+    assert res.metrics["E_R"] < 0.05
+
+
+def test_same_seed_same_metrics(oval):
+    cfg = RolloutConfig(track="oval", settle_s=1.0, record_samples=200)
+    a = Roller(cfg).run({"qn": 5})
+    b = Roller(cfg).run({"qn": 5})
+    assert a.metrics == b.metrics
+
+
+@pytest.mark.slow
+def test_random_parameters_always_give_finite_metrics(grand_tour):
+    rng = np.random.default_rng(42)
+    jobs = [(random_params(rng), 2.0) for _ in range(24)]
+    # include the corners of the ranges
+    jobs += [({"v_min": 5, "v_max": -1}, 2.0), ({"alat_max": 0, "a_min": 0, "a_max": 0}, 2.0),
+             ({"qv": 0, "qn": 0, "qalpha": 0, "qac": 0, "qddelta": 0}, 2.0), ({"v_max": 10, "v_min": 5, "alat_max": 20, "track_safety_margin": 0}, 2.0)]
+    res = rollout_many(RolloutConfig(track="grand_tour"), jobs, workers=2)
+    assert len(res) == len(jobs)
+    for r in res:
+        assert all(np.isfinite(v) for v in r.metrics.values())
+        assert r.crashed or r.metrics["E_C"] < 5

@@ -1,0 +1,99 @@
+import json
+
+import numpy as np
+import pytest
+
+from robotxr1_cli.errors import BadTrack, TrackNotFound
+from robotxr1_cli.tracks import import_track, load_track, read_waypoints_file
+
+
+def test_loader_on_race_stack_tracks(grand_tour, circle):
+    # lengths measured from the files (SPEC section 2)
+    assert grand_tour.length == pytest.approx(76.5, abs=0.1)
+    assert grand_tour.centerline_length == pytest.approx(86.3, abs=0.2)
+    w = grand_tour.d_left + grand_tour.d_right
+    assert w.min() == pytest.approx(2.23, abs=0.02)
+    assert grand_tour.vx.min() == pytest.approx(3.9, abs=0.05) and grand_tour.vx.max() == pytest.approx(11.3, abs=0.05)
+    assert circle.length == pytest.approx(22.5, abs=0.1)
+    assert circle.centerline_length == pytest.approx(30.5, abs=0.2)
+
+
+def test_perfect_raceline_tracking_gives_the_geometric_E_C(grand_tour):
+    # SPEC: geometry alone gives E_C = 0.713 on the Grand Tour
+    e = grand_tour.centerline_distance(grand_tour.s, 0.0)
+    assert np.sqrt(np.mean(e**2)) == pytest.approx(0.713, abs=0.002)
+
+
+@pytest.mark.parametrize("name", ["grand_tour", "circle", "oval"])
+def test_frenet_round_trip(name, request):
+    track = request.getfixturevalue(name)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, track.length, 300)
+    n = rng.uniform(-0.4, 0.4, 300)
+    x, y = track.frenet_to_cartesian(s, n)
+    s2, n2 = track.cartesian_to_frenet(x, y)
+    ds = (s2 - s + track.length / 2) % track.length - track.length / 2
+    assert np.abs(ds).max() < 5e-3
+    assert np.abs(n2 - n).max() < 1e-3
+    # the local search used by the simulator agrees with the global one
+    s3, n3 = track.cartesian_to_frenet(x, y, s_guess=s + 0.5)
+    assert np.allclose(s3, s2) and np.allclose(n3, n2)
+
+
+def test_wall_and_centerline_distances(grand_tour):
+    s = 10.0
+    dl, dr = grand_tour.wall_distances(s, 0.0)
+    assert dl == pytest.approx(grand_tour.d_left_at(s)) and dr == pytest.approx(grand_tour.d_right_at(s))
+    dl2, dr2 = grand_tour.wall_distances(s, 0.2)
+    assert dl2 == pytest.approx(dl - 0.2) and dr2 == pytest.approx(dr + 0.2)
+    # on the centerline both walls are equally far
+    c = grand_tour.center_offset_at(s)
+    a, b = grand_tour.wall_distances(s, c)
+    assert a == pytest.approx(b) and grand_tour.centerline_distance(s, c) == pytest.approx(0.0)
+
+
+def test_missing_track_says_how_to_import():
+    with pytest.raises(TrackNotFound, match="rxr tracks import"):
+        load_track("no_such_track")
+
+
+def test_bad_file_is_rejected(tmp_path):
+    f = tmp_path / "global_waypoints.json"
+    f.write_text(json.dumps({"something": 1}))
+    with pytest.raises(BadTrack, match="global_traj_wpnts_iqp"):
+        read_waypoints_file(f)
+    f.write_text("{not json")
+    with pytest.raises(BadTrack, match="not valid JSON"):
+        read_waypoints_file(f)
+
+
+def test_import_then_load(tmp_path, monkeypatch, oval):
+    monkeypatch.setenv("RXR_HOME", str(tmp_path))
+    out = import_track(oval.source, "my_oval")
+    assert out.is_file()
+    t = load_track("my_oval")
+    assert t.length == pytest.approx(oval.length)
+
+
+def test_track_path_env(tmp_path, monkeypatch, oval):
+    import shutil
+
+    (tmp_path / "elsewhere").mkdir()
+    shutil.copy(oval.source, tmp_path / "elsewhere" / "global_waypoints.json")
+    monkeypatch.setenv("RXR_TRACK_PATH", str(tmp_path))
+    assert load_track("elsewhere").length == pytest.approx(oval.length)
+
+
+def test_generated_oval_raceline_is_inside_and_shorter(oval):
+    from robotxr1_cli.trackgen import OvalSpec, generate_oval
+    from robotxr1_cli.tracks import Track
+
+    data = generate_oval(OvalSpec(straight=5, radius=2.5, width=2.4))
+    t = Track.from_waypoints("g", data["global_traj_wpnts_iqp"]["wpnts"], data["centerline_waypoints"]["wpnts"])
+    assert t.length < t.centerline_length  # the raceline cuts the corners
+    assert (t.d_left >= 0.35 - 1e-3).all() and (t.d_right >= 0.35 - 1e-3).all()  # the margin holds
+    # the speed profile respects the lateral-acceleration limit
+    wp = data["global_traj_wpnts_iqp"]["wpnts"]
+    assert max(w["vx_mps"] ** 2 * abs(w["kappa_radpm"]) for w in wp) <= 7.0 + 1e-6
+    assert max(w["vx_mps"] for w in wp) <= 8.0 + 1e-9
+    assert oval.length == pytest.approx(31.76, abs=0.05)  # the shipped oval is what the generator makes
