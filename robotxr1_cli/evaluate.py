@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robotxr1_cli.behaviours import BEHAVIOURS, BehaviourPrompt, error_of, metrics, set_for_track, load_set
+from robotxr1_cli.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourPrompt, error_of, load_set, metrics, set_for_track
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.rollout import RolloutConfig, rollout_many
 
@@ -68,11 +68,13 @@ def run_eval_control(cfg: EvalControlConfig, model=None, progress=None, keep_tra
         return metrics(res.trace, track, prompt.reference if prompt.metric == "E_V" else None)
 
     base_res = results[0]
+    # the paper's numbers belong to B on Circle and B' on the Grand Tour only
+    paper_ok = cfg.track in SET_FOR_TRACK and (cfg.prompts is None or cfg.prompts == SET_FOR_TRACK[cfg.track])
     rows = []
     for prompt, p in zip(prompts, chosen):
         base = error_of(prompt, metrics_for(base_res, prompt))
         row = {"behaviour": prompt.behaviour, "prompt": prompt.prompt, "metric": prompt.metric,
-               "reference": prompt.reference, "baseline": base, "paper_baseline": prompt.paper_default_error}
+               "reference": prompt.reference, "baseline": base, "paper_baseline": prompt.paper_default_error if paper_ok else None}
         if p is None:
             row.update(error=None, improvement_pct=None, params=None, crashed=None, extraction_failure=True)
         else:
