@@ -52,3 +52,24 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
         "upstream_rollout_wall_s": 25.0,
         "speedup_vs_upstream": round(25.0 / res.wall_s, 1),
     }
+
+
+def bench_random(n: int = 500, track: str = "grand_tour", workers: int | None = None, seed: int = 0, progress=None) -> dict:
+    """Rollouts with parameters drawn uniformly over the full ranges: nothing may raise or go non-finite."""
+    rng = np.random.default_rng(seed)
+    jobs = [(random_params(rng), 2.0) for _ in range(n)]
+    t0 = time.perf_counter()
+    res = rollout_many(RolloutConfig(track=track), jobs, workers, progress=progress)
+    wall = time.perf_counter() - t0
+    finite = sum(all(np.isfinite(v) for v in r.metrics.values()) for r in res)
+    return {
+        "track": track,
+        "rollouts": n,
+        "finite_metrics": int(finite),
+        "crashed": int(sum(r.crashed for r in res)),
+        "solver_failures": int(sum(r.solver_failures for r in res)),
+        "rollouts_with_solver_failures": int(sum(r.solver_failures > 0 for r in res)),
+        "solves": int(sum(r.solves for r in res)),
+        "wall_s": round(wall, 1),
+        "rollouts_per_s": round(n / wall, 2),
+    }

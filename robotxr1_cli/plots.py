@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
 from robotxr1_cli.io import atomic_path
 from robotxr1_cli.sim.simulator import COL

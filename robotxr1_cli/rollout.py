@@ -125,7 +125,7 @@ def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], work
                  keep_trace: bool = False, progress=None) -> list[RolloutResult]:
     """Run ``(params, v_request)`` jobs; results keep the order of ``jobs``.
 
-    ``progress`` is called with the number of finished jobs after each one.
+    ``progress(done, total)`` is called after each finished job.
     """
     workers = min(workers or default_workers(), max(1, len(jobs)))
     full = [(p, v, keep_trace) for p, v in jobs]
@@ -135,7 +135,7 @@ def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], work
         for i, j in enumerate(full):
             out.append(roller.run(*j))
             if progress:
-                progress(i + 1)
+                progress(i + 1, len(full))
         return out
     import multiprocessing as mp
 
@@ -148,5 +148,5 @@ def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], work
         for done, f in enumerate(as_completed(futs), 1):
             results[futs[f]] = f.result()
             if progress:
-                progress(done)
+                progress(done, len(full))
     return results  # type: ignore[return-value]

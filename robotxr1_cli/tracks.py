@@ -266,11 +266,10 @@ def list_tracks(extra=None) -> dict[str, Path]:
 
 
 def import_track(src: Path, name: str, dest_root: Path | None = None) -> Path:
-    track = read_waypoints_file(Path(src), name)  # validates before copying
+    read_waypoints_file(Path(src), name)  # validates before copying
     dest = (dest_root or user_tracks_dir()) / name
     dest.mkdir(parents=True, exist_ok=True)
     tmp = dest / (WAYPOINTS_FILE + ".tmp")
     shutil.copyfile(src, tmp)
     os.replace(tmp, dest / WAYPOINTS_FILE)
-    del track
     return dest / WAYPOINTS_FILE

@@ -32,3 +32,31 @@ def sim(
     if json_out:
         write_json(json_out, out)
         console.print(f"wrote {json_out}")
+
+
+@app.command()
+def random(
+    n: int = typer.Option(500, "--n", help="Number of random parameter sets."),
+    track: str = typer.Option("grand_tour", "--track"),
+    workers: int = typer.Option(None, "--workers"),
+    seed: int = typer.Option(0, "--seed"),
+    json_out: Path = typer.Option(None, "--json"),
+):
+    """Robustness: rollouts with parameters drawn over the full ranges; counts crashes, solver failures, non-finite metrics."""
+    from rich.table import Table
+
+    from robotxr1_cli.bench import bench_random
+    from robotxr1_cli.cli.console import progress_bar
+    from robotxr1_cli.io import write_json
+
+    with progress_bar("random rollouts", total=n) as bar:
+        out = bench_random(n, track, workers, seed, progress=bar.advance_to)
+    t = Table(title=f"rxr bench random ({track})")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in out.items():
+        t.add_row(k, str(v))
+    console.print(t)
+    if json_out:
+        write_json(json_out, out)
+        console.print(f"wrote {json_out}")

@@ -11,5 +11,8 @@ def progress_bar(description: str, total: int):
     prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                     console=err_console, transient=True)
     task = prog.add_task(description, total=total)
-    prog.advance_to = lambda n: prog.update(task, completed=n)  # type: ignore[attr-defined]
+    def advance_to(n: int, total: int | None = None) -> None:
+        prog.update(task, completed=n, **({"total": total} if total else {}))
+
+    prog.advance_to = advance_to  # type: ignore[attr-defined]
     return prog

@@ -28,9 +28,7 @@ def eval_control(
     backend = resolve_model(cfg.model)  # fail fast on a bad --model
     trk = load_track(cfg.track)
     with progress_bar("rollouts", total=1) as bar:
-        def progress(n):
-            bar.advance_to(n)
-        report = run_eval_control(cfg, backend, progress=progress, keep_traces=plot is not None)
+        report = run_eval_control(cfg, backend, progress=bar.advance_to, keep_traces=plot is not None)
     _print_report(report, show_prompts)
     if json_out:
         write_json(json_out, public(report))

@@ -10,9 +10,8 @@ Curvature and bounds are taken per stage at the s of the previous plan, so
 no interpolant sits inside the QP (it costs 2-3x per solve otherwise).
 
 Failure handling: a QP that HPIPM does not solve, or a plan with NaNs,
-falls back to the previous plan shifted by one stage, and after
-``max_shift`` such steps to braking straight; failures are counted, never
-raised.
+falls back to the previous plan shifted by one stage, and after 10 such
+steps in a row to a stop command; failures are counted, never raised.
 """
 
 from __future__ import annotations
