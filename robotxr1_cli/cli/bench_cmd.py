@@ -9,21 +9,12 @@ from robotxr1_cli.cli.console import console
 app = typer.Typer(help="Benchmarks that print figures and ratios.", no_args_is_help=True)
 
 
-@app.command()
-def sim(
-    track: str = typer.Option("grand_tour", "--track"),
-    workers: int = typer.Option(None, "--workers", help="Worker processes for rollouts/s (default: all cores)."),
-    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
-):
-    """MPC solve time, solver failures, real-time factor of one 25 s rollout, rollouts/s with all workers."""
+def _show(title: str, out: dict, json_out: Path | None) -> None:
     from rich.table import Table
 
-    from robotxr1_cli.bench import bench_sim
     from robotxr1_cli.io import write_json
 
-    with console.status("benchmarking simulator + MPC ..."):
-        out = bench_sim(track, workers)
-    t = Table(title=f"rxr bench sim ({track})")
+    t = Table(title=title)
     t.add_column("figure")
     t.add_column("value", justify="right")
     for k, v in out.items():
@@ -32,6 +23,20 @@ def sim(
     if json_out:
         write_json(json_out, out)
         console.print(f"wrote {json_out}")
+
+
+@app.command()
+def sim(
+    track: str = typer.Option("grand_tour", "--track"),
+    workers: int = typer.Option(None, "--workers", help="Worker processes for rollouts/s (default: all cores)."),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
+):
+    """MPC solve time, solver failures, real-time factor of one 25 s rollout, rollouts/s with all workers."""
+    from robotxr1_cli.bench import bench_sim
+
+    with console.status("benchmarking simulator + MPC ..."):
+        out = bench_sim(track, workers)
+    _show(f"rxr bench sim ({track})", out, json_out)
 
 
 @app.command()
@@ -43,20 +48,9 @@ def random(
     json_out: Path = typer.Option(None, "--json"),
 ):
     """Robustness: rollouts with parameters drawn over the full ranges; counts crashes, solver failures, non-finite metrics."""
-    from rich.table import Table
-
     from robotxr1_cli.bench import bench_random
     from robotxr1_cli.cli.console import progress_bar
-    from robotxr1_cli.io import write_json
 
     with progress_bar("random rollouts", total=n) as bar:
         out = bench_random(n, track, workers, seed, progress=bar.advance_to)
-    t = Table(title=f"rxr bench random ({track})")
-    t.add_column("figure")
-    t.add_column("value", justify="right")
-    for k, v in out.items():
-        t.add_row(k, str(v))
-    console.print(t)
-    if json_out:
-        write_json(json_out, out)
-        console.print(f"wrote {json_out}")
+    _show(f"rxr bench random ({track})", out, json_out)
