@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from robotxr1_cli.behaviours import CRASH_PENALTY, metrics
-from robotxr1_cli.control.mpc import MPC, MPCConfig
+from robotxr1_cli.control.mpc import MPC, MPCConfig, MPCStats
 from robotxr1_cli.params import DEFAULTS
 from robotxr1_cli.sim.simulator import SimConfig, Simulator
 
@@ -72,7 +72,7 @@ class Roller:
         v0 = float(np.clip(self.track.vx_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"]))
         sim.reset(s=s0, v=v0)
         mpc.reset()
-        mpc.stats.__init__()
+        mpc.stats = MPCStats()
         mpc.set_params(DEFAULTS)
         mpc.solve(sim.frenet_state())  # warm start on the default parameters
         mpc.set_params(p)

@@ -81,7 +81,7 @@ N_STAGE_DATA = 6  # kappa, vref, n_left, n_right, v_lb, v_ub
 def build_qp_function(cfg: MPCConfig) -> ca.Function:
     """QP data of one Gauss-Newton step, as one SX function.
 
-    qp_data(wbar, x0, stage[N_STAGE_DATA x N+1], weights[6]) ->
+    qp_data(wbar, x0, stage[N_STAGE_DATA x N+1], weights[len(W_NAMES)]) ->
     (H, g, A, lba, uba, lbx, ubx) for HPIPM, with variables ordered
     x0, u0, x1, u1, ..., xN and each stage's gap rows before its path rows.
     """
