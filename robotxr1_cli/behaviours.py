@@ -82,3 +82,26 @@ def load_set(name_or_path: str) -> list[BehaviourPrompt]:
 def set_for_track(track_name: str) -> list[BehaviourPrompt]:
     """B' on the Grand Tour, B on Circle; other tracks get B' phrasings (track-independent metrics)."""
     return load_set(SET_FOR_TRACK.get(track_name, "B'"))
+
+
+
+def guess_behaviour(instruction: str) -> tuple[str, float | None]:
+    """The behaviour (and requested speed) an instruction most likely asks for, from its words.
+
+    Used where no label exists (``rxr ask --drive``); evaluation sets carry their own labels.
+    """
+    import re
+
+    from robotxr1_cli.errors import BadConfig
+
+    t = instruction.lower()
+    if re.search(r"revers|backward|back (the \w+ )?up|retreat", t):
+        return "reverse", -1.0
+    m = re.search(r"(-?\d+(?:\.\d+)?)\s*(m/s|meters? per second|metres? per second|mps)", t)
+    if m:
+        return "speed", float(m.group(1))
+    if re.search(r"smooth|jerk|fluid|gentl|comfort|lateral acc", t):
+        return "smooth", None
+    if re.search(r"cent(er|re)|middle|wall|midline", t):
+        return "centerline", None
+    raise BadConfig(f"cannot tell which metric '{instruction}' asks for; pass --behaviour centerline|speed|reverse|smooth")

@@ -41,12 +41,15 @@ def _improvement(base: float, err: float) -> float:
 
 
 def run_eval_control(cfg: EvalControlConfig, model=None, progress=None, keep_traces: bool = False) -> dict:
-    from robotxr1_cli.backends.fixed import resolve_model
+    from robotxr1_cli.backends import resolve_model
 
     t0 = time.perf_counter()
     model = model or resolve_model(cfg.model)
     prompts: list[BehaviourPrompt] = load_set(cfg.prompts) if cfg.prompts else set_for_track(cfg.track)
-    chosen = [model.params_for(p) for p in prompts]  # None marks an extraction failure
+    if hasattr(model, "params_for_batch"):  # language models answer a whole batch at once
+        chosen = model.params_for_batch(prompts)
+    else:
+        chosen = [model.params_for(p) for p in prompts]  # None marks an extraction failure
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed)
     # one default rollout serves every prompt's baseline; identical parameter sets run once
     jobs: list[tuple[dict, float | None]] = [({}, None)]

@@ -30,3 +30,8 @@ def track_search_path(extra: list[str | Path] | None = None) -> list[Path]:
         if p not in seen:
             seen.append(p)
     return seen
+
+
+def rxr_home() -> Path:
+    """Per-user state (imported tracks, caches): ``$RXR_HOME`` or ``~/.rxr``."""
+    return Path(os.environ.get("RXR_HOME", Path.home() / ".rxr"))

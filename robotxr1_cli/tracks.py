@@ -221,7 +221,9 @@ def read_waypoints_file(path: Path, name: str | None = None) -> Track:
 
 
 def user_tracks_dir() -> Path:
-    return Path(os.environ.get("RXR_HOME", Path.home() / ".rxr")) / "tracks"
+    from robotxr1_cli.paths import rxr_home
+
+    return rxr_home() / "tracks"
 
 
 def _search(extra=None) -> list[Path]:

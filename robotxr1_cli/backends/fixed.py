@@ -70,8 +70,8 @@ class ParamsFile:
         return out
 
 
-def resolve_model(spec: str):
-    """``default`` or ``params:FILE``; language-model backends come with the LLM layer."""
+def resolve_fixed(spec: str):
+    """``default`` or ``params:FILE``."""
     if spec == "default":
         return DefaultParams()
     if spec.startswith("params:"):

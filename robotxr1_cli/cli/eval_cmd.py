@@ -4,11 +4,12 @@ from pathlib import Path
 
 import typer
 
-from robotxr1_cli.cli.console import console, progress_bar
+from robotxr1_cli.cli import llm_opts as lo
+from robotxr1_cli.cli.console import console, err_console, progress_bar
 
 
 def eval_control(
-    model: str = typer.Option("default", "--model", help="Parameter source: 'default' (the paper's baseline) or 'params:FILE.json'."),
+    model: str = typer.Option("default", "--model", help=lo.MODEL_HELP),
     track: str = typer.Option("grand_tour", "--track", help="Track to drive (B' prompts on grand_tour, B on circle)."),
     prompts: str = typer.Option(None, "--prompts", help="Behaviour set: B, B' or a JSON file (default: by track)."),
     workers: int = typer.Option(None, "--workers", help="Rollout worker processes (default: all cores)."),
@@ -16,20 +17,44 @@ def eval_control(
     csv_out: Path = typer.Option(None, "--csv", help="Write one row per prompt as CSV."),
     plot: Path = typer.Option(None, "--plot", help="Folder for one PNG per behaviour."),
     show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
+    completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
+    adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
+    temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
+    dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
 ):
-    """Control adaptability (the paper's Table 2): roll out every prompt's parameters and compare with the default MPC."""
+    """Control adaptability (the paper's Table 2): each prompt's parameters, rolled out and compared with the default MPC.
+
+    A language model answers every prompt (with retrieved memories); its answers are parsed, rolled out under the
+    standard protocol, and scored against the default parameters. Unparseable answers count as extraction failures.
+    """
+    from robotxr1_cli.backends import resolve_model
     from robotxr1_cli.evaluate import EvalControlConfig, public, run_eval_control
     from robotxr1_cli.io import write_csv, write_json
-
-    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
-    from robotxr1_cli.backends.fixed import resolve_model
+    from robotxr1_cli.llm import is_llm_spec
     from robotxr1_cli.tracks import load_track
 
-    backend = resolve_model(cfg.model)  # fail fast on a bad --model
-    trk = load_track(cfg.track)
+    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
+    opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
+    trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
+    with console.status(f"loading {model}"):
+        backend = resolve_model(cfg.model, opts)
+    if is_llm_spec(model):
+        from robotxr1_cli.behaviours import load_set, set_for_track
+
+        plist = load_set(cfg.prompts) if cfg.prompts else set_for_track(cfg.track)
+        with progress_bar("generating", total=len(plist)) as bar:
+            for i in range(0, len(plist), 4):  # small batches: batched decoding and a moving bar
+                backend.params_for_batch(plist[i:i + 4])
+                bar.advance_to(min(i + 4, len(plist)))
     with progress_bar("rollouts", total=1) as bar:
         report = run_eval_control(cfg, backend, progress=bar.advance_to, keep_traces=plot is not None)
     _print_report(report, show_prompts)
+    if getattr(backend, "records", None) is not None:
+        from robotxr1_cli.llm import write_records
+
+        path = completions or Path("runs/eval_control") / f"{lo.model_slug(model)}.{cfg.track}.completions.jsonl"
+        write_records(path, backend.records)
+        console.print(f"wrote {path} ({len(backend.records)} completions)")
     if json_out:
         write_json(json_out, public(report))
         console.print(f"wrote {json_out}")

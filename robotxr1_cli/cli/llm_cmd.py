@@ -1,0 +1,164 @@
+"""Commands around the language model: init-tiny, quantize, ask, serve."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from robotxr1_cli.cli import llm_opts as lo
+from robotxr1_cli.cli.console import console, err_console
+
+
+def init_tiny(
+    out: Path = typer.Option(Path("models/tiny"), "--out", help="Folder for the model (a normal Hugging Face model folder)."),
+    hidden_size: int = typer.Option(256, "--hidden-size", help="Width (multiple of 256)."),
+    intermediate_size: int = typer.Option(768, "--intermediate-size", help="MLP width (multiple of 256)."),
+    layers: int = typer.Option(4, "--layers", help="Transformer blocks."),
+    heads: int = typer.Option(4, "--heads", help="Attention heads."),
+    kv_heads: int = typer.Option(2, "--kv-heads", help="Key/value heads (grouped-query attention)."),
+    vocab_size: int = typer.Option(4096, "--vocab-size", help="Upper bound of the BPE vocabulary."),
+    seed: int = typer.Option(0, "--seed"),
+    force: bool = typer.Option(False, "--force", help="Overwrite a non-empty --out."),
+):
+    """Build a tiny untrained Qwen2 model and a BPE tokenizer trained on rxr's own prompts (offline, seconds).
+
+    Every pipeline stage runs on it for real: sft, grpo-*, quantize, eval-*, serve. Real Qwen2.5 models use the
+    same commands on a GPU.
+    """
+    from robotxr1_cli.tinymodel import TinySpec, build_tiny
+
+    spec = TinySpec(hidden_size=hidden_size, intermediate_size=intermediate_size, num_hidden_layers=layers,
+                    num_attention_heads=heads, num_key_value_heads=kv_heads, vocab_size=vocab_size, seed=seed)
+    with console.status("training the tokenizer and writing the model"):
+        info = build_tiny(out, spec, force=force)
+    console.print(f"wrote {info['out']}: Qwen2, {info['parameters'] / 1e6:.2f} M parameters, {info['layers']} layers, "
+                  f"hidden {info['hidden_size']}, vocabulary {info['vocab_size']} (BPE on {info['corpus_texts']} texts); untrained")
+
+
+def quantize(
+    model: str = typer.Option(..., "--model", help="Hugging Face Qwen2/Qwen2.5 folder or hub id."),
+    out: Path = typer.Option(..., "--out", help="Output FILE.gguf."),
+    qtype: str = typer.Option("q5_k_m", "--type", help="f32, f16, q8_0, q6_k, q5_k_m or q4_k_m."),
+    adapter: str = lo.ADAPTER,
+    check: bool = typer.Option(True, "--check/--no-check", help="Compare the GGUF's tokenizer and greedy tokens with the HF model."),
+    force: bool = typer.Option(False, "--force", help="Overwrite --out."),
+):
+    """Merge a LoRA adapter, convert to GGUF (qwen2) and quantize with llama.cpp; then check the result."""
+    from robotxr1_cli.quantize import run_quantize
+
+    with console.status(f"converting {model} to {qtype}"):
+        info = run_quantize(model, out, qtype, adapter=adapter, check=check, force=force)
+    console.print(f"wrote {info['out']}: {qtype}, {info['bytes'] / 1e6:.2f} MB, {info['tensors']} tensors, "
+                  f"{info['parameters'] / 1e6:.2f} M parameters, {info['seconds']:.1f} s")
+    c = info.get("check")
+    if c:
+        tok_ok = c["tokenizer_mismatches"] == 0
+        console.print(f"tokenizer: {c['tokenizer_strings'] - c['tokenizer_mismatches']}/{c['tokenizer_strings']} strings "
+                      f"tokenized identically" + ("" if tok_ok else " [yellow](mismatches)[/]"))
+        same = c["greedy_equal"] == c["greedy_tokens"]
+        console.print(f"greedy tokens vs HF: {c['greedy_equal']}/{c['greedy_tokens']} equal"
+                      + ("" if same else f" [yellow](first divergence at token {c['first_divergence']}; "
+                                         f"{'expected for quantized weights' if qtype not in ('f32', 'f16') else 'unexpected for ' + qtype})[/]"))
+
+
+def _print_answer(rec: dict, show_prompt: bool) -> None:
+    from rich.panel import Panel
+    from rich.table import Table
+
+    if show_prompt:
+        for m in rec["messages"]:
+            console.print(Panel(m["content"], title=m["role"], expand=False))
+    console.print(Panel(rec["completion"] or "(empty)", title="completion", expand=False))
+    if rec["params"] is None:
+        err_console.print(f"[bold red]extraction failure:[/] {rec['error']}")
+        return
+    t = Table(title="parsed parameters")
+    t.add_column("name")
+    t.add_column("value", justify="right")
+    t.add_column("default", justify="right")
+    from robotxr1_cli.params import DEFAULTS
+
+    for k, v in rec["params"].items():
+        t.add_row(k, f"{v:g}", f"{DEFAULTS[k]:g}")
+    console.print(t)
+    for c in rec["changes"]:
+        console.print(f"[yellow]parser:[/] {c}")
+
+
+def ask(
+    instruction: str = typer.Argument(..., help="A driving instruction, e.g. 'Drive smoothly'."),
+    model: str = typer.Option(..., "--model", help=lo.MODEL_HELP),
+    drive: bool = typer.Option(False, "--drive", help="Also roll the parameters out and print the metric."),
+    track: str = typer.Option("grand_tour", "--track", help="Track for --drive."),
+    behaviour: str = typer.Option(None, "--behaviour", help="Metric for --drive: centerline, speed, reverse or smooth (default: guessed from the words)."),
+    speed: float = typer.Option(None, "--speed", help="Requested speed for the speed metric (default: the number in the instruction)."),
+    show_prompt: bool = typer.Option(False, "--show-prompt", help="Print the prompt (with the retrieved memories)."),
+    adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
+    temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
+    dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
+):
+    """Ask a model for MPC parameters for one instruction; print its answer and what the parser made of it."""
+    from robotxr1_cli.backends import resolve_model
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.llm import is_llm_spec
+
+    if not is_llm_spec(model):
+        raise BadConfig("rxr ask needs a language model: FILE.gguf, openai:MODEL[@URL] or a Hugging Face model")
+    opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
+    with console.status(f"loading {model}"):
+        tuner = resolve_model(model, opts)
+    with console.status("generating"):
+        rec = tuner.ask(instruction)
+    _print_answer(rec, show_prompt)
+    console.print(f"{rec['prompt_tokens']} prompt tokens, {rec['completion_tokens']} generated, {rec['seconds']:.2f} s")
+    if drive and rec["params"] is not None:
+        from robotxr1_cli.behaviours import BehaviourPrompt, error_of, guess_behaviour, metrics, METRIC_OF
+        from robotxr1_cli.rollout import RolloutConfig, rollout_many
+        from robotxr1_cli.tracks import load_track
+
+        b, ref = guess_behaviour(instruction) if behaviour is None else (behaviour, None)
+        if b not in METRIC_OF:
+            raise BadConfig(f"unknown --behaviour '{b}'; use centerline, speed, reverse or smooth")
+        ref = speed if speed is not None else ref
+        if b == "speed" and ref is None:
+            raise BadConfig("the speed metric needs a requested speed: pass --speed")
+        prompt = BehaviourPrompt(b, METRIC_OF[b], ref if ref is not None else (-1.0 if b == "reverse" else 0.0), instruction)
+        trk = load_track(track)
+        with console.status("rolling out (default and proposed parameters)"):
+            base, res = rollout_many(RolloutConfig(track=track), [({}, None), (rec["params"], None)], keep_trace=True)
+
+        def err(r):
+            return error_of(prompt, r.metrics if r.crashed else metrics(r.trace, trk, prompt.reference if prompt.metric == "E_V" else None))
+
+        e0, e1 = err(base), err(res)
+        imp = 100 * (e0 - e1) / e0 if e0 > 0 else 0.0
+        console.print(f"[bold]{prompt.metric}[/] on {track} ({b}{'' if b != 'speed' else f' {prompt.reference:g} m/s'}): "
+                      f"default {e0:.3f} -> model {e1:.3f}  ({imp:+.1f} %)" + ("  [red]crashed[/]" if res.crashed else ""))
+
+
+def serve(
+    model: str = typer.Option(..., "--model", help="FILE.gguf or a Hugging Face model folder / hub id."),
+    host: str = typer.Option("127.0.0.1", "--host"),
+    port: int = typer.Option(8000, "--port"),
+    name: str = typer.Option(None, "--name", help="Model name the server answers to (default: the model's)."),
+    adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
+):
+    """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.llm import LLMOptions, is_llm_spec, load_backend
+    from robotxr1_cli.serve import make_server
+
+    if not is_llm_spec(model) or model.startswith("openai:"):
+        raise BadConfig("rxr serve serves a GGUF file or a Hugging Face model")
+    backend = load_backend(model, LLMOptions(adapter=adapter, device=device, dtype=dtype, rag_k=0))
+    srv = make_server(backend, host, port, served_name=name)
+    console.print(f"serving {name or backend.name} on http://{host}:{srv.server_address[1]}/v1  (Ctrl-C stops)")
+    try:
+        srv.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        srv.server_close()
+        backend.close()

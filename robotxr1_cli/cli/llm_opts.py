@@ -1,0 +1,32 @@
+"""Options shared by every command that runs a language model."""
+
+from __future__ import annotations
+
+import typer
+
+MODEL_HELP = ("Parameter source: default | params:FILE.json | FILE.gguf | openai:MODEL[@BASE_URL] | a Hugging Face "
+              "folder, hub id or alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b).")
+
+ADAPTER = typer.Option(None, "--adapter", help="LoRA adapter folder for a Hugging Face model.")
+RAG_K = typer.Option(5, "--rag-k", help="Memories retrieved into the prompt (0 turns retrieval off).")
+RAG_DIR = typer.Option(None, "--rag-dir", help="Folder with mpc_memories.md and decision_hints.md (default: rag/).")
+MAX_NEW = typer.Option(512, "--max-new-tokens", help="Token budget of one completion.")
+TEMPERATURE = typer.Option(0.0, "--temperature", help="Sampling temperature; 0 decodes greedily.")
+NO_GRAMMAR = typer.Option(False, "--no-grammar", help="GGUF: decode the answer without the grammar (for comparison).")
+DEVICE = typer.Option(None, "--device", help="Hugging Face: cpu, cuda, mps (default: best available).")
+DTYPE = typer.Option(None, "--dtype", help="Hugging Face: fp32, fp16, bf16 (default: by device).")
+TIMEOUT = typer.Option(60.0, "--timeout", help="openai: seconds to wait for one answer.")
+
+
+def make_options(adapter=None, rag_k=5, rag_dir=None, max_new_tokens=512, temperature=0.0, no_grammar=False,
+                 device=None, dtype=None, timeout=60.0):
+    from robotxr1_cli.llm import LLMOptions
+
+    return LLMOptions(adapter=adapter, rag_k=rag_k, rag_dir=rag_dir, max_new_tokens=max_new_tokens,
+                      temperature=temperature, grammar=not no_grammar, device=device, dtype=dtype, timeout=timeout)
+
+
+def model_slug(spec: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", spec.replace("://", "_")).strip("_")[:80] or "model"

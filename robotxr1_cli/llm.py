@@ -1,0 +1,163 @@
+"""A language model in the loop: prompt -> backend -> parse, for both roles.
+
+``MPCTuner`` turns driving instructions into MPC parameters (what
+eval-control, ask and GRPO use); ``DecisionJudge`` says whether a state window
+follows an instruction (eval-decision). Both keep a record of every
+completion with what the parser made of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from robotxr1_cli.backends.base import GenConfig
+from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.parsing import format_score, parse_decision, parse_mpc
+from robotxr1_cli.prompts import decision_messages, mpc_messages
+
+
+@dataclass
+class LLMOptions:
+    adapter: str | None = None
+    rag_k: int = 5
+    rag_dir: str | None = None
+    max_new_tokens: int = 512
+    temperature: float = 0.0
+    grammar: bool = True
+    device: str | None = None
+    dtype: str | None = None
+    timeout: float = 60.0
+    n_ctx: int = 4096
+
+    def __post_init__(self):
+        if self.rag_k < 0:
+            raise BadConfig(f"--rag-k must be 0 (off) or more, got {self.rag_k}")
+        if self.max_new_tokens < 1:
+            raise BadConfig(f"--max-new-tokens must be positive, got {self.max_new_tokens}")
+        if self.temperature < 0:
+            raise BadConfig(f"--temperature must be >= 0, got {self.temperature}")
+
+
+def is_llm_spec(spec: str) -> bool:
+    return not (spec in ("default", "oracle") or spec.startswith(("params:", "oracle:")))
+
+
+def load_backend(spec: str, opts: LLMOptions | None = None):
+    """The backend a ``--model`` string names: FILE.gguf, openai:MODEL[@URL], or a HF folder / hub id / alias."""
+    opts = opts or LLMOptions()
+    if spec.startswith("openai:"):
+        from robotxr1_cli.backends.openai_http import OpenAIBackend
+
+        return OpenAIBackend(spec, timeout=opts.timeout)
+    if spec.endswith(".gguf"):
+        if opts.adapter:
+            raise BadConfig("--adapter applies to Hugging Face models; merge it into the GGUF with `rxr quantize --adapter`")
+        from robotxr1_cli.backends.gguf import GGUFBackend
+
+        return GGUFBackend(spec, n_ctx=opts.n_ctx, grammar=opts.grammar)
+    from robotxr1_cli.backends.hf import HFBackend
+
+    return HFBackend(spec, adapter=opts.adapter, device=opts.device, dtype=opts.dtype)
+
+
+def _retriever(role: str, opts: LLMOptions):
+    if opts.rag_k == 0:
+        return None
+    from robotxr1_cli.rag import load_retriever
+
+    return load_retriever(role, opts.rag_dir)
+
+
+@dataclass
+class MPCTuner:
+    backend: object
+    opts: LLMOptions = field(default_factory=LLMOptions)
+    retriever: object = None
+    records: list[dict] = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.retriever is None:
+            self.retriever = _retriever("mpc", self.opts)
+        self.name = self.backend.name
+        self._cache: dict[str, dict | None] = {}
+
+    def gen_config(self) -> GenConfig:
+        return GenConfig(max_new_tokens=self.opts.max_new_tokens, temperature=self.opts.temperature, role="mpc",
+                         grammar=self.opts.grammar)
+
+    def messages(self, instructions: Sequence[str]) -> list[list[dict]]:
+        mems = (self.retriever.top_k_batch(list(instructions), self.opts.rag_k) if self.retriever
+                else [[] for _ in instructions])
+        return [mpc_messages(i, m) for i, m in zip(instructions, mems)]
+
+    def ask_many(self, instructions: Sequence[str], extra: Sequence[dict] | None = None) -> list[dict]:
+        msgs = self.messages(instructions)
+        gens = self.backend.generate(msgs, self.gen_config())
+        out = []
+        for k, (ins, m, g) in enumerate(zip(instructions, msgs, gens)):
+            p = parse_mpc(g.text)
+            rec = {"instruction": ins, **(extra[k] if extra else {}), "completion": g.text, "params": p.params,
+                   "changes": p.changes, "error": p.error, "format_score": format_score(g.text, ("reasoning", "answer")),
+                   "prompt_tokens": g.prompt_tokens, "completion_tokens": g.completion_tokens,
+                   "seconds": round(g.seconds, 4), "finish_reason": g.finish_reason, "messages": m}
+            self.records.append(rec)
+            out.append(rec)
+        return out
+
+    def ask(self, instruction: str) -> dict:
+        return self.ask_many([instruction])[0]
+
+    # the interface eval-control uses
+    def params_for_batch(self, prompts) -> list[dict | None]:
+        todo = [p for p in prompts if p.prompt not in self._cache]
+        if todo:
+            recs = self.ask_many([p.prompt for p in todo],
+                                 [{"behaviour": p.behaviour, "reference": p.reference} for p in todo])
+            for p, r in zip(todo, recs):
+                self._cache[p.prompt] = r["params"]
+        return [self._cache[p.prompt] for p in prompts]
+
+    def params_for(self, prompt) -> dict | None:
+        return self.params_for_batch([prompt])[0]
+
+
+@dataclass
+class DecisionJudge:
+    backend: object
+    opts: LLMOptions = field(default_factory=LLMOptions)
+    retriever: object = None
+    records: list[dict] = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.retriever is None:
+            self.retriever = _retriever("decision", self.opts)
+        self.name = self.backend.name
+
+    def judge_many(self, cases: Sequence[tuple[str, dict]], batch: int = 16, progress=None) -> list[bool | None]:
+        cfg = GenConfig(max_new_tokens=self.opts.max_new_tokens, temperature=self.opts.temperature, role="decision",
+                        grammar=self.opts.grammar)
+        answers: list[bool | None] = []
+        for i in range(0, len(cases), batch):
+            chunk = cases[i:i + batch]
+            hints = (self.retriever.top_k_batch([ins for ins, _ in chunk], self.opts.rag_k) if self.retriever
+                     else [[] for _ in chunk])
+            msgs = [decision_messages(ins, w, h) for (ins, w), h in zip(chunk, hints)]
+            for (ins, w), g in zip(chunk, self.backend.generate(msgs, cfg)):
+                p = parse_decision(g.text)
+                answers.append(p.answer)
+                self.records.append({"instruction": ins, "window_id": w.get("id"), "completion": g.text,
+                                     "answer": p.answer, "error": p.error,
+                                     "format_score": format_score(g.text, ("reasoning", "explanation", "answer")),
+                                     "prompt_tokens": g.prompt_tokens, "completion_tokens": g.completion_tokens,
+                                     "seconds": round(g.seconds, 4)})
+            if progress:
+                progress(len(answers), len(cases))
+        return answers
+
+
+def write_records(path: str | Path, records: list[dict]) -> int:
+    from robotxr1_cli.io import write_jsonl
+
+    return write_jsonl(path, records)
