@@ -146,6 +146,10 @@ class HFBackend:
                                   dt / len(texts), finish))
         return res
 
+    def bench_generate(self, messages: Messages, n: int) -> Generation:
+        """Exactly ``n`` greedy tokens (EOS suppressed), for benchmarks."""
+        return self._generate_texts([self.render(messages)], GenConfig(max_new_tokens=n), min_new_tokens=n)[0]
+
     def greedy_ids(self, prompt_ids: list[int], n: int) -> list[int]:
         """``n`` greedy token ids after ``prompt_ids`` (no early stop), for conversion checks."""
         import torch

@@ -54,3 +54,35 @@ def random(
     with progress_bar("random rollouts", total=n) as bar:
         out = bench_random(n, track, workers, seed, progress=bar.advance_to)
     _show(f"rxr bench random ({track})", out, json_out)
+
+
+@app.command()
+def inference(
+    model: list[str] = typer.Option(..., "--model", help="Model to measure; repeat for a side-by-side table (the first is the reference)."),
+    prompts: int = typer.Option(5, "--prompts", help="B' prompts per model."),
+    new_tokens: int = typer.Option(64, "--new-tokens", help="Tokens generated per prompt (EOS suppressed)."),
+    rag_k: int = typer.Option(5, "--rag-k", help="Memories in each prompt."),
+    threads: int = typer.Option(None, "--threads", help="CPU threads (default: all cores)."),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
+):
+    """Prompt tokens/s, generated tokens/s, latency and peak memory, several models side by side (the paper's compute table)."""
+    from rich.table import Table
+
+    from robotxr1_cli.bench_llm import bench_inference
+    from robotxr1_cli.cli.console import progress_bar
+    from robotxr1_cli.io import write_json
+
+    with progress_bar("models", total=len(model)) as bar:
+        out = bench_inference(model, prompts, new_tokens, rag_k, threads, progress=bar.advance_to)
+    t = Table(title=f"rxr bench inference ({prompts} prompts, {new_tokens} new tokens)")
+    cols = [("model", "model"), ("prompt\ntok/s", "prompt_tok_s"), ("gen\ntok/s", "gen_tok_s"), ("TTFT\ns", "ttft_s"),
+            ("latency\ns", "latency_s"), ("peak\nMB", "peak_rss_mb"), ("gen\nx", "gen_speedup_vs_first"),
+            ("latency\nx", "latency_ratio_vs_first")]
+    for c, _ in cols:
+        t.add_column(c, justify="left" if c == "model" else "right", overflow="fold")
+    for r in out["models"]:
+        t.add_row(Path(r["model"]).name or r["model"], *[f"{r[k]:g}" if isinstance(r[k], (int, float)) else str(r[k]) for _, k in cols[1:]])
+    console.print(t)
+    if json_out:
+        write_json(json_out, out)
+        console.print(f"wrote {json_out}")
