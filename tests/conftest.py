@@ -1,3 +1,6 @@
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")  # tests never reach a hub; loaders must say so clearly
 from pathlib import Path
 
 import pytest
@@ -38,3 +41,62 @@ def gt_roller(grand_tour):
     from robotxr1_cli.rollout import Roller, RolloutConfig
 
     return Roller(RolloutConfig(track="grand_tour"), track=grand_tour)
+
+
+def _session_root(tmp_path_factory):
+    """This test session's temp root, shared by its xdist workers (and only by them)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def _shared_build(tmp_path_factory, name: str, build):
+    """Build an artefact once for all xdist workers (a file lock in the shared base temp)."""
+    from filelock import FileLock
+
+    root = _session_root(tmp_path_factory)
+    out = root / name
+    with FileLock(str(root / f"{name}.lock")):
+        if not (out.exists() and (out / "done").exists() if out.suffix == "" else out.exists()):
+            build(out)
+            if out.suffix == "":
+                (out / "done").write_text("1")
+    return out
+
+
+@pytest.fixture(scope="session")
+def rxr_home(tmp_path_factory):
+    """A private $RXR_HOME shared by the workers (RAG cache, imported tracks)."""
+    import os
+
+    home = _session_root(tmp_path_factory) / "rxr_home"
+    home.mkdir(exist_ok=True)
+    os.environ["RXR_HOME"] = str(home)
+    return home
+
+
+@pytest.fixture(scope="session")
+def tiny_dir(tmp_path_factory, rxr_home):
+    from robotxr1_cli.tinymodel import build_tiny
+
+    return _shared_build(tmp_path_factory, "tiny", lambda out: build_tiny(out, force=True))
+
+
+@pytest.fixture(scope="session")
+def tiny_f16(tmp_path_factory, tiny_dir):
+    from robotxr1_cli.quantize import run_quantize
+
+    return _shared_build(tmp_path_factory, "tiny-f16.gguf", lambda out: run_quantize(str(tiny_dir), out, "f16", check=False))
+
+
+@pytest.fixture(scope="session")
+def tiny_q5(tmp_path_factory, tiny_dir):
+    from robotxr1_cli.quantize import run_quantize
+
+    return _shared_build(tmp_path_factory, "tiny-q5.gguf", lambda out: run_quantize(str(tiny_dir), out, "q5_k_m", check=False))
+
+
+@pytest.fixture(scope="session")
+def retriever_mpc(rxr_home):
+    from robotxr1_cli.rag import load_retriever
+
+    return load_retriever("mpc")

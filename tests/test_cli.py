@@ -33,7 +33,7 @@ def _rxr(*args):
 
 @pytest.mark.parametrize("args, message", [
     (["tracks", "show", "nowhere"], "rxr tracks import"),                       # missing track: how to import
-    (["eval-control", "--model", "gpt-9"], "unknown --model 'gpt-9'"),          # unknown model names the options
+    (["eval-control", "--model", "gpt-9"], "--model 'gpt-9' is not a folder"),  # unknown model names the options
     (["eval-control", "--model", "params:/no/such.json"], "not found"),
     (["tracks", "generate", "--width", "9", "--radius", "2", "--out", "/tmp"], "too wide"),
 ])
