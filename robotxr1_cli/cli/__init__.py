@@ -11,7 +11,7 @@ import sys
 
 import typer
 
-from robotxr1_cli.cli import bench_cmd, eval_cmd, llm_cmd, tracks_cmd
+from robotxr1_cli.cli import bench_cmd, data_cmd, eval_cmd, llm_cmd, tracks_cmd
 from robotxr1_cli.cli.console import console, err_console
 
 app = typer.Typer(
@@ -24,6 +24,8 @@ app = typer.Typer(
 app.add_typer(tracks_cmd.app, name="tracks")
 app.add_typer(bench_cmd.app, name="bench")
 app.command("eval-control")(eval_cmd.eval_control)
+app.command("eval-decision")(data_cmd.eval_decision)
+app.command("generate-decision-dataset")(data_cmd.generate_decision_dataset)
 app.command("ask")(llm_cmd.ask)
 app.command("init-tiny")(llm_cmd.init_tiny)
 app.command("quantize")(llm_cmd.quantize)
