@@ -1,0 +1,107 @@
+"""Decision-role label rules (one table per rule), the generated dataset, and eval-decision."""
+
+import json
+
+import pytest
+
+from robotxr1_cli.decision import INSTRUCTIONS, labels
+
+
+def win(n=5, s_speed=2.0, d_speed=0.0, d=0.0, d_left=1.0, d_right=1.0, reversing=False, crashed=False):
+    raw = dict(s_speed=s_speed, d_speed=d_speed, d=d, d_left=d_left, d_right=d_right)
+    n = max([len(v) for v in raw.values() if isinstance(v, (list, tuple))] or [n])
+    cols = {k: list(v) if isinstance(v, (list, tuple)) else [v] * n for k, v in raw.items()}
+    return {"rate_hz": 10, "reversing": reversing, "crashed": crashed,
+            "samples": [{"s": float(i), **{k: float(v[i]) for k, v in cols.items()}} for i in range(n)]}
+
+
+RULES = {
+    "stopped": [(win(s_speed=0.0), True), (win(s_speed=0.09, d_speed=-0.05), True), (win(s_speed=0.12), False),
+                (win(s_speed=0.0, d_speed=0.2), False), (win(s_speed=-0.5), False)],
+    "reversing": [(win(s_speed=-1.0), True), (win(s_speed=-0.01), True), (win(s_speed=0.0), False),
+                  (win(s_speed=1.0), False), (win(s_speed=0.0, reversing=True), True)],
+    "forward": [(win(s_speed=0.2), True), (win(s_speed=0.1), False), (win(s_speed=-2.0), False),
+                (win(s_speed=[0.0, 0.0, 0.6]), True)],
+    "oscillating": [(win(d=[0.4, -0.4, 0.4, -0.4]), True), (win(d=[0.2, -0.2, 0.2, -0.2]), False),
+                    (win(d=[0.5, -0.5, -0.5]), False), (win(d=[0.0, 0.3, 0.1, -0.1, 0.1]), True),
+                    (win(d=0.6), False)],
+    "left_wall": [(win(d_left=0.3), True), (win(d_left=[0.2, 0.5]), True), (win(d_left=0.45), False),
+                  (win(d_left=0.2, s_speed=0.0), False)],
+    "centerline": [(win(d_left=1.0, d_right=1.2), True), (win(d_left=[1.0, 0.6], d_right=[1.0, 1.0]), False),
+                   (win(d_left=0.85, d_right=1.15), True), (win(s_speed=0.0), False)],
+    "fast": [(win(s_speed=3.5), True), (win(s_speed=3.0), False), (win(s_speed=[2.0, 4.5]), True),
+             (win(s_speed=-4.0), False)],
+    "raceline": [(win(d=0.2), True), (win(d=[0.5, -0.5]), True), (win(d=0.35), False), (win(d=-0.31), False),
+                 (win(d=0.0, s_speed=0.0), False)],
+}
+
+
+@pytest.mark.parametrize("rule", list(RULES))
+def test_rule_table(rule):
+    for w, expected in RULES[rule]:
+        assert labels(w)[rule] is expected, (rule, w["samples"][0], expected)
+
+
+def test_explanations_match_labels():
+    from robotxr1_cli.decision import explain
+
+    w = win(s_speed=3.4)
+    text, lab = explain(w, "fast")
+    assert lab is True and "3.40" in text
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    p = __import__("pathlib").Path(__file__).resolve().parents[1] / "datasets" / "decision" / "test.jsonl"
+    return [json.loads(x) for x in p.read_text().splitlines()]
+
+
+def test_shipped_test_set_shape_and_own_labels(dataset):
+    from robotxr1_cli.decision import OWN_INSTRUCTION, STYLES, labels as lab
+
+    assert len(dataset) == 200
+    for st in STYLES:
+        ws = [w for w in dataset if w["style"] == st]
+        assert len(ws) == 25
+        assert sum(w["labels"][OWN_INSTRUCTION[st]] for w in ws) >= 0.95 * 25, st
+    for w in dataset:
+        assert 3 <= len(w["samples"]) <= 12
+        assert w["labels"] == lab(w)  # stored labels are the rules' labels
+        assert set(w["labels"]) == set(INSTRUCTIONS)
+
+
+def test_generation_is_seeded_and_splits_are_disjoint(oval):
+    from robotxr1_cli.decision import generate_decision_dataset
+
+    a = generate_decision_dataset(["oval"], train_per_style=4, test_per_style=2, seed=3, seconds=8.0)
+    b = generate_decision_dataset(["oval"], train_per_style=4, test_per_style=2, seed=3, seconds=8.0)
+    assert a["test"] == b["test"] and len(a["test"]) == 16 and len(a["train"]) == 32
+    train_states = {tuple(sorted(x.items())) for w in a["train"] for x in w["samples"]}
+    test_states = {tuple(sorted(x.items())) for w in a["test"] for x in w["samples"] if w["style"] != "stopped"}
+    assert not (train_states & test_states)  # test windows come from other drives
+
+
+def test_eval_decision_counts_and_accuracy(tiny_f16, dataset, tmp_path):
+    import subprocess
+    import sys
+
+    js = tmp_path / "r.json"
+    comp = tmp_path / "c.jsonl"
+    r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "eval-decision", "--model", str(tiny_f16), "--limit", "8",
+                        "--json", str(js), "--completions", str(comp)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(js.read_text())
+    assert rep["cases"] == 64 and rep["extraction_failures"] == 0  # the grammar always yields True/False
+    recs = [json.loads(x) for x in comp.read_text().splitlines()]
+    assert len(recs) == 64
+    # the accuracy is recomputed from the saved completions and the labels
+    from robotxr1_cli.parsing import parse_decision
+
+    assert {w["style"] for w in [dataset[int(i * 200 / 8)] for i in range(8)]} == {
+        "centerline", "reversing", "raceline", "stopped", "oscillating", "left_wall", "fast", "slow_forward"}
+    answers = [parse_decision(x["completion"]).answer for x in recs]
+    assert all(a is not None for a in answers)
+    by_id = {w["id"]: w for w in dataset}
+    key_of = {text: k for k, text in INSTRUCTIONS.items()}
+    correct = sum(a == by_id[x["window_id"]]["labels"][key_of[x["instruction"]]] for a, x in zip(answers, recs))
+    assert abs(rep["accuracy_pct"] - 100 * correct / 64) < 1e-9
