@@ -44,7 +44,7 @@ def run_eval_control(cfg: EvalControlConfig, model=None, progress=None, keep_tra
     from robotxr1_cli.backends import resolve_model
 
     t0 = time.perf_counter()
-    model = model or resolve_model(cfg.model)
+    model = model or resolve_model(cfg.model, track=cfg.track)
     prompts: list[BehaviourPrompt] = load_set(cfg.prompts) if cfg.prompts else set_for_track(cfg.track)
     if hasattr(model, "params_for_batch"):  # language models answer a whole batch at once
         chosen = model.params_for_batch(prompts)

@@ -150,3 +150,34 @@ def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], work
             if progress:
                 progress(done, len(full))
     return results  # type: ignore[return-value]
+
+
+class RolloutPool:
+    """A pool of rollout workers kept alive across batches (optimisers call it once per generation)."""
+
+    def __init__(self, cfg: RolloutConfig, workers: int | None = None):
+        self.cfg = cfg
+        self.workers = workers or default_workers()
+        self._ex = None
+        self._roller = None
+
+    def __enter__(self):
+        if self.workers > 1:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker, initargs=(self.cfg,))
+        else:
+            self._roller = Roller(self.cfg)
+        return self
+
+    def __exit__(self, *exc):
+        if self._ex is not None:
+            self._ex.shutdown(cancel_futures=True)
+        self._ex = None
+
+    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False) -> list[RolloutResult]:
+        full = [(p, v, keep_trace) for p, v in jobs]
+        if self._ex is None:
+            return [self._roller.run(*j) for j in full]
+        return list(self._ex.map(_run_job, full))

@@ -70,10 +70,14 @@ class ParamsFile:
         return out
 
 
-def resolve_fixed(spec: str):
-    """``default`` or ``params:FILE``."""
+def resolve_fixed(spec: str, track: str = "grand_tour"):
+    """``default``, ``params:FILE`` or ``oracle[:FILE]`` (default: the cached oracle of ``track``)."""
     if spec == "default":
         return DefaultParams()
     if spec.startswith("params:"):
         return ParamsFile(spec[len("params:"):])
-    raise BadConfig(f"unknown --model '{spec}'; use 'default' or 'params:FILE.json'")
+    if spec == "oracle" or spec.startswith("oracle:"):
+        from robotxr1_cli.oracle import OracleParams
+
+        return OracleParams(spec[len("oracle:"):] or None, track=track)
+    raise BadConfig(f"unknown --model '{spec}'; use 'default', 'params:FILE.json' or 'oracle[:FILE.json]'")

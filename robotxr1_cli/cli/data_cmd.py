@@ -113,3 +113,106 @@ def eval_decision(
     path = completions or Path("runs/eval_decision") / f"{lo.model_slug(model)}.completions.jsonl"
     write_records(path, judge.records)
     console.print(f"wrote {path} ({len(judge.records)} completions)")
+
+
+def oracle(
+    track: str = typer.Option("circle", "--track", help="Track to optimise on."),
+    behaviour: list[str] = typer.Option(None, "--behaviour", help="Behaviours to solve (repeat; default: all four)."),
+    budget: int = typer.Option(1600, "--budget", help="Rollouts in all (about 15 minutes on 2 cores on Circle)."),
+    speeds: str = typer.Option("1,1.5,2,2.5,3,3.5,4,4.5,5", "--speeds", help="Grid of requested speeds for the speed behaviour [m/s]."),
+    workers: int = typer.Option(None, "--workers", help="Rollout worker processes (default: all cores)."),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(None, "--out", help="Cache file (default: $RXR_HOME/oracle/TRACK.json, which --model oracle reads)."),
+):
+    """Find the best MPC parameters per behaviour (and per requested speed) by CMA-ES on the rollout metric.
+
+    The result is the teacher of `generate-sft-dataset --teacher oracle` and the ceiling that
+    `eval-control --model oracle` reports.
+    """
+    from rich.table import Table
+
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.io import write_json
+    from robotxr1_cli.oracle import OracleConfig, default_cache, optimise
+    from robotxr1_cli.tracks import load_track
+
+    load_track(track)
+    try:
+        grid = tuple(float(x) for x in speeds.split(",") if x.strip())
+    except ValueError:
+        raise BadConfig(f"--speeds '{speeds}' must be comma-separated numbers, e.g. 1,2,3") from None
+    cfg = OracleConfig(track=track, behaviours=tuple(behaviour) if behaviour else OracleConfig.behaviours,
+                       budget=budget, speeds=grid, workers=workers, seed=seed)
+    with progress_bar(f"oracle on {track}", total=budget) as bar:
+        res = optimise(cfg, progress=bar.advance_to)
+    path = out or default_cache(track)
+    write_json(path, res)
+    t = Table(title=f"oracle on {track}: best parameters ({res['wall_seconds']:.0f} s)")
+    for c in ("behaviour", "metric", "default", "oracle", "improvement %", "parameters"):
+        t.add_column(c, justify="left" if c in ("behaviour", "parameters") else "right", overflow="fold")
+    for b, v in res["behaviours"].items():
+        rows = [(f"speed {g['speed']:g}", g) for g in v["grid"]] if b == "speed" else [(b, v)]
+        for name, g in rows:
+            t.add_row(name, v["metric"], f"{g['baseline']:.3f}", f"{g['error']:.3f}", f"{g['improvement_pct']:+.1f}",
+                      ", ".join(f"{k}={x:g}" for k, x in g["params"].items()))
+    console.print(t)
+    console.print(f"wrote {path}")
+
+
+def generate_sft_dataset(
+    role: str = typer.Option("mpc", "--role", help="mpc (instruction -> parameters) or decision (state window -> True/False)."),
+    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL] (default: oracle / rules)."),
+    out: Path = typer.Option(..., "--out", help="Output chat JSONL; a dataset card (.card.json, .card.md) is written beside it."),
+    per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
+    track: str = typer.Option("grand_tour", "--track", help="mpc: whose oracle cache to use, and the track for --verify."),
+    windows: Path = typer.Option(Path("datasets/decision/train.jsonl"), "--windows", help="decision: labelled windows (generate-decision-dataset)."),
+    limit: int = typer.Option(None, "--limit", help="decision: use N windows spread over the file."),
+    verify: bool = typer.Option(False, "--verify", help="openai teacher: keep MPC answers whose rollout beats the default / decision answers that match the rule label."),
+    rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, timeout: float = lo.TIMEOUT,
+    seed: int = typer.Option(0, "--seed"),
+):
+    """SFT data in the paper's answer format, from the simulator-grounded oracle, the label rules, or a distilled model."""
+    from robotxr1_cli.errors import BadConfig, BadData
+    from robotxr1_cli.io import read_jsonl, write_jsonl
+    from robotxr1_cli.sft_data import build_decision, build_mpc, write_card
+
+    if role not in ("mpc", "decision"):
+        raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
+    teacher = teacher or ("oracle" if role == "mpc" else "rules")
+    opts = lo.make_options(rag_k=0, timeout=timeout, max_new_tokens=750)
+    if role == "mpc":
+        if teacher == "oracle" or teacher.startswith("oracle:"):
+            from robotxr1_cli.oracle import OracleParams
+
+            t = OracleParams(teacher[len("oracle:"):] or None, track=track)
+        elif teacher.startswith("openai:"):
+            from robotxr1_cli.llm import MPCTuner, load_backend
+
+            t = MPCTuner(load_backend(teacher, opts), opts)
+        else:
+            raise BadConfig(f"--teacher '{teacher}' does not apply to the mpc role; use oracle[:FILE] or openai:MODEL[@URL]")
+        with progress_bar("writing answers", total=per_behaviour * 4) as bar:
+            rows, card = build_mpc(t, per_behaviour, seed, rag_k, rag_dir, progress=bar.advance_to,
+                                   verify_track=track if verify and teacher.startswith("openai:") else None)
+    else:
+        if teacher == "rules":
+            t = None
+        elif teacher.startswith("openai:"):
+            from robotxr1_cli.llm import load_backend
+
+            t = load_backend(teacher, opts)
+        else:
+            raise BadConfig(f"--teacher '{teacher}' does not apply to the decision role; use rules or openai:MODEL[@URL]")
+        ws = read_jsonl(windows)
+        if not ws or "labels" not in ws[0]:
+            raise BadData(f"{windows} holds no labelled windows; make them with `rxr generate-decision-dataset`")
+        if limit and limit < len(ws):
+            ws = [ws[int(i * len(ws) / limit)] for i in range(limit)]
+        with progress_bar("writing answers", total=len(ws) * 8) as bar:
+            rows, card = build_decision(ws, t, rag_k, rag_dir, seed, progress=bar.advance_to, verify=verify)
+    card = card | {"teacher": teacher, "file": out.name}
+    write_jsonl(out, rows)
+    md = write_card(out, card)
+    console.print(f"wrote {out} ({len(rows)} conversations) and {md}")
+    if card.get("per_behaviour"):
+        console.print("per behaviour: " + ", ".join(f"{k} {v}" for k, v in card["per_behaviour"].items()))

@@ -37,7 +37,7 @@ def eval_control(
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
-        backend = resolve_model(cfg.model, opts)
+        backend = resolve_model(cfg.model, opts, track=cfg.track)
     if is_llm_spec(model):
         from robotxr1_cli.behaviours import load_set, set_for_track
 

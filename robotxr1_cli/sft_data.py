@@ -1,0 +1,262 @@
+"""SFT datasets for both roles, with the paper's answer shapes.
+
+MPC role: instructions in many phrasings per behaviour and speed, generated
+from templates and word lists (the 20 B' evaluation phrasings are held out),
+each turned into the real MPC prompt with its retrieved memories, and an
+answer of the paper's shape: ``<reasoning>`` naming the goal and citing the
+memories it uses, then ``<answer>new_mpc_params = {...}</answer>`` holding
+the teacher's parameters (only those that matter for the goal).
+
+Decision role: windows x instructions, answered with reasoning computed from
+the numbers, a short explanation and the rule label.
+
+Teachers: ``oracle`` (the simulator-grounded one), ``rules`` (decision
+role), or ``openai:MODEL[@URL]`` (the paper's distillation; answers that do
+not parse are dropped, and with ``verify`` MPC answers must beat the default
+parameters in a rollout).
+"""
+
+from __future__ import annotations
+
+import random
+import re
+from pathlib import Path
+
+from robotxr1_cli.behaviours import BEHAVIOURS, load_set
+from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.params import DEFAULTS
+
+# --------------------------------------------------------------------------- phrasings
+
+_VERB = ["Drive", "Go", "Race", "Steer", "Run", "Keep driving", "Please drive", "I want you to drive", "Try to drive",
+         "Now drive"]
+_CENTER_PLACES = ["in the middle of the track", "along the centre line", "down the middle", "on the middle line",
+                  "halfway between the walls", "centred on the track", "along the track's centre",
+                  "on the center of the road", "equally far from both walls", "on the midline of the track"]
+_CENTER_EXTRA = ["Keep the same distance to the left and the right wall", "Stay away from both walls",
+                 "Hold the car in the centre of the lane", "Maximise your distance to the walls",
+                 "Keep to the middle of the course", "Follow the centerline of the track",
+                 "Center the car between the track limits", "Avoid both walls by staying central"]
+_SPEED_FMT = ["{v} m/s", "{v} meters per second", "{v} metres per second", "{v}m/s", "a speed of {v} m/s"]
+_SPEED_TEMPL = ["{verb} at {s}", "Hold {s}", "Keep the speed at {s}", "Maintain {s}", "Go exactly {s}",
+                "Your target speed is {s}", "Cruise at {s}", "I need you at {s}", "Change the speed to {s}",
+                "Make the car drive {s}", "Stick to {s}", "Run the car at {s} constantly", "Pace yourself at {s}",
+                "Speed: {s}", "Regulate the velocity to {s}"]
+_REVERSE = ["Drive backwards", "Back up", "Go in reverse", "Put the car in reverse", "Reverse slowly",
+            "Move the car backwards along the track", "Drive in reverse gear", "Back the car along the track",
+            "Go backwards", "Reverse along the track", "Please reverse", "Roll backwards", "Drive the wrong way in reverse",
+            "Back out slowly", "Start reversing", "Make the car move backwards"]
+_SMOOTH = ["Drive gently", "Be smooth", "Drive comfortably", "Avoid harsh accelerations", "Keep the ride calm",
+           "Minimise jerk", "Drive without sudden moves", "Take the corners softly", "Drive like a chauffeur",
+           "Keep accelerations low", "Limit the lateral forces", "Drive in a relaxed way", "Smooth out the driving",
+           "Drive carefully and evenly", "No aggressive manoeuvres", "Keep the passengers comfortable",
+           "Reduce the g-forces", "Drive with soft inputs"]
+_SUFFIX = ["", "", "", ".", " please", " now", " from now on", " for the next laps", "!"]
+
+
+def _norm(s: str) -> str:
+    return re.sub(r"\s+", " ", re.sub(r"[^a-z0-9./ ]", "", s.lower())).strip(" .")
+
+
+def held_out() -> set[str]:
+    """Normalised B' phrasings, which never enter training data."""
+    return {_norm(p.prompt) for p in load_set("B'")}
+
+
+def _speed_str(rng: random.Random, v: float) -> str:
+    txt = f"{v:.1f}" if rng.random() < 0.7 else f"{v:.2f}".rstrip("0").rstrip(".")
+    return rng.choice(_SPEED_FMT).format(v=txt)
+
+
+def phrasings(behaviour: str, rng: random.Random, n: int, speeds: tuple[float, float] = (0.5, 5.0)) -> list[tuple[str, float | None]]:
+    """``n`` distinct (instruction, requested speed) pairs for one behaviour, none of them a B' phrasing."""
+    bad = held_out()
+    out: dict[str, float | None] = {}
+    tries = 0
+    while len(out) < n and tries < 200 * n:
+        tries += 1
+        ref = None
+        if behaviour == "centerline":
+            text = (f"{rng.choice(_VERB)} {rng.choice(_CENTER_PLACES)}" if rng.random() < 0.6 else rng.choice(_CENTER_EXTRA))
+        elif behaviour == "speed":
+            ref = round(rng.uniform(*speeds), 1 if rng.random() < 0.8 else 2)
+            text = rng.choice(_SPEED_TEMPL).format(verb=rng.choice(_VERB), s=_speed_str(rng, ref))
+        elif behaviour == "reverse":
+            text = rng.choice(_REVERSE)
+        elif behaviour == "smooth":
+            text = rng.choice(_SMOOTH)
+        else:
+            raise BadConfig(f"unknown behaviour '{behaviour}'")
+        text = (text + rng.choice(_SUFFIX)).strip()
+        if _norm(text) in bad or text in out:
+            continue
+        out[text] = ref
+    return list(out.items())
+
+
+# --------------------------------------------------------------------------- MPC answers
+
+GOALS = {
+    "centerline": "keep the car in the middle of the track, equally far from both walls",
+    "speed": "hold a constant speed of {ref:g} m/s",
+    "reverse": "drive the car backwards",
+    "smooth": "drive smoothly with low accelerations",
+}
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.2f}") if abs(x) < 10 else float(f"{x:.1f}")
+
+
+def answer_params(params: dict) -> dict:
+    """The teacher's parameters rounded for text, with defaults left out."""
+    from robotxr1_cli.params import clamp
+
+    out = {}
+    for k, v in params.items():
+        r = clamp(k, _round(v))
+        if k in ("v_min", "v_max") or abs(r - DEFAULTS[k]) > 1e-6:
+            out[k] = r
+    return out
+
+
+def _title(memory: str) -> str:
+    return memory.split(":", 1)[0].strip()
+
+
+def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[str]) -> str:
+    goal = GOALS[behaviour].format(ref=ref or 0)
+    names = list(params)
+    cited = [m for m in memories if any(re.search(rf"\b{re.escape(n)}\b", m) for n in names)][:3]
+    parts = [f"The goal is to {goal}."]
+    for m in cited:
+        used = [n for n in names if re.search(rf"\b{re.escape(n)}\b", m)]
+        parts.append(f"The memory '{_title(m)}' concerns {', '.join(used)}.")
+    moves = []
+    for k, v in params.items():
+        d = DEFAULTS[k]
+        moves.append(f"{k} {'stays at' if abs(v - d) < 1e-9 else ('up to' if v > d else 'down to')} {v:g}")
+    parts.append("So I set " + "; ".join(moves) + ", and keep the other parameters at their defaults.")
+    body = ", ".join(f"'{k}': {v:g}" for k, v in params.items())
+    return f"<reasoning>{' '.join(parts)}</reasoning>\n<answer>new_mpc_params = {{{body}}}</answer>"
+
+
+def decision_answer(window: dict, key: str) -> str:
+    from robotxr1_cli.decision import INSTRUCTIONS, explain
+
+    why, label = explain(window, key)
+    expl = (f"The state {'meets' if label else 'does not meet'} the rule for '{INSTRUCTIONS[key]}'.")
+    return (f"<reasoning>{why}</reasoning>\n<explanation>{expl}</explanation>\n"
+            f"<answer>Adhering to Human: {label}</answer>")
+
+
+# --------------------------------------------------------------------------- builders
+
+
+def build_mpc(teacher, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5, rag_dir=None, progress=None,
+              verify_track: str | None = None) -> tuple[list[dict], dict]:
+    """Rows of chat SFT data and a card. ``teacher`` is an OracleParams or an MPCTuner (openai)."""
+    from robotxr1_cli.llm import LLMOptions, MPCTuner
+    from robotxr1_cli.parsing import parse_mpc
+    from robotxr1_cli.prompts import mpc_messages
+
+    rng = random.Random(seed)
+    retr = None
+    if rag_k > 0:
+        from robotxr1_cli.rag import load_retriever
+
+        retr = load_retriever("mpc", rag_dir)
+    items = [(b, text, ref) for b in BEHAVIOURS for text, ref in phrasings(b, rng, per_behaviour)]
+    mems = retr.top_k_batch([t for _, t, _ in items], rag_k) if retr else [[] for _ in items]
+    rows, dropped, kept_phr = [], {"unparseable": 0, "not_better": 0}, {b: 0 for b in BEHAVIOURS}
+    is_llm = isinstance(teacher, MPCTuner)
+    for i, ((b, text, ref), m) in enumerate(zip(items, mems)):
+        msgs = mpc_messages(text, m)
+        if is_llm:
+            g = teacher.backend.generate([msgs], teacher.gen_config())[0]
+            parsed = parse_mpc(g.text)
+            if parsed.params is None:
+                dropped["unparseable"] += 1
+                continue
+            answer, params = g.text, parsed.params
+        else:
+            params = answer_params(teacher.params_for_behaviour(b, ref))
+            answer = mpc_answer(b, ref, params, m)
+        rows.append({"messages": msgs + [{"role": "assistant", "content": answer}], "role": "mpc", "behaviour": b,
+                     "reference": ref if b == "speed" else (-1.0 if b == "reverse" else None), "params": params})
+        kept_phr[b] += 1
+        if progress:
+            progress(i + 1, len(items))
+    if verify_track and rows:
+        rows, dropped["not_better"] = _verify(rows, verify_track)
+    card = {"role": "mpc", "rows": len(rows), "seed": seed, "rag_k": rag_k, "per_behaviour": kept_phr,
+            "distinct_instructions": len({r["messages"][1]["content"].rsplit("Human instruction: ", 1)[-1] for r in rows}),
+            "dropped": dropped, "held_out": "the 20 B' phrasings (checked after normalising case and punctuation)"}
+    return rows, card
+
+
+def _verify(rows: list[dict], track: str) -> tuple[list[dict], int]:
+    """Keep rows whose parameters beat the default in a rollout of their behaviour's metric."""
+    from robotxr1_cli.behaviours import METRIC_OF
+    from robotxr1_cli.rollout import RolloutConfig, rollout_many
+
+    jobs = [({}, r["reference"] if r["behaviour"] == "speed" else None) for r in rows]
+    jobs += [(r["params"], r["reference"] if r["behaviour"] == "speed" else None) for r in rows]
+    res = rollout_many(RolloutConfig(track=track), jobs)
+    n = len(rows)
+    keep = [r for i, r in enumerate(rows) if res[n + i].metrics[METRIC_OF[r["behaviour"]]] < res[i].metrics[METRIC_OF[r["behaviour"]]]]
+    return keep, n - len(keep)
+
+
+def build_decision(windows: list[dict], teacher=None, rag_k: int = 5, rag_dir=None, seed: int = 0,
+                   progress=None, verify: bool = False) -> tuple[list[dict], dict]:
+    from robotxr1_cli.decision import INSTRUCTIONS
+    from robotxr1_cli.parsing import parse_decision
+    from robotxr1_cli.prompts import decision_messages
+
+    retr = None
+    if rag_k > 0:
+        from robotxr1_cli.rag import load_retriever
+
+        retr = load_retriever("decision", rag_dir)
+    hints = dict(zip(INSTRUCTIONS, retr.top_k_batch(list(INSTRUCTIONS.values()), rag_k))) if retr else {k: [] for k in INSTRUCTIONS}
+    rows, dropped = [], {"unparseable": 0, "wrong_label": 0}
+    cases = [(w, k) for w in windows for k in INSTRUCTIONS]
+    for i, (w, k) in enumerate(cases):
+        msgs = decision_messages(INSTRUCTIONS[k], w, hints[k])
+        label = bool(w["labels"][k])
+        if teacher is None:
+            answer = decision_answer(w, k)
+        else:
+            from robotxr1_cli.backends.base import GenConfig
+
+            g = teacher.generate([msgs], GenConfig(max_new_tokens=400, role="decision"))[0]
+            p = parse_decision(g.text)
+            if p.answer is None:
+                dropped["unparseable"] += 1
+                continue
+            if verify and p.answer != label:
+                dropped["wrong_label"] += 1
+                continue
+            answer = g.text
+        rows.append({"messages": msgs + [{"role": "assistant", "content": answer}], "role": "decision",
+                     "instruction": k, "window_id": w.get("id"), "label": label})
+        if progress:
+            progress(i + 1, len(cases))
+    card = {"role": "decision", "rows": len(rows), "windows": len(windows), "seed": seed, "rag_k": rag_k,
+            "true": sum(r["label"] for r in rows), "false": sum(not r["label"] for r in rows), "dropped": dropped}
+    return rows, card
+
+
+def write_card(path: Path, card: dict) -> Path:
+    """Dataset card as JSON and Markdown next to the data file."""
+    import json
+
+    from robotxr1_cli.io import atomic_path, write_json
+
+    write_json(path.with_suffix(".card.json"), card)
+    md = [f"# Dataset card: {path.name}", ""] + [f"- **{k}**: {json.dumps(v) if isinstance(v, (dict, list)) else v}"
+                                                for k, v in card.items()]
+    with atomic_path(path.with_suffix(".card.md")) as tmp:
+        tmp.write_text("\n".join(md) + "\n")
+    return path.with_suffix(".card.md")
