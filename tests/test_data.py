@@ -1,0 +1,186 @@
+"""Oracle, SFT datasets (both roles and teachers), and the chat-data reader."""
+
+import json
+import threading
+from pathlib import Path
+
+import pytest
+
+from robotxr1_cli.behaviours import BEHAVIOURS, load_set
+from robotxr1_cli.params import BY_NAME
+from robotxr1_cli.parsing import parse_decision, parse_mpc
+
+UPSTREAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "upstream_sft"
+
+
+@pytest.fixture(scope="module")
+def oracle_file(tmp_path_factory, oval):
+    from robotxr1_cli.io import write_json
+    from robotxr1_cli.oracle import OracleConfig, optimise
+
+    res = optimise(OracleConfig(track="oval", budget=60, speeds=(1.5, 3.0), workers=2))
+    p = tmp_path_factory.mktemp("oracle") / "oval.json"
+    write_json(p, res)
+    return p, res
+
+
+def test_oracle_improves_every_behaviour_and_respects_ranges(oracle_file):
+    _, res = oracle_file
+    entries = [res["behaviours"][b] for b in ("centerline", "reverse", "smooth")] + res["behaviours"]["speed"]["grid"]
+    for e in entries:
+        assert e["error"] <= e["baseline"]  # never worse than the default (its start is evaluated too)
+        for k, v in e["params"].items():
+            assert BY_NAME[k].low <= v <= BY_NAME[k].high
+    assert res["behaviours"]["reverse"]["improvement_pct"] > 90  # reversing is easy to find
+    assert sum(e["rollouts"] for e in entries) <= 60 + 8
+
+
+def test_oracle_interpolates_speeds(oracle_file):
+    from robotxr1_cli.oracle import OracleParams
+
+    o = OracleParams(oracle_file[0])
+    lo, hi = o.params_for_behaviour("speed", 1.5), o.params_for_behaviour("speed", 3.0)
+    mid = o.params_for_behaviour("speed", 2.25)
+    assert min(lo["v_max"], hi["v_max"]) <= mid["v_max"] <= max(lo["v_max"], hi["v_max"])
+    assert abs((mid["v_max"] - 2.25) - ((lo["v_max"] - 1.5) + (hi["v_max"] - 3.0)) / 2) < 1e-3  # offsets interpolate
+
+
+def test_missing_oracle_says_how_to_make_it(tmp_path):
+    from robotxr1_cli.errors import BadData
+    from robotxr1_cli.oracle import OracleParams
+
+    with pytest.raises(BadData, match="rxr oracle --track"):
+        OracleParams(tmp_path / "none.json")
+
+
+def test_eval_control_with_oracle_beats_default(oracle_file):
+    from robotxr1_cli.evaluate import EvalControlConfig, run_eval_control
+    from robotxr1_cli.oracle import OracleParams
+
+    rep = run_eval_control(EvalControlConfig(model="oracle", track="oval", prompts="B'", workers=2), OracleParams(oracle_file[0]))
+    assert rep["extraction_failures"] == 0 and rep["improvement_pct"] > 0
+
+
+def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):
+    from robotxr1_cli.sft_data import _norm, held_out
+
+    out = tmp_path / "mpc.jsonl"
+    from typer.testing import CliRunner
+
+    from robotxr1_cli.cli import app
+
+    r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"oracle:{oracle_file[0]}",
+                                 "--out", str(out), "--per-behaviour", "40"])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(x) for x in out.read_text().splitlines()]
+    assert len(rows) == 160
+    bprime = held_out()
+    for row in rows:
+        sys_msg, user, ans = row["messages"]
+        instr = user["content"].rsplit("Human instruction: ", 1)[-1]
+        assert _norm(instr) not in bprime
+        assert "Memories:" in user["content"]
+        p = parse_mpc(ans["content"])
+        assert p.ok and p.changes == [], ans["content"]  # every answer parses untouched, in range
+        assert ans["content"].count("<reasoning>") == 1 and ans["content"].count("</answer>") == 1
+        if row["behaviour"] == "speed":
+            assert p.params["v_max"] >= row["reference"] - 1.0  # the speed window follows the request
+        if row["behaviour"] == "reverse":
+            assert p.params["v_max"] < 0
+    card = json.loads(out.with_suffix(".card.json").read_text())
+    assert card["per_behaviour"] == {b: 40 for b in BEHAVIOURS} and card["teacher"].startswith("oracle:")
+    assert out.with_suffix(".card.md").read_text().startswith("# Dataset card")
+
+
+def test_phrasings_hold_out_bprime_even_when_templates_could_hit_it():
+    import random
+
+    from robotxr1_cli.sft_data import _norm, phrasings
+
+    bprime = {_norm(p.prompt) for p in load_set("B'")}
+    rng = random.Random(0)
+    for b in BEHAVIOURS:
+        got = phrasings(b, rng, 60)
+        assert len({t for t, _ in got}) == len(got)
+        assert not ({_norm(t) for t, _ in got} & bprime)
+    # 'Drive on the centerline' and 'Drive smoothly' are B' phrasings; our templates could produce them
+    assert "drive on the centerline" in bprime and "drive smoothly" in bprime
+
+
+def test_decision_sft_set_from_rules(tmp_path, rxr_home):
+    from typer.testing import CliRunner
+
+    from robotxr1_cli.cli import app
+
+    out = tmp_path / "dec.jsonl"
+    r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "decision", "--out", str(out), "--limit", "20"])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(x) for x in out.read_text().splitlines()]
+    assert len(rows) == 160
+    for row in rows:
+        ans = row["messages"][-1]["content"]
+        assert parse_decision(ans).answer is row["label"]
+        assert all(ans.count(f"<{t}>") == 1 for t in ("reasoning", "explanation", "answer"))
+
+
+def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
+    """Distillation through a real OpenAI-compatible server; the grammar makes the tiny model's answers parse."""
+    from robotxr1_cli.backends.gguf import GGUFBackend
+    from robotxr1_cli.serve import make_server
+
+    class GrammarMPC(GGUFBackend):  # the server side constrains answers to the MPC shape
+        def generate(self, batch, cfg):
+            cfg.role = "mpc"
+            return super().generate(batch, cfg)
+
+    backend = GrammarMPC(tiny_f16)
+    srv = make_server(backend, "127.0.0.1", 0, served_name="tiny")
+    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th.start()
+    try:
+        from typer.testing import CliRunner
+
+        from robotxr1_cli.cli import app
+
+        out = tmp_path / "distil.jsonl"
+        url = f"http://127.0.0.1:{srv.server_address[1]}/v1"
+        r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"openai:tiny@{url}",
+                                     "--out", str(out), "--per-behaviour", "2"])
+        assert r.exit_code == 0, r.output
+        rows = [json.loads(x) for x in out.read_text().splitlines()]
+        assert len(rows) == 8 and all(parse_mpc(x["messages"][-1]["content"]).ok for x in rows)
+        card = json.loads(out.with_suffix(".card.json").read_text())
+        assert card["dropped"]["unparseable"] == 0 and card["teacher"] == f"openai:tiny@{url}"
+    finally:
+        srv.shutdown()
+        srv.server_close()
+        backend.close()
+
+
+@pytest.mark.skipif(not UPSTREAM.is_dir(), reason="needs ../shared/data/upstream_sft")
+def test_reads_upstream_sharegpt_sets():
+    from robotxr1_cli.chatdata import read_chat
+
+    sizes = {}
+    for f in sorted(UPSTREAM.glob("*.json")):
+        convs = read_chat(f)
+        sizes[f.name] = len(convs)
+        for c in convs:
+            assert c["messages"][-1]["role"] == "assistant" and c["messages"][0]["role"] in ("user", "system")
+    assert sizes["gpt_distil_mpc_dataset.json"] == 150 and sizes["randomized_decision_making.json"] == 626
+
+
+def test_chat_reader_errors(tmp_path):
+    from robotxr1_cli.chatdata import read_chat
+    from robotxr1_cli.errors import BadData
+
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"messages": [{"role": "user", "content": "hi"}]}\n')
+    with pytest.raises(BadData, match="last message must be the assistant"):
+        read_chat(bad)
+    bad.write_text("not json\n")
+    with pytest.raises(BadData, match=":1 is not valid JSON"):
+        read_chat(bad)
+    ok = tmp_path / "ok.jsonl"
+    ok.write_text('{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}], "tag": 1}\n')
+    assert read_chat(ok) == [{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}], "tag": 1}]
