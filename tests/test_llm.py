@@ -215,3 +215,48 @@ def test_bad_model_strings_fail_clearly(tmp_path):
         load_backend("defualt")
     with pytest.raises(BackendError, match="could not load 'nobody/none'"):
         load_backend("nobody/none")
+
+
+def test_untied_embeddings_convert_exactly(tmp_path):
+    """Qwen2.5-7B keeps a separate lm_head: the converter writes output.weight and greedy tokens still match."""
+    from robotxr1_cli.quantize import run_quantize
+    from robotxr1_cli.tinymodel import TinySpec, build_tiny
+
+    build_tiny(tmp_path / "untied", TinySpec(num_hidden_layers=2, tie_embeddings=False, seed=5))
+    info = run_quantize(str(tmp_path / "untied"), tmp_path / "u.gguf", "f16")
+    assert info["tied_embeddings"] is False and info["tensors"] == 2 * 12 + 3
+    assert info["check"]["greedy_equal"] == info["check"]["greedy_tokens"]
+
+
+def test_lora_adapter_is_merged_into_the_gguf(tmp_path, tiny_dir):
+    import torch
+    from peft import LoraConfig, get_peft_model
+    from transformers import AutoModelForCausalLM
+
+    from robotxr1_cli.backends.gguf import GGUFBackend
+    from robotxr1_cli.backends.hf import HFBackend
+    from robotxr1_cli.prompts import mpc_messages
+    from robotxr1_cli.quantize import run_quantize
+
+    torch.manual_seed(0)
+    base = AutoModelForCausalLM.from_pretrained(tiny_dir)
+    peft = get_peft_model(base, LoraConfig(r=8, lora_alpha=32, target_modules=["q_proj", "v_proj", "up_proj"],
+                                           init_lora_weights=False))  # random B: the adapter changes the model
+    peft.save_pretrained(tmp_path / "adapter")
+    info = run_quantize(str(tiny_dir), tmp_path / "merged.gguf", "f16", adapter=str(tmp_path / "adapter"))
+    assert info["check"]["greedy_equal"] == info["check"]["greedy_tokens"]
+    with_adapter = HFBackend(str(tiny_dir), adapter=str(tmp_path / "adapter"))
+    plain = HFBackend(str(tiny_dir))
+    ids = plain.tok.encode(plain.render(mpc_messages("Drive smoothly")), add_special_tokens=False)
+    want = with_adapter.greedy_ids(ids, 24)
+    assert want != plain.greedy_ids(ids, 24)  # the adapter matters
+    g = GGUFBackend(tmp_path / "merged.gguf")
+    try:
+        got = []
+        for t in g.llm.generate(ids, top_k=1, temp=0.0, repeat_penalty=1.0, reset=True):
+            got.append(int(t))
+            if len(got) == 24:
+                break
+    finally:
+        g.close()
+    assert got == want
