@@ -111,6 +111,9 @@ def build_tiny(out: str | Path, spec: TinySpec | None = None, force: bool = Fals
     """Write an untrained tiny model + tokenizer as a Hugging Face model directory."""
     import torch
     from transformers import PreTrainedTokenizerFast, Qwen2Config, Qwen2ForCausalLM
+    from transformers.utils import logging as hf_logging
+
+    hf_logging.disable_progress_bar()
 
     from robotxr1_cli.io import atomic_dir
 

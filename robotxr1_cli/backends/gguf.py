@@ -158,7 +158,8 @@ class GGUFBackend:
         return Generation(head + "<answer>" + text2, len(ids), n1 + n2, time.perf_counter() - t, finish)
 
     def bench_generate(self, messages: Messages, n: int) -> Generation:
-        """Exactly ``n`` greedy tokens (EOS ignored), for benchmarks."""
+        """Exactly ``n`` greedy tokens (EOS ignored), for benchmarks; no KV reuse from an earlier call."""
+        self.llm.reset()
         return self.generate_text(self.render(messages), GenConfig(max_new_tokens=n), ignore_eos=True)
 
     def generate(self, batch: Sequence[Messages], cfg: GenConfig) -> list[Generation]:

@@ -154,7 +154,7 @@ def oracle(
         rows = [(f"speed {g['speed']:g}", g) for g in v["grid"]] if b == "speed" else [(b, v)]
         for name, g in rows:
             t.add_row(name, v["metric"], f"{g['baseline']:.3f}", f"{g['error']:.3f}", f"{g['improvement_pct']:+.1f}",
-                      ", ".join(f"{k}={x:g}" for k, x in g["params"].items()))
+                      ", ".join(f"{k}={x:.3g}" for k, x in g["params"].items()))
     console.print(t)
     console.print(f"wrote {path}")
 

@@ -52,7 +52,7 @@ def eval_control(
     if getattr(backend, "records", None) is not None:
         from robotxr1_cli.llm import write_records
 
-        path = completions or Path("runs/eval_control") / f"{lo.model_slug(model)}.{cfg.track}.completions.jsonl"
+        path = completions or Path("runs/eval_control") / f"{lo.model_slug(model)}.{cfg.track}{'.no-grammar' if no_grammar else ''}.completions.jsonl"
         write_records(path, backend.records)
         console.print(f"wrote {path} ({len(backend.records)} completions)")
     if json_out:
