@@ -21,18 +21,18 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+# pipeline order: tracks -> data -> model -> evaluate -> deploy
 app.add_typer(tracks_cmd.app, name="tracks")
-app.add_typer(bench_cmd.app, name="bench")
-app.command("eval-control")(eval_cmd.eval_control)
-app.command("eval-decision")(data_cmd.eval_decision)
 app.command("generate-decision-dataset")(data_cmd.generate_decision_dataset)
 app.command("oracle")(data_cmd.oracle)
 app.command("generate-sft-dataset")(data_cmd.generate_sft_dataset)
-app.command("ask")(llm_cmd.ask)
 app.command("init-tiny")(llm_cmd.init_tiny)
+app.command("ask")(llm_cmd.ask)
+app.command("eval-control")(eval_cmd.eval_control)
+app.command("eval-decision")(data_cmd.eval_decision)
 app.command("quantize")(llm_cmd.quantize)
 app.command("serve")(llm_cmd.serve)
-
+app.add_typer(bench_cmd.app, name="bench")
 
 @app.callback()
 def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.")):

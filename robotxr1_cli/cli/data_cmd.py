@@ -105,7 +105,8 @@ def eval_decision(
     for k, v in rep["per_instruction"].items():
         t.add_row(v["instruction"], f"{v['accuracy_pct']:.1f}", f"{v['true']}/{v['false']}", str(v["failures"]))
     console.print(t)
-    console.print(f"[bold]overall accuracy: {rep['accuracy_pct']:.2f} %[/]   extraction failures: {rep['extraction_failures']}"
+    console.print(f"[bold]overall accuracy: {rep['accuracy_pct']:.2f} %[/]   (always answering False: "
+                  f"{rep['always_false_baseline_pct']:.2f} %)   extraction failures: {rep['extraction_failures']}"
                   f"   wall: {rep['wall_seconds']:.1f} s")
     if json_out:
         write_json(json_out, rep)
