@@ -80,11 +80,15 @@ def _bench_one(spec: str, msgs: list, new_tokens: int, threads: int | None) -> d
 def bench_inference(specs: list[str], n_prompts: int = 5, new_tokens: int = 64, rag_k: int = 5,
                     threads: int | None = None, progress=None) -> dict:
     from robotxr1_cli.behaviours import load_set
-    from robotxr1_cli.llm import LLMOptions, MPCTuner
+    from robotxr1_cli.llm import mpc_prompts
 
     # prompts (with retrieval) are built here, so a child holds only its model, not the embedder
-    tuner = MPCTuner(backend=type("NoModel", (), {"name": "-"})(), opts=LLMOptions(rag_k=rag_k))
-    msgs = tuner.messages([p.prompt for p in load_set("B'")][:n_prompts])
+    retriever = None
+    if rag_k > 0:
+        from robotxr1_cli.rag import load_retriever
+
+        retriever = load_retriever("mpc")
+    msgs = mpc_prompts([p.prompt for p in load_set("B'")][:n_prompts], retriever, rag_k)
     rows = []
     ctx = mp.get_context("spawn")
     for i, spec in enumerate(specs):

@@ -70,27 +70,42 @@ def _retriever(role: str, opts: LLMOptions):
     return load_retriever(role, opts.rag_dir)
 
 
+def mpc_prompts(instructions: Sequence[str], retriever=None, k: int = 5) -> list[list[dict]]:
+    """MPC-role chat messages for each instruction, with its top-k memories when a retriever is given."""
+    mems = retriever.top_k_batch(list(instructions), k) if retriever and k > 0 else [[] for _ in instructions]
+    return [mpc_messages(i, m) for i, m in zip(instructions, mems)]
+
+
 @dataclass
-class MPCTuner:
+class _Role:
+    """A backend in one role: its retriever, generation settings and the record of every completion."""
+
     backend: object
     opts: LLMOptions = field(default_factory=LLMOptions)
     retriever: object = None
     records: list[dict] = field(default_factory=list)
+    role = ""
 
     def __post_init__(self):
         if self.retriever is None:
-            self.retriever = _retriever("mpc", self.opts)
+            self.retriever = _retriever(self.role, self.opts)
         self.name = self.backend.name
-        self._cache: dict[str, dict | None] = {}
 
     def gen_config(self) -> GenConfig:
-        return GenConfig(max_new_tokens=self.opts.max_new_tokens, temperature=self.opts.temperature, role="mpc",
+        return GenConfig(max_new_tokens=self.opts.max_new_tokens, temperature=self.opts.temperature, role=self.role,
                          grammar=self.opts.grammar)
 
+
+@dataclass
+class MPCTuner(_Role):
+    role = "mpc"
+
+    def __post_init__(self):
+        super().__post_init__()
+        self._cache: dict[str, dict | None] = {}
+
     def messages(self, instructions: Sequence[str]) -> list[list[dict]]:
-        mems = (self.retriever.top_k_batch(list(instructions), self.opts.rag_k) if self.retriever
-                else [[] for _ in instructions])
-        return [mpc_messages(i, m) for i, m in zip(instructions, mems)]
+        return mpc_prompts(instructions, self.retriever, self.opts.rag_k)
 
     def ask_many(self, instructions: Sequence[str], extra: Sequence[dict] | None = None) -> list[dict]:
         msgs = self.messages(instructions)
@@ -124,20 +139,11 @@ class MPCTuner:
 
 
 @dataclass
-class DecisionJudge:
-    backend: object
-    opts: LLMOptions = field(default_factory=LLMOptions)
-    retriever: object = None
-    records: list[dict] = field(default_factory=list)
-
-    def __post_init__(self):
-        if self.retriever is None:
-            self.retriever = _retriever("decision", self.opts)
-        self.name = self.backend.name
+class DecisionJudge(_Role):
+    role = "decision"
 
     def judge_many(self, cases: Sequence[tuple[str, dict]], batch: int = 16, progress=None) -> list[bool | None]:
-        cfg = GenConfig(max_new_tokens=self.opts.max_new_tokens, temperature=self.opts.temperature, role="decision",
-                        grammar=self.opts.grammar)
+        cfg = self.gen_config()
         answers: list[bool | None] = []
         for i in range(0, len(cases), batch):
             chunk = cases[i:i + batch]
