@@ -51,6 +51,27 @@ def pick_dtype(device: str, dtype: str | None = None):
     return torch.float32
 
 
+def _cached(model_id: str) -> bool:
+    try:
+        from huggingface_hub import try_to_load_from_cache
+
+        return isinstance(try_to_load_from_cache(model_id, "config.json"), str)
+    except Exception:
+        return False
+
+
+def _hub_reachable(timeout: float = 3.0) -> bool:
+    import socket
+    from urllib.parse import urlparse
+
+    host = urlparse(os.environ.get("HF_ENDPOINT", "https://huggingface.co")).hostname or "huggingface.co"
+    try:
+        socket.create_connection((host, 443), timeout=timeout).close()
+        return True
+    except OSError:
+        return False
+
+
 def load_hf(model_id: str, adapter: str | None = None, device: str | None = None, dtype: str | None = None,
             for_training: bool = False):
     """(model, tokenizer, device) with a clear error when the weights are not reachable."""
@@ -67,9 +88,15 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
                            "openai:MODEL[@URL]")
     dev = pick_device(device)
     dt = pick_dtype(dev, dtype)
+    # a hub id: use the local cache when it has the model; fail fast (no minute of retries) when the hub is unreachable
+    local_only = is_local or os.environ.get("HF_HUB_OFFLINE") == "1" or _cached(model_id)
+    if not local_only and not _hub_reachable():
+        raise BackendError(f"cannot reach the Hugging Face hub to download '{model_id}' and it is not in the local cache. "
+                           "Download it on a machine with network (huggingface-cli download ...) and pass the folder, "
+                           "or build the offline tiny model with `rxr init-tiny`")
     try:
-        tok = AutoTokenizer.from_pretrained(model_id)
-        model = AutoModelForCausalLM.from_pretrained(model_id, dtype=dt)
+        tok = AutoTokenizer.from_pretrained(model_id, local_files_only=local_only)
+        model = AutoModelForCausalLM.from_pretrained(model_id, dtype=dt, local_files_only=local_only)
     except OSError as e:
         offline = os.environ.get("HF_HUB_OFFLINE") == "1"
         where = "the folder" if is_local else ("the Hugging Face hub (HF_HUB_OFFLINE=1 is set)" if offline else "the Hugging Face hub")
