@@ -189,9 +189,11 @@ def build_mpc(teacher, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5, 
             progress(i + 1, len(items))
     if verify_track and rows:
         rows, dropped["not_better"] = _verify(rows, verify_track)
+        kept_phr = {b: sum(r["behaviour"] == b for r in rows) for b in BEHAVIOURS}
     card = {"role": "mpc", "rows": len(rows), "seed": seed, "rag_k": rag_k, "per_behaviour": kept_phr,
             "distinct_instructions": len({r["messages"][1]["content"].rsplit("Human instruction: ", 1)[-1] for r in rows}),
-            "dropped": dropped, "held_out": "the 20 B' phrasings (checked after normalising case and punctuation)"}
+            "dropped": dropped, "verified_on": verify_track,
+            "held_out": "the 20 B' phrasings (checked after normalising case and punctuation)"}
     return rows, card
 
 

@@ -151,6 +151,16 @@ def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
         assert len(rows) == 8 and all(parse_mpc(x["messages"][-1]["content"]).ok for x in rows)
         card = json.loads(out.with_suffix(".card.json").read_text())
         assert card["dropped"]["unparseable"] == 0 and card["teacher"] == f"openai:tiny@{url}"
+        # --verify rolls every answer out and keeps only those that beat the default parameters
+        out2 = tmp_path / "verified.jsonl"
+        r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"openai:tiny@{url}",
+                                     "--out", str(out2), "--per-behaviour", "2", "--verify", "--track", "oval"])
+        assert r.exit_code == 0, r.output
+        card2 = json.loads(out2.with_suffix(".card.json").read_text())
+        kept = [json.loads(x) for x in out2.read_text().splitlines()] if out2.read_text() else []
+        assert card2["rows"] == len(kept) == 8 - card2["dropped"]["not_better"]
+        assert card2["dropped"]["not_better"] > 0  # an untrained model rarely beats the default
+        assert sum(card2["per_behaviour"].values()) == card2["rows"] and card2["verified_on"] == "oval"
     finally:
         srv.shutdown()
         srv.server_close()
