@@ -142,7 +142,11 @@ def sample_strings(n: int, seed: int = 0) -> list[str]:
     base = corpus(seed, n_decision=40)
     alphabet = "abcdefghijklmnopqrstuvwxyz ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789.,:;'\"{}[]()<>_-+=*/\\!?\n\t äöüéßλ→°€漢字🚗"
     out = []
+    specials = ["<|im_start|>", "<|im_end|>", "<|endoftext|>"]
     for i in range(n):
+        if i % 10 == 9:  # chat markup inside text: both sides must read special tokens as one token
+            out.append(f"{rng.choice(specials)}user\n{rng.choice(base)[:40]}{rng.choice(specials)}")
+            continue
         r = i % 3
         if r == 0:
             s = rng.choice(base)

@@ -18,7 +18,8 @@ MAX_BODY = 1 << 20
 
 
 def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name: str | None = None,
-                log=None) -> ThreadingHTTPServer:
+                log=None, role: str | None = None) -> ThreadingHTTPServer:
+    """``role`` ('mpc' | 'decision'): constrain every answer with that role's grammar (GGUF backends)."""
     lock = threading.Lock()
     name = served_name or getattr(backend, "name", "rxr")
 
@@ -71,7 +72,7 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
             try:
                 cfg = GenConfig(max_new_tokens=max(1, min(int(req.get("max_tokens") or 512), 4096)),
                                 temperature=max(0.0, float(req.get("temperature") or 0.0)),
-                                top_p=float(req.get("top_p") or 1.0), seed=int(req.get("seed") or 0))
+                                top_p=float(req.get("top_p") or 1.0), seed=int(req.get("seed") or 0), role=role)
             except (TypeError, ValueError):
                 return self._error(400, "max_tokens, temperature, top_p and seed must be numbers")
             with lock:

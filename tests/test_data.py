@@ -128,13 +128,8 @@ def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
     from robotxr1_cli.backends.gguf import GGUFBackend
     from robotxr1_cli.serve import make_server
 
-    class GrammarMPC(GGUFBackend):  # the server side constrains answers to the MPC shape
-        def generate(self, batch, cfg):
-            cfg.role = "mpc"
-            return super().generate(batch, cfg)
-
-    backend = GrammarMPC(tiny_f16)
-    srv = make_server(backend, "127.0.0.1", 0, served_name="tiny")
+    backend = GGUFBackend(tiny_f16)
+    srv = make_server(backend, "127.0.0.1", 0, served_name="tiny", role="mpc")  # as `rxr serve --role mpc`
     th = threading.Thread(target=srv.serve_forever, daemon=True)
     th.start()
     try:

@@ -87,8 +87,7 @@ def test_llamacpp_tokenization_matches_hf_on_3000_strings(hf, gguf16):
     from robotxr1_cli.quantize import sample_strings
 
     strings = sample_strings(3000, seed=7)
-    bad = [s for s in strings if hf.tok.encode(s, add_special_tokens=False) != gguf16.tokenize(s)
-           and hf.tok.encode(s, add_special_tokens=False) != gguf16.llm.tokenize(s.encode(), add_bos=False, special=False)]
+    bad = [s for s in strings if hf.tok.encode(s, add_special_tokens=False) != gguf16.tokenize(s)]
     assert len(bad) == 0, bad[:3]
 
 

@@ -143,6 +143,7 @@ def serve(
     host: str = typer.Option("127.0.0.1", "--host"),
     port: int = typer.Option(8000, "--port"),
     name: str = typer.Option(None, "--name", help="Model name the server answers to (default: the model's)."),
+    role: str = typer.Option(None, "--role", help="GGUF: constrain every answer with the mpc or decision grammar (0 extraction failures for clients)."),
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
@@ -152,9 +153,12 @@ def serve(
 
     if not is_llm_spec(model) or model.startswith("openai:"):
         raise BadConfig("rxr serve serves a GGUF file or a Hugging Face model")
+    if role not in (None, "mpc", "decision"):
+        raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
     backend = load_backend(model, LLMOptions(adapter=adapter, device=device, dtype=dtype, rag_k=0))
-    srv = make_server(backend, host, port, served_name=name)
-    console.print(f"serving {name or backend.name} on http://{host}:{srv.server_address[1]}/v1  (Ctrl-C stops)")
+    srv = make_server(backend, host, port, served_name=name, role=role)
+    console.print(f"serving {name or backend.name} on http://{host}:{srv.server_address[1]}/v1"
+                  + (f", answers constrained to the {role} grammar" if role else "") + "  (Ctrl-C stops)")
     try:
         srv.serve_forever()
     except KeyboardInterrupt:
