@@ -100,7 +100,7 @@ class Style:
     settle_s: float = 4.0
 
 
-def _styles(rng: random.Random) -> dict[str, Style]:
+def _styles() -> dict[str, Style]:
     return {
         "raceline": Style("raceline", {"qn": 60.0, "qalpha": 20.0, "v_max": 3.0}),
         "reversing": Style("reversing", {"v_min": -2.0, "v_max": -1.0}),
@@ -136,8 +136,7 @@ def _reference_drive(sim, track, style: Style, seconds: float) -> np.ndarray:
 
 def drive_style(track, style: Style, seconds: float, start_s: float, seed: int = 0) -> np.ndarray:
     """50 Hz trace of ``seconds`` of driving in one style, after its settling time."""
-    from robotxr1_cli.control.mpc import MPC, MPCConfig
-    from robotxr1_cli.params import DEFAULTS
+    from robotxr1_cli.rollout import make_mpc, start_mpc
     from robotxr1_cli.sim.simulator import COL, SimConfig, Simulator
 
     sim = Simulator(track, SimConfig(seed=seed))
@@ -147,12 +146,8 @@ def drive_style(track, style: Style, seconds: float, start_s: float, seed: int =
         tr = _reference_drive(sim, track, style, style.settle_s + seconds)
     else:
         sim.reset(s=start_s, v=v0)
-        mpc = MPC(track, MPCConfig(wheelbase=sim.vp.wheelbase, delta_max=min(0.4, sim.vp.steer_max), ddelta_max=sim.vp.steer_rate_max))
-        p = dict(DEFAULTS)
-        p.update(style.params)
-        mpc.set_params(DEFAULTS)
-        mpc.solve(sim.frenet_state())
-        mpc.set_params(p)
+        mpc = make_mpc(track, sim.vp)
+        start_mpc(mpc, sim.frenet_state(), style.params)
         for _ in range(int(round((style.settle_s + seconds) * sim.cfg.control_hz))):
             cmd = mpc.solve(sim.frenet_state())
             if not sim.step(cmd.speed, cmd.steer, cmd.accel, record=True):
@@ -205,7 +200,7 @@ def generate_decision_dataset(tracks: list[str], train_per_style: int = 100, tes
     from robotxr1_cli.tracks import load_track
 
     rng = random.Random(seed)
-    styles = _styles(rng)
+    styles = _styles()
     plan = []
     for st in STYLES:
         tks = [t for t in tracks if t in STYLE_TRACKS.get(st, tracks)] or list(tracks)

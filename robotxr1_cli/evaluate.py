@@ -36,18 +36,34 @@ class EvalControlConfig:
             raise BadConfig(f"--workers must be at least 1, got {self.workers}")
 
 
-def _improvement(base: float, err: float) -> float:
+def improvement(base: float, err: float) -> float:
     return 100.0 * (base - err) / base if base > 0 else 0.0
 
 
-def run_eval_control(cfg: EvalControlConfig, model=None, progress=None, keep_traces: bool = False) -> dict:
+def prompt_error(res, prompt: BehaviourPrompt, track) -> float:
+    """One prompt's error from a rollout: its metric, against its requested speed (crashes score the penalty)."""
+    if res.crashed:
+        return error_of(prompt, res.metrics)
+    return error_of(prompt, metrics(res.trace, track, prompt.reference if prompt.metric == "E_V" else None))
+
+
+GEN_BATCH = 4  # prompts per language-model call: batched decoding, and a progress bar that moves
+
+
+def run_eval_control(cfg: EvalControlConfig, model=None, progress=None, keep_traces: bool = False,
+                     gen_progress=None) -> dict:
+    """``progress(done, total)`` follows the rollouts, ``gen_progress(done, total)`` a language model's answers."""
     from robotxr1_cli.backends import resolve_model
 
     t0 = time.perf_counter()
     model = model or resolve_model(cfg.model, track=cfg.track)
     prompts: list[BehaviourPrompt] = load_set(cfg.prompts) if cfg.prompts else set_for_track(cfg.track)
-    if hasattr(model, "params_for_batch"):  # language models answer a whole batch at once
-        chosen = model.params_for_batch(prompts)
+    if hasattr(model, "params_for_batch"):  # language models answer in batches
+        chosen = []
+        for i in range(0, len(prompts), GEN_BATCH):
+            chosen += model.params_for_batch(prompts[i:i + GEN_BATCH])
+            if gen_progress:
+                gen_progress(len(chosen), len(prompts))
     else:
         chosen = [model.params_for(p) for p in prompts]  # None marks an extraction failure
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed)
@@ -65,25 +81,20 @@ def run_eval_control(cfg: EvalControlConfig, model=None, progress=None, keep_tra
 
     track = load_track(cfg.track)
 
-    def metrics_for(res, prompt):
-        if res.crashed:
-            return res.metrics
-        return metrics(res.trace, track, prompt.reference if prompt.metric == "E_V" else None)
-
     base_res = results[0]
     # the paper's numbers belong to B on Circle and B' on the Grand Tour only
     paper_ok = cfg.track in SET_FOR_TRACK and (cfg.prompts is None or cfg.prompts == SET_FOR_TRACK[cfg.track])
     rows = []
     for prompt, p in zip(prompts, chosen):
-        base = error_of(prompt, metrics_for(base_res, prompt))
+        base = prompt_error(base_res, prompt, track)
         row = {"behaviour": prompt.behaviour, "prompt": prompt.prompt, "metric": prompt.metric,
                "reference": prompt.reference, "baseline": base, "paper_baseline": prompt.paper_default_error if paper_ok else None}
         if p is None:
             row.update(error=None, improvement_pct=None, params=None, crashed=None, extraction_failure=True)
         else:
             res = results[index[repr(sorted(p.items()))]] if p else base_res
-            err = error_of(prompt, metrics_for(res, prompt))
-            row.update(error=err, improvement_pct=_improvement(base, err), params=p, crashed=res.crashed,
+            err = prompt_error(res, prompt, track)
+            row.update(error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed,
                        extraction_failure=False, solver_failures=res.solver_failures)
             if keep_traces:
                 row["_trace"] = res.trace

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -117,6 +117,7 @@ def _metric(res, behaviour: str) -> float:
 def optimise(cfg: OracleConfig, progress=None) -> dict:
     import cma
 
+    from robotxr1_cli.evaluate import improvement
     from robotxr1_cli.rollout import RolloutConfig, RolloutPool
 
     t0 = time.perf_counter()
@@ -130,12 +131,8 @@ def optimise(cfg: OracleConfig, progress=None) -> dict:
                      "behaviours": {}}
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed)
     with RolloutPool(rcfg, cfg.workers) as pool:
-        base = {}
-        for b, v in tasks:  # baselines: the default parameters
-            base[(b, v)] = None
-        jobs = [({}, v) for (_, v) in tasks]
-        for (b, v), r in zip(tasks, pool.map(jobs)):
-            base[(b, v)] = float(r.metrics[METRIC_OF[b]])
+        # baselines: the default parameters, scored by the plain metric
+        base = {(b, v): float(r.metrics[METRIC_OF[b]]) for (b, v), r in zip(tasks, pool.map([({}, v) for _, v in tasks]))}
         for b, v in tasks:
             n_dim = len(SEARCH[b])
             x0 = encode(b, START.get(b, {}), v)
@@ -160,7 +157,7 @@ def optimise(cfg: OracleConfig, progress=None) -> dict:
                 if progress:
                     progress(min(done, total), total)
             entry = {"params": best_p, "error": best_e, "baseline": base[(b, v)],
-                     "improvement_pct": 100.0 * (base[(b, v)] - best_e) / base[(b, v)] if base[(b, v)] else 0.0,
+                     "improvement_pct": improvement(base[(b, v)], best_e),
                      "rollouts": used, "history": history}
             if b == "speed":
                 results["behaviours"].setdefault("speed", {"metric": "E_V", "grid": []})["grid"].append({"speed": v, **entry})

@@ -161,9 +161,8 @@ def sample_strings(n: int, seed: int = 0) -> list[str]:
 
 def verify(model, tok, gguf_path: Path, n_tokens: int = 32, n_strings: int = 300) -> dict:
     """Tokenizer agreement and greedy-token agreement between the HF model and the GGUF."""
-    import torch
-
-    from robotxr1_cli.backends.gguf import open_llama
+    from robotxr1_cli.backends.gguf import greedy_ids as gguf_greedy, open_llama
+    from robotxr1_cli.backends.hf import greedy_ids as hf_greedy
 
     llm = open_llama(gguf_path, n_ctx=1024)
     try:
@@ -172,16 +171,8 @@ def verify(model, tok, gguf_path: Path, n_tokens: int = 32, n_strings: int = 300
                            for s in strings)
         text = tok.apply_chat_template(SAMPLE_PROMPT, add_generation_prompt=True, tokenize=False)
         ids = tok.encode(text, add_special_tokens=False)
-        x = torch.tensor([ids])
-        with torch.no_grad():
-            seq = model.generate(x, attention_mask=torch.ones_like(x), max_new_tokens=n_tokens, min_new_tokens=n_tokens,
-                                 do_sample=False, temperature=None, top_p=None, top_k=None, pad_token_id=tok.pad_token_id)
-        hf_ids = seq[0, len(ids):].tolist()
-        gg_ids = []
-        for t in llm.generate(ids, top_k=1, top_p=1.0, temp=0.0, repeat_penalty=1.0, reset=True):
-            gg_ids.append(int(t))
-            if len(gg_ids) >= n_tokens:
-                break
+        hf_ids = hf_greedy(model, tok, ids, n_tokens)
+        gg_ids = gguf_greedy(llm, ids, n_tokens)
     finally:
         llm.close()
     first = next((i for i, (a, b) in enumerate(zip(hf_ids, gg_ids)) if a != b), None)

@@ -51,6 +51,22 @@ class RolloutResult:
         return d
 
 
+def make_mpc(track, vp, mpc_cfg: MPCConfig | None = None) -> MPC:
+    """The MPC for a vehicle: its wheelbase and steering limits (angle capped at 0.4 rad)."""
+    return MPC(track, mpc_cfg or MPCConfig(wheelbase=vp.wheelbase, delta_max=min(0.4, vp.steer_max),
+                                           ddelta_max=vp.steer_rate_max))
+
+
+def start_mpc(mpc: MPC, state, params: dict | None) -> dict:
+    """Warm-start on the default parameters, then switch to ``params`` (the rollout protocol); the full set."""
+    p = dict(DEFAULTS)
+    p.update(params or {})
+    mpc.set_params(DEFAULTS)
+    mpc.solve(state)
+    mpc.set_params(p)
+    return p
+
+
 class Roller:
     """Holds one track's simulator and MPC so repeated rollouts build nothing."""
 
@@ -61,21 +77,17 @@ class Roller:
         self.track = track or load_track(cfg.track)
         self.sim = Simulator(self.track, SimConfig(vehicle=cfg.vehicle, seed=cfg.seed))
         self.start_s = self.track.straight_start() if cfg.start_s is None else cfg.start_s
-        self.mpc = MPC(self.track, mpc_cfg or MPCConfig(wheelbase=self.sim.vp.wheelbase, delta_max=min(0.4, self.sim.vp.steer_max), ddelta_max=self.sim.vp.steer_rate_max))
+        self.mpc = make_mpc(self.track, self.sim.vp, mpc_cfg)
 
     def run(self, params: dict | None = None, v_request: float | None = None, keep_trace: bool | None = None) -> RolloutResult:
         t0 = time.perf_counter()
         cfg, sim, mpc = self.cfg, self.sim, self.mpc
-        p = dict(DEFAULTS)
-        p.update(params or {})
         s0 = self.start_s
         v0 = float(np.clip(self.track.vx_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"]))
         sim.reset(s=s0, v=v0)
         mpc.reset()
         mpc.stats = MPCStats()
-        mpc.set_params(DEFAULTS)
-        mpc.solve(sim.frenet_state())  # warm start on the default parameters
-        mpc.set_params(p)
+        p = start_mpc(mpc, sim.frenet_state(), params)
         settle = int(round(cfg.settle_s * sim.cfg.control_hz))
         record_steps = int(math.ceil(cfg.record_samples / 50.0 * sim.cfg.control_hz))
         crash_time = None
@@ -123,37 +135,16 @@ def default_workers() -> int:
 
 def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], workers: int | None = None,
                  keep_trace: bool = False, progress=None) -> list[RolloutResult]:
-    """Run ``(params, v_request)`` jobs; results keep the order of ``jobs``.
+    """Run ``(params, v_request)`` jobs in a one-off pool; results keep the order of ``jobs``.
 
     ``progress(done, total)`` is called after each finished job.
     """
-    workers = min(workers or default_workers(), max(1, len(jobs)))
-    full = [(p, v, keep_trace) for p, v in jobs]
-    if workers == 1:
-        roller = Roller(cfg)
-        out = []
-        for i, j in enumerate(full):
-            out.append(roller.run(*j))
-            if progress:
-                progress(i + 1, len(full))
-        return out
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
-    results: list[RolloutResult | None] = [None] * len(full)
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg,)) as ex:
-        futs = {ex.submit(_run_job, j): i for i, j in enumerate(full)}
-        from concurrent.futures import as_completed
-
-        for done, f in enumerate(as_completed(futs), 1):
-            results[futs[f]] = f.result()
-            if progress:
-                progress(done, len(full))
-    return results  # type: ignore[return-value]
+    with RolloutPool(cfg, min(workers or default_workers(), max(1, len(jobs)))) as pool:
+        return pool.map(jobs, keep_trace, progress)
 
 
 class RolloutPool:
-    """A pool of rollout workers kept alive across batches (optimisers call it once per generation)."""
+    """Rollout workers kept alive across batches (optimisers call ``map`` once per generation)."""
 
     def __init__(self, cfg: RolloutConfig, workers: int | None = None):
         self.cfg = cfg
@@ -176,8 +167,21 @@ class RolloutPool:
             self._ex.shutdown(cancel_futures=True)
         self._ex = None
 
-    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False) -> list[RolloutResult]:
+    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False, progress=None) -> list[RolloutResult]:
         full = [(p, v, keep_trace) for p, v in jobs]
         if self._ex is None:
-            return [self._roller.run(*j) for j in full]
-        return list(self._ex.map(_run_job, full))
+            out = []
+            for i, j in enumerate(full):
+                out.append(self._roller.run(*j))
+                if progress:
+                    progress(i + 1, len(full))
+            return out
+        from concurrent.futures import as_completed
+
+        results: list[RolloutResult | None] = [None] * len(full)
+        futs = {self._ex.submit(_run_job, j): i for i, j in enumerate(full)}
+        for done, f in enumerate(as_completed(futs), 1):
+            results[futs[f]] = f.result()
+            if progress:
+                progress(done, len(full))
+        return results  # type: ignore[return-value]

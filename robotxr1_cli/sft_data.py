@@ -156,7 +156,7 @@ def decision_answer(window: dict, key: str) -> str:
 def build_mpc(teacher, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5, rag_dir=None, progress=None,
               verify_track: str | None = None) -> tuple[list[dict], dict]:
     """Rows of chat SFT data and a card. ``teacher`` is an OracleParams or an MPCTuner (openai)."""
-    from robotxr1_cli.llm import LLMOptions, MPCTuner
+    from robotxr1_cli.llm import MPCTuner
     from robotxr1_cli.parsing import parse_mpc
     from robotxr1_cli.prompts import mpc_messages
 

@@ -73,6 +73,16 @@ def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None
             lc.llama_model_default_params = orig
 
 
+def greedy_ids(llm, prompt_ids: list[int], n: int) -> list[int]:
+    """``n`` greedy token ids after ``prompt_ids`` (no early stop), for conversion checks."""
+    out: list[int] = []
+    for t in llm.generate(prompt_ids, top_k=1, top_p=1.0, temp=0.0, repeat_penalty=1.0, reset=True):
+        out.append(int(t))
+        if len(out) >= n:
+            break
+    return out
+
+
 def render_chat(template: str, messages: Messages, bos: str = "", eos: str = "") -> str:
     from jinja2.sandbox import ImmutableSandboxedEnvironment
 

@@ -23,6 +23,11 @@ HUB_ALIASES = {
 }
 
 
+def hub_id(name: str) -> str:
+    """An alias (qwen2.5-3b, ...) resolved to its hub id; anything else unchanged."""
+    return HUB_ALIASES.get(name.lower(), name)
+
+
 def pick_device(device: str | None = None) -> str:
     import torch
 
@@ -80,7 +85,7 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
 
     hf_logging.disable_progress_bar()
     hf_logging.set_verbosity_error()
-    model_id = HUB_ALIASES.get(model_id.lower(), model_id)
+    model_id = hub_id(model_id)
     is_local = Path(model_id).exists()
     if not is_local and (model_id.startswith((".", "/", "~")) or model_id.count("/") != 1):
         raise BackendError(f"--model '{model_id}' is not a folder, a hub id (owner/name) or an alias "
@@ -118,11 +123,22 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
     return model, tok, dev
 
 
+def greedy_ids(model, tok, prompt_ids: list[int], n: int) -> list[int]:
+    """``n`` greedy token ids after ``prompt_ids`` (no early stop), for conversion checks."""
+    import torch
+
+    x = torch.tensor([prompt_ids], device=model.device)
+    with torch.no_grad():
+        seq = model.generate(x, attention_mask=torch.ones_like(x), max_new_tokens=n, min_new_tokens=n,
+                             do_sample=False, temperature=None, top_p=None, top_k=None, pad_token_id=tok.pad_token_id)
+    return seq[0, len(prompt_ids):].tolist()
+
+
 class HFBackend:
     def __init__(self, model_id: str, adapter: str | None = None, device: str | None = None, dtype: str | None = None,
                  batch_size: int = 8):
         self.model, self.tok, self.device = load_hf(model_id, adapter, device, dtype)
-        self.name = HUB_ALIASES.get(model_id.lower(), model_id) + (f"+{adapter}" if adapter else "")
+        self.name = hub_id(model_id) + (f"+{adapter}" if adapter else "")
         self.batch_size = batch_size
 
     def render(self, messages: Messages) -> str:
@@ -178,15 +194,7 @@ class HFBackend:
         return self._generate_texts([self.render(messages)], GenConfig(max_new_tokens=n), min_new_tokens=n)[0]
 
     def greedy_ids(self, prompt_ids: list[int], n: int) -> list[int]:
-        """``n`` greedy token ids after ``prompt_ids`` (no early stop), for conversion checks."""
-        import torch
-
-        x = torch.tensor([prompt_ids], device=self.device)
-        with torch.no_grad():
-            seq = self.model.generate(x, attention_mask=torch.ones_like(x), max_new_tokens=n, min_new_tokens=n,
-                                      do_sample=False, temperature=None, top_p=None, top_k=None,
-                                      pad_token_id=self.tok.pad_token_id)
-        return seq[0, len(prompt_ids):].tolist()
+        return greedy_ids(self.model, self.tok, prompt_ids, n)
 
     def close(self) -> None:
         self.model = None

@@ -11,8 +11,9 @@ def progress_bar(description: str, total: int):
     prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                     console=err_console, transient=True)
     task = prog.add_task(description, total=total)
-    def advance_to(n: int, total: int | None = None) -> None:
-        prog.update(task, completed=n, **({"total": total} if total else {}))
+    def advance_to(n: int, total: int | None = None, description: str | None = None) -> None:
+        prog.update(task, completed=n, **({"total": total} if total else {}),
+                    **({"description": description} if description else {}))
 
     prog.advance_to = advance_to  # type: ignore[attr-defined]
     return prog

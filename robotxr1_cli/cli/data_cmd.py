@@ -10,6 +10,13 @@ from robotxr1_cli.cli import llm_opts as lo
 from robotxr1_cli.cli.console import console, progress_bar
 
 
+def _spread(items: list, n: int | None) -> list:
+    """``n`` items taken evenly over the list (so every style of a windows file stays represented)."""
+    if not n or n >= len(items):
+        return items
+    return [items[int(i * len(items) / n)] for i in range(n)]
+
+
 def _default_tracks() -> list[str]:
     from robotxr1_cli.errors import TrackNotFound
     from robotxr1_cli.tracks import find_track_file
@@ -92,8 +99,7 @@ def eval_decision(
     windows = read_jsonl(dataset)
     if not windows or "labels" not in windows[0] or "samples" not in windows[0]:
         raise BadData(f"{dataset} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-    if limit and limit < len(windows):  # spread over the file, so every style stays represented
-        windows = [windows[int(i * len(windows) / limit)] for i in range(limit)]
+    windows = _spread(windows, limit)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     with console.status(f"loading {model}"):
         judge = DecisionJudge(load_backend(model, opts), opts)
@@ -207,8 +213,7 @@ def generate_sft_dataset(
         ws = read_jsonl(windows)
         if not ws or "labels" not in ws[0]:
             raise BadData(f"{windows} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-        if limit and limit < len(ws):
-            ws = [ws[int(i * len(ws) / limit)] for i in range(limit)]
+        ws = _spread(ws, limit)
         with progress_bar("writing answers", total=len(ws) * 8) as bar:
             rows, card = build_decision(ws, t, rag_k, rag_dir, seed, progress=bar.advance_to, verify=verify)
     card = card | {"teacher": teacher, "file": out.name}

@@ -5,7 +5,7 @@ from pathlib import Path
 import typer
 
 from robotxr1_cli.cli import llm_opts as lo
-from robotxr1_cli.cli.console import console, err_console, progress_bar
+from robotxr1_cli.cli.console import console, progress_bar
 
 
 def eval_control(
@@ -30,7 +30,6 @@ def eval_control(
     from robotxr1_cli.backends import resolve_model
     from robotxr1_cli.evaluate import EvalControlConfig, public, run_eval_control
     from robotxr1_cli.io import write_csv, write_json
-    from robotxr1_cli.llm import is_llm_spec
     from robotxr1_cli.tracks import load_track
 
     cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
@@ -38,16 +37,10 @@ def eval_control(
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
         backend = resolve_model(cfg.model, opts, track=cfg.track)
-    if is_llm_spec(model):
-        from robotxr1_cli.behaviours import load_set, set_for_track
-
-        plist = load_set(cfg.prompts) if cfg.prompts else set_for_track(cfg.track)
-        with progress_bar("generating", total=len(plist)) as bar:
-            for i in range(0, len(plist), 4):  # small batches: batched decoding and a moving bar
-                backend.params_for_batch(plist[i:i + 4])
-                bar.advance_to(min(i + 4, len(plist)))
     with progress_bar("rollouts", total=1) as bar:
-        report = run_eval_control(cfg, backend, progress=bar.advance_to, keep_traces=plot is not None)
+        report = run_eval_control(cfg, backend, keep_traces=plot is not None,
+                                  progress=lambda n, t: bar.advance_to(n, t, "rollouts"),
+                                  gen_progress=lambda n, t: bar.advance_to(n, t, "generating"))
     _print_report(report, show_prompts)
     if getattr(backend, "records", None) is not None:
         from robotxr1_cli.llm import write_records

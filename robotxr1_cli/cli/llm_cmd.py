@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
@@ -114,7 +113,8 @@ def ask(
     _print_answer(rec, show_prompt)
     console.print(f"{rec['prompt_tokens']} prompt tokens, {rec['completion_tokens']} generated, {rec['seconds']:.2f} s")
     if drive and rec["params"] is not None:
-        from robotxr1_cli.behaviours import BehaviourPrompt, error_of, guess_behaviour, metrics, METRIC_OF
+        from robotxr1_cli.behaviours import METRIC_OF, BehaviourPrompt, guess_behaviour
+        from robotxr1_cli.evaluate import improvement, prompt_error
         from robotxr1_cli.rollout import RolloutConfig, rollout_many
         from robotxr1_cli.tracks import load_track
 
@@ -128,12 +128,8 @@ def ask(
         trk = load_track(track)
         with console.status("rolling out (default and proposed parameters)"):
             base, res = rollout_many(RolloutConfig(track=track), [({}, None), (rec["params"], None)], keep_trace=True)
-
-        def err(r):
-            return error_of(prompt, r.metrics if r.crashed else metrics(r.trace, trk, prompt.reference if prompt.metric == "E_V" else None))
-
-        e0, e1 = err(base), err(res)
-        imp = 100 * (e0 - e1) / e0 if e0 > 0 else 0.0
+        e0, e1 = prompt_error(base, prompt, trk), prompt_error(res, prompt, trk)
+        imp = improvement(e0, e1)
         console.print(f"[bold]{prompt.metric}[/] on {track} ({b}{'' if b != 'speed' else f' {prompt.reference:g} m/s'}): "
                       f"default {e0:.3f} -> model {e1:.3f}  ({imp:+.1f} %)" + ("  [red]crashed[/]" if res.crashed else ""))
 
