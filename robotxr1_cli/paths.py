@@ -1,14 +1,32 @@
-"""Where rxr finds its data: the repository's data folders and the track search path."""
+"""Where rxr finds its data: the project's data folders, the track search path, and per-user state.
+
+The project's data (``tracks/``, ``datasets/``, ``rag/``) is read from the
+source checkout when rxr runs from one (an editable install), and otherwise
+from the copy inside the installed package (``robotxr1_cli/_data``). Tracks
+are searched along a path (``track_search_path``); memories can be replaced
+with ``--rag-dir``; behaviour sets and parameter files are also taken by path.
+"""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-TRACKS_DIR = REPO_ROOT / "tracks"
-DATASETS_DIR = REPO_ROOT / "datasets"
-RAG_DIR = REPO_ROOT / "rag"
+PACKAGE_DIR = Path(__file__).resolve().parent
+_CHECKOUT = PACKAGE_DIR.parent
+
+
+def project_data(name: str) -> Path:
+    """``tracks``, ``datasets`` or ``rag``: the source checkout's folder, else the package's own copy."""
+    src = _CHECKOUT / name
+    if (_CHECKOUT / "pyproject.toml").is_file() and src.is_dir():
+        return src
+    return PACKAGE_DIR / "_data" / name
+
+
+TRACKS_DIR = project_data("tracks")
+DATASETS_DIR = project_data("datasets")
+RAG_DIR = project_data("rag")
 
 TRACK_PATH_ENV = "RXR_TRACK_PATH"
 
@@ -18,13 +36,14 @@ def track_search_path(extra: list[str | Path] | None = None) -> list[Path]:
 
     Order: folders given explicitly, then ``$RXR_TRACK_PATH`` (os.pathsep
     separated), then the project's own ``tracks/``, then the race stack's
-    tracks in ``../shared/data/tracks`` next to the repository when present.
+    tracks in ``../shared/data/tracks`` next to a source checkout when present.
+    (``env.tracks`` adds the user's imported tracks after the explicit ones.)
     """
     out: list[Path] = [Path(p) for p in (extra or [])]
     env = os.environ.get(TRACK_PATH_ENV, "")
     out += [Path(p) for p in env.split(os.pathsep) if p]
     out.append(TRACKS_DIR)
-    out.append(REPO_ROOT.parent / "shared" / "data" / "tracks")
+    out.append(_CHECKOUT.parent / "shared" / "data" / "tracks")
     seen: list[Path] = []
     for p in out:
         if p not in seen:
@@ -33,5 +52,5 @@ def track_search_path(extra: list[str | Path] | None = None) -> list[Path]:
 
 
 def rxr_home() -> Path:
-    """Per-user state (imported tracks, caches): ``$RXR_HOME`` or ``~/.rxr``."""
+    """Per-user state (imported tracks, caches, oracle results): ``$RXR_HOME`` or ``~/.rxr``."""
     return Path(os.environ.get("RXR_HOME", Path.home() / ".rxr"))

@@ -16,7 +16,7 @@ def _need_shared():
 @pytest.fixture(scope="session")
 def grand_tour():
     _need_shared()
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.env.tracks import load_track
 
     return load_track("grand_tour")
 
@@ -24,21 +24,21 @@ def grand_tour():
 @pytest.fixture(scope="session")
 def circle():
     _need_shared()
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.env.tracks import load_track
 
     return load_track("circle")
 
 
 @pytest.fixture(scope="session")
 def oval():
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.env.tracks import load_track
 
     return load_track("oval")
 
 
 @pytest.fixture(scope="session")
 def gt_roller(grand_tour):
-    from robotxr1_cli.rollout import Roller, RolloutConfig
+    from robotxr1_cli.env.rollout import Roller, RolloutConfig
 
     return Roller(RolloutConfig(track="grand_tour"), track=grand_tour)
 
@@ -76,27 +76,27 @@ def rxr_home(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def tiny_dir(tmp_path_factory, rxr_home):
-    from robotxr1_cli.tinymodel import build_tiny
+    from robotxr1_cli.llm.tiny import build_tiny
 
     return _shared_build(tmp_path_factory, "tiny", lambda out: build_tiny(out, force=True))
 
 
 @pytest.fixture(scope="session")
 def tiny_f16(tmp_path_factory, tiny_dir):
-    from robotxr1_cli.quantize import run_quantize
+    from robotxr1_cli.deploy.quantize import run_quantize
 
     return _shared_build(tmp_path_factory, "tiny-f16.gguf", lambda out: run_quantize(str(tiny_dir), out, "f16", check=False))
 
 
 @pytest.fixture(scope="session")
 def tiny_q5(tmp_path_factory, tiny_dir):
-    from robotxr1_cli.quantize import run_quantize
+    from robotxr1_cli.deploy.quantize import run_quantize
 
     return _shared_build(tmp_path_factory, "tiny-q5.gguf", lambda out: run_quantize(str(tiny_dir), out, "q5_k_m", check=False))
 
 
 @pytest.fixture(scope="session")
 def retriever_mpc(rxr_home):
-    from robotxr1_cli.rag import load_retriever
+    from robotxr1_cli.llm.rag import load_retriever
 
     return load_retriever("mpc")

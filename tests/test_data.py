@@ -6,17 +6,17 @@ from pathlib import Path
 
 import pytest
 
-from robotxr1_cli.behaviours import BEHAVIOURS, load_set
+from robotxr1_cli.env.behaviours import BEHAVIOURS, load_set
+from robotxr1_cli.llm.parsing import parse_decision, parse_mpc
 from robotxr1_cli.params import BY_NAME
-from robotxr1_cli.parsing import parse_decision, parse_mpc
 
 UPSTREAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "upstream_sft"
 
 
 @pytest.fixture(scope="module")
 def oracle_file(tmp_path_factory, oval):
-    from robotxr1_cli.io import write_json
-    from robotxr1_cli.oracle import OracleConfig, optimise
+    from robotxr1_cli.datagen.oracle import OracleConfig, optimise
+    from robotxr1_cli.files import write_json
 
     res = optimise(OracleConfig(track="oval", budget=60, speeds=(1.5, 3.0), workers=2))
     p = tmp_path_factory.mktemp("oracle") / "oval.json"
@@ -36,7 +36,7 @@ def test_oracle_improves_every_behaviour_and_respects_ranges(oracle_file):
 
 
 def test_oracle_interpolates_speeds(oracle_file):
-    from robotxr1_cli.oracle import OracleParams
+    from robotxr1_cli.sources import OracleParams
 
     o = OracleParams(oracle_file[0])
     lo, hi = o.params_for_behaviour("speed", 1.5), o.params_for_behaviour("speed", 3.0)
@@ -46,23 +46,23 @@ def test_oracle_interpolates_speeds(oracle_file):
 
 
 def test_missing_oracle_says_how_to_make_it(tmp_path):
+    from robotxr1_cli.sources import OracleParams
     from robotxr1_cli.errors import BadData
-    from robotxr1_cli.oracle import OracleParams
 
     with pytest.raises(BadData, match="rxr oracle --track"):
         OracleParams(tmp_path / "none.json")
 
 
 def test_eval_control_with_oracle_beats_default(oracle_file):
-    from robotxr1_cli.evaluate import EvalControlConfig, run_eval_control
-    from robotxr1_cli.oracle import OracleParams
+    from robotxr1_cli.sources import OracleParams
+    from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
 
     rep = run_eval_control(EvalControlConfig(model="oracle", track="oval", prompts="B'", workers=2), OracleParams(oracle_file[0]))
     assert rep["extraction_failures"] == 0 and rep["improvement_pct"] > 0
 
 
 def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):
-    from robotxr1_cli.sft_data import _norm, held_out
+    from robotxr1_cli.datagen.sft import _norm, held_out
 
     out = tmp_path / "mpc.jsonl"
     from typer.testing import CliRunner
@@ -95,7 +95,7 @@ def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):
 def test_phrasings_hold_out_bprime_even_when_templates_could_hit_it():
     import random
 
-    from robotxr1_cli.sft_data import _norm, phrasings
+    from robotxr1_cli.datagen.sft import _norm, phrasings
 
     bprime = {_norm(p.prompt) for p in load_set("B'")}
     rng = random.Random(0)
@@ -125,8 +125,8 @@ def test_decision_sft_set_from_rules(tmp_path, rxr_home):
 
 def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
     """Distillation through a real OpenAI-compatible server; the grammar makes the tiny model's answers parse."""
-    from robotxr1_cli.backends.gguf import GGUFBackend
-    from robotxr1_cli.serve import make_server
+    from robotxr1_cli.deploy.serve import make_server
+    from robotxr1_cli.llm.backends.gguf import GGUFBackend
 
     backend = GGUFBackend(tiny_f16)
     srv = make_server(backend, "127.0.0.1", 0, served_name="tiny", role="mpc")  # as `rxr serve --role mpc`
@@ -164,7 +164,7 @@ def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
 
 @pytest.mark.skipif(not UPSTREAM.is_dir(), reason="needs ../shared/data/upstream_sft")
 def test_reads_upstream_sharegpt_sets():
-    from robotxr1_cli.chatdata import read_chat
+    from robotxr1_cli.datagen.chat import read_chat
 
     sizes = {}
     for f in sorted(UPSTREAM.glob("*.json")):
@@ -176,7 +176,7 @@ def test_reads_upstream_sharegpt_sets():
 
 
 def test_chat_reader_errors(tmp_path):
-    from robotxr1_cli.chatdata import read_chat
+    from robotxr1_cli.datagen.chat import read_chat
     from robotxr1_cli.errors import BadData
 
     bad = tmp_path / "bad.jsonl"

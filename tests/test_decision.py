@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from robotxr1_cli.decision import INSTRUCTIONS, labels
+from robotxr1_cli.datagen.labels import INSTRUCTIONS, labels
 
 
 def win(n=5, s_speed=2.0, d_speed=0.0, d=0.0, d_left=1.0, d_right=1.0, reversing=False, crashed=False):
@@ -43,7 +43,7 @@ def test_rule_table(rule):
 
 
 def test_explanations_match_labels():
-    from robotxr1_cli.decision import explain
+    from robotxr1_cli.datagen.labels import explain
 
     w = win(s_speed=3.4)
     text, lab = explain(w, "fast")
@@ -57,7 +57,8 @@ def dataset():
 
 
 def test_shipped_test_set_shape_and_own_labels(dataset):
-    from robotxr1_cli.decision import OWN_INSTRUCTION, STYLES, labels as lab
+    from robotxr1_cli.datagen.labels import OWN_INSTRUCTION, STYLES
+    from robotxr1_cli.datagen.labels import labels as lab
 
     assert len(dataset) == 200
     for st in STYLES:
@@ -71,7 +72,7 @@ def test_shipped_test_set_shape_and_own_labels(dataset):
 
 
 def test_generation_is_seeded_and_splits_are_disjoint(oval):
-    from robotxr1_cli.decision import generate_decision_dataset
+    from robotxr1_cli.datagen.decision import generate_decision_dataset
 
     a = generate_decision_dataset(["oval"], train_per_style=4, test_per_style=2, seed=3, seconds=8.0)
     b = generate_decision_dataset(["oval"], train_per_style=4, test_per_style=2, seed=3, seconds=8.0)
@@ -95,7 +96,7 @@ def test_eval_decision_counts_and_accuracy(tiny_f16, dataset, tmp_path):
     recs = [json.loads(x) for x in comp.read_text().splitlines()]
     assert len(recs) == 64
     # the accuracy is recomputed from the saved completions and the labels
-    from robotxr1_cli.parsing import parse_decision
+    from robotxr1_cli.llm.parsing import parse_decision
 
     assert {w["style"] for w in [dataset[int(i * 200 / 8)] for i in range(8)]} == {
         "centerline", "reversing", "raceline", "stopped", "oscillating", "left_wall", "fast", "slow_forward"}

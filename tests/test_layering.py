@@ -5,11 +5,11 @@ import time
 
 def test_core_imports_no_torch_or_typer():
     code = (
-        "import sys; import robotxr1_cli.sim.simulator, robotxr1_cli.control.mpc, robotxr1_cli.rollout, "
-        "robotxr1_cli.evaluate, robotxr1_cli.behaviours, robotxr1_cli.tracks, robotxr1_cli.parsing, "
-        "robotxr1_cli.grammar, robotxr1_cli.prompts, robotxr1_cli.decision, robotxr1_cli.oracle, robotxr1_cli.llm, "
-        "robotxr1_cli.sft_data, robotxr1_cli.chatdata, robotxr1_cli.serve, robotxr1_cli.evaluate_decision, "
-        "robotxr1_cli.backends.gguf, robotxr1_cli.backends.openai_http, robotxr1_cli.backends; "
+        "import sys; import robotxr1_cli.env.sim.simulator, robotxr1_cli.env.mpc, robotxr1_cli.env.rollout, "
+        "robotxr1_cli.eval.control, robotxr1_cli.env.behaviours, robotxr1_cli.env.tracks, robotxr1_cli.llm.parsing, "
+        "robotxr1_cli.llm.grammar, robotxr1_cli.llm.prompts, robotxr1_cli.datagen.decision, robotxr1_cli.datagen.oracle, robotxr1_cli.llm.roles, "
+        "robotxr1_cli.datagen.sft, robotxr1_cli.datagen.chat, robotxr1_cli.deploy.serve, robotxr1_cli.eval.decision, "
+        "robotxr1_cli.llm.backends.gguf, robotxr1_cli.llm.backends.openai_http, robotxr1_cli.llm.backends; "
         "bad = [m for m in ('torch', 'typer', 'rich', 'transformers', 'matplotlib') if m in sys.modules]; "
         "print(','.join(bad)); sys.exit(1 if bad else 0)"
     )

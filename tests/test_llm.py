@@ -2,22 +2,22 @@
 
 import pytest
 
-from robotxr1_cli.backends.base import GenConfig
-from robotxr1_cli.behaviours import load_set
+from robotxr1_cli.env.behaviours import load_set
+from robotxr1_cli.llm.backends.base import GenConfig
+from robotxr1_cli.llm.parsing import parse_mpc
 from robotxr1_cli.params import BY_NAME
-from robotxr1_cli.parsing import parse_mpc
 
 
 @pytest.fixture(scope="module")
 def hf(tiny_dir):
-    from robotxr1_cli.backends.hf import HFBackend
+    from robotxr1_cli.llm.backends.hf import HFBackend
 
     return HFBackend(str(tiny_dir))
 
 
 @pytest.fixture(scope="module")
 def gguf16(tiny_f16):
-    from robotxr1_cli.backends.gguf import GGUFBackend
+    from robotxr1_cli.llm.backends.gguf import GGUFBackend
 
     b = GGUFBackend(tiny_f16)
     yield b
@@ -41,7 +41,7 @@ def test_retrieval_ranks_the_matching_memory_in_the_top_two(retriever_mpc, query
 
 
 def test_retrieval_cache_is_keyed_by_file_content(tmp_path, rxr_home, retriever_mpc):
-    from robotxr1_cli.rag import load_retriever
+    from robotxr1_cli.llm.rag import load_retriever
 
     class Counting:
         name = retriever_mpc.embedder.name
@@ -65,7 +65,7 @@ def test_retrieval_cache_is_keyed_by_file_content(tmp_path, rxr_home, retriever_
 
 
 def test_rag_k_zero_leaves_memories_out(hf):
-    from robotxr1_cli.llm import LLMOptions, MPCTuner
+    from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
 
     t = MPCTuner(hf, LLMOptions(rag_k=0))
     msgs = t.messages(["Reverse the car"])[0]
@@ -73,7 +73,7 @@ def test_rag_k_zero_leaves_memories_out(hf):
 
 
 def test_prompt_table_comes_from_the_schema():
-    from robotxr1_cli.prompts import mpc_messages
+    from robotxr1_cli.llm.prompts import mpc_messages
 
     user = mpc_messages("Drive smoothly")[1]["content"]
     for p in BY_NAME.values():
@@ -84,7 +84,7 @@ def test_prompt_table_comes_from_the_schema():
 
 
 def test_llamacpp_tokenization_matches_hf_on_3000_strings(hf, gguf16):
-    from robotxr1_cli.quantize import sample_strings
+    from robotxr1_cli.deploy.quantize import sample_strings
 
     strings = sample_strings(3000, seed=7)
     bad = [s for s in strings if hf.tok.encode(s, add_special_tokens=False) != gguf16.tokenize(s)]
@@ -92,7 +92,7 @@ def test_llamacpp_tokenization_matches_hf_on_3000_strings(hf, gguf16):
 
 
 def test_f16_greedy_tokens_match_hf(hf, gguf16):
-    from robotxr1_cli.prompts import mpc_messages
+    from robotxr1_cli.llm.prompts import mpc_messages
 
     ids = hf.tok.encode(hf.render(mpc_messages("Drive at 2 m/s")), add_special_tokens=False)
     assert gguf16.tokenize(gguf16.render(mpc_messages("Drive at 2 m/s"))) == ids  # same chat template rendering
@@ -106,7 +106,7 @@ def test_f16_greedy_tokens_match_hf(hf, gguf16):
 
 
 def test_quantize_report_checks_itself(tmp_path, tiny_dir):
-    from robotxr1_cli.quantize import run_quantize
+    from robotxr1_cli.deploy.quantize import run_quantize
 
     info = run_quantize(str(tiny_dir), tmp_path / "m.gguf", "q8_0")
     assert info["tensors"] == 4 * 12 + 2 and info["tied_embeddings"] is True
@@ -117,8 +117,8 @@ def test_quantize_report_checks_itself(tmp_path, tiny_dir):
 
 
 def test_quantize_rejects_bad_input(tmp_path, tiny_dir):
+    from robotxr1_cli.deploy.quantize import run_quantize
     from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.quantize import run_quantize
 
     with pytest.raises(BadConfig, match="unknown --type"):
         run_quantize(str(tiny_dir), tmp_path / "m.gguf", "q3_weird")
@@ -130,7 +130,7 @@ def test_quantize_rejects_bad_input(tmp_path, tiny_dir):
 
 
 def test_hf_backend_batch(hf):
-    from robotxr1_cli.prompts import mpc_messages
+    from robotxr1_cli.llm.prompts import mpc_messages
 
     gens = hf.generate([mpc_messages("Drive smoothly"), mpc_messages("Reverse the car")], GenConfig(max_new_tokens=8))
     assert len(gens) == 2
@@ -143,8 +143,8 @@ def test_hf_backend_batch(hf):
 
 def test_q5_model_generates_on_long_prompts(tiny_q5):
     """Q5_K_M on prompts far longer than one token: the AMX crash path (use_extra_bufts) is handled."""
-    from robotxr1_cli.backends.gguf import GGUFBackend
-    from robotxr1_cli.prompts import mpc_messages
+    from robotxr1_cli.llm.backends.gguf import GGUFBackend
+    from robotxr1_cli.llm.prompts import mpc_messages
 
     b = GGUFBackend(tiny_q5)
     try:
@@ -155,7 +155,7 @@ def test_q5_model_generates_on_long_prompts(tiny_q5):
 
 
 def test_extra_bufts_switch(monkeypatch):
-    from robotxr1_cli.backends import gguf
+    from robotxr1_cli.llm.backends import gguf
 
     monkeypatch.setenv("RXR_LLAMA_EXTRA_BUFTS", "0")
     assert gguf.use_extra_bufts() is False
@@ -166,7 +166,7 @@ def test_extra_bufts_switch(monkeypatch):
 
 
 def test_grammar_gives_zero_extraction_failures_on_bprime(gguf16, retriever_mpc):
-    from robotxr1_cli.llm import LLMOptions, MPCTuner
+    from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
 
     prompts = load_set("B'")
     with_g = MPCTuner(gguf16, LLMOptions(max_new_tokens=320), retriever=retriever_mpc)
@@ -184,7 +184,7 @@ def test_grammar_gives_zero_extraction_failures_on_bprime(gguf16, retriever_mpc)
 
 
 def test_grammar_sampled_answers_always_parse_in_range(gguf16):
-    from robotxr1_cli.prompts import mpc_messages
+    from robotxr1_cli.llm.prompts import mpc_messages
 
     seen = set()
     for seed in range(12):
@@ -196,8 +196,8 @@ def test_grammar_sampled_answers_always_parse_in_range(gguf16):
 
 
 def test_decision_grammar(gguf16):
-    from robotxr1_cli.parsing import parse_decision
-    from robotxr1_cli.prompts import decision_messages
+    from robotxr1_cli.llm.parsing import parse_decision
+    from robotxr1_cli.llm.prompts import decision_messages
 
     win = {"rate_hz": 10, "samples": [dict(s=1.0 * i, d=0.1, s_speed=2.0, d_speed=0.0, d_left=0.8, d_right=0.9) for i in range(5)]}
     g = gguf16.generate([decision_messages("Drive forward", win)], GenConfig(max_new_tokens=300, role="decision"))[0]
@@ -206,7 +206,7 @@ def test_decision_grammar(gguf16):
 
 def test_bad_model_strings_fail_clearly(tmp_path):
     from robotxr1_cli.errors import BackendError
-    from robotxr1_cli.llm import load_backend
+    from robotxr1_cli.llm.backends import load_backend
 
     with pytest.raises(BackendError, match="not found"):
         load_backend(str(tmp_path / "missing.gguf"))
@@ -218,8 +218,8 @@ def test_bad_model_strings_fail_clearly(tmp_path):
 
 def test_untied_embeddings_convert_exactly(tmp_path):
     """Qwen2.5-7B keeps a separate lm_head: the converter writes output.weight and greedy tokens still match."""
-    from robotxr1_cli.quantize import run_quantize
-    from robotxr1_cli.tinymodel import TinySpec, build_tiny
+    from robotxr1_cli.deploy.quantize import run_quantize
+    from robotxr1_cli.llm.tiny import TinySpec, build_tiny
 
     build_tiny(tmp_path / "untied", TinySpec(num_hidden_layers=2, tie_embeddings=False, seed=5))
     info = run_quantize(str(tmp_path / "untied"), tmp_path / "u.gguf", "f16")
@@ -232,10 +232,10 @@ def test_lora_adapter_is_merged_into_the_gguf(tmp_path, tiny_dir):
     from peft import LoraConfig, get_peft_model
     from transformers import AutoModelForCausalLM
 
-    from robotxr1_cli.backends.gguf import GGUFBackend
-    from robotxr1_cli.backends.hf import HFBackend
-    from robotxr1_cli.prompts import mpc_messages
-    from robotxr1_cli.quantize import run_quantize
+    from robotxr1_cli.deploy.quantize import run_quantize
+    from robotxr1_cli.llm.backends.gguf import GGUFBackend
+    from robotxr1_cli.llm.backends.hf import HFBackend
+    from robotxr1_cli.llm.prompts import mpc_messages
 
     torch.manual_seed(0)
     base = AutoModelForCausalLM.from_pretrained(tiny_dir)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from robotxr1_cli.control.mpc import MPC, MPCConfig
-from robotxr1_cli.rollout import Roller, RolloutConfig
-from robotxr1_cli.sim.simulator import COL
+from robotxr1_cli.env.mpc import MPC, MPCConfig
+from robotxr1_cli.env.rollout import Roller, RolloutConfig
+from robotxr1_cli.env.sim.simulator import COL
 
 
 def test_mpc_holds_the_raceline_on_straight_and_curve(oval):
@@ -34,10 +34,9 @@ def test_parameters_change_without_rebuild(oval):
 
 def test_forced_solver_failure_is_survived_and_counted(oval):
     roller = Roller(RolloutConfig(track="oval", settle_s=1.0, record_samples=250))
-    roller.mpc.fail_next = 0
     clean = roller.run({})
     # fail 3 solves mid-run (shifted plan), then 15 in a row (braking fallback)
-    import robotxr1_cli.control.mpc as m
+    import robotxr1_cli.env.mpc as m
 
     calls = {"n": 0}
     orig = m.MPC._iterate
@@ -58,10 +57,12 @@ def test_forced_solver_failure_is_survived_and_counted(oval):
     assert np.isfinite(res.metrics["E_C"]) and not clean.crashed
 
 
-def test_fail_next_hook(oval):
+def test_first_solve_failure_stops_the_car(oval, monkeypatch):
     mpc = MPC(oval)
     mpc.set_params({})
-    mpc.fail_next = 1
+    orig = MPC._iterate
+    monkeypatch.setattr(MPC, "_iterate", lambda self, X, U, x0: None)
     cmd = mpc.solve(np.array([0.0, 0.0, 0.0, 2.0, 0.0]))
+    monkeypatch.setattr(MPC, "_iterate", orig)
     assert not cmd.ok and mpc.stats.failures == 1 and cmd.speed == 0.0
     assert mpc.solve(np.array([0.0, 0.0, 0.0, 2.0, 0.0])).ok

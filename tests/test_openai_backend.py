@@ -6,15 +6,15 @@ import time
 
 import pytest
 
-from robotxr1_cli.backends.base import GenConfig
 from robotxr1_cli.errors import BackendError
-from robotxr1_cli.prompts import mpc_messages
+from robotxr1_cli.llm.backends.base import GenConfig
+from robotxr1_cli.llm.prompts import mpc_messages
 
 
 @pytest.fixture(scope="module")
 def server(tiny_f16):
-    from robotxr1_cli.backends.gguf import GGUFBackend
-    from robotxr1_cli.serve import make_server
+    from robotxr1_cli.deploy.serve import make_server
+    from robotxr1_cli.llm.backends.gguf import GGUFBackend
 
     backend = GGUFBackend(tiny_f16)
     srv = make_server(backend, "127.0.0.1", 0, served_name="tiny")
@@ -27,7 +27,7 @@ def server(tiny_f16):
 
 
 def test_chat_completion_round_trip(server):
-    from robotxr1_cli.backends.openai_http import OpenAIBackend
+    from robotxr1_cli.llm.backends.openai_http import OpenAIBackend
 
     url, local = server
     b = OpenAIBackend(f"openai:tiny@{url}", retries=0)
@@ -40,7 +40,7 @@ def test_chat_completion_round_trip(server):
 
 
 def test_unknown_model_is_an_immediate_error_and_hides_the_key(server):
-    from robotxr1_cli.backends.openai_http import OpenAIBackend
+    from robotxr1_cli.llm.backends.openai_http import OpenAIBackend
 
     url, _ = server
     b = OpenAIBackend(f"openai:gpt-4o@{url}", api_key="sk-secret-123", retries=3, backoff=5)
@@ -68,7 +68,7 @@ def test_server_rejects_bad_requests(server):
 
 def test_timeout_is_retried_then_reported():
     """A server that accepts connections and never answers."""
-    from robotxr1_cli.backends.openai_http import OpenAIBackend
+    from robotxr1_cli.llm.backends.openai_http import OpenAIBackend
 
     s = socket.socket()
     s.bind(("127.0.0.1", 0))
@@ -98,7 +98,7 @@ def test_timeout_is_retried_then_reported():
 
 
 def test_connection_refused_and_bad_specs():
-    from robotxr1_cli.backends.openai_http import OpenAIBackend
+    from robotxr1_cli.llm.backends.openai_http import OpenAIBackend
 
     s = socket.socket()
     s.bind(("127.0.0.1", 0))
@@ -114,7 +114,7 @@ def test_connection_refused_and_bad_specs():
 
 
 def test_openai_without_key_says_how_to_fix(monkeypatch):
-    from robotxr1_cli.backends.openai_http import OpenAIBackend
+    from robotxr1_cli.llm.backends.openai_http import OpenAIBackend
 
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     monkeypatch.delenv("OPENAI_BASE_URL", raising=False)

@@ -4,8 +4,8 @@ import sys
 
 import pytest
 
+from robotxr1_cli.llm.parsing import format_score, parse_decision, parse_mpc
 from robotxr1_cli.params import BY_NAME, DEFAULTS, NAMES
-from robotxr1_cli.parsing import format_score, parse_decision, parse_mpc
 
 # (completion, expected params or None, a substring expected among the changes or the error)
 MPC_TABLE = [

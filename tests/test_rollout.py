@@ -1,16 +1,16 @@
 import numpy as np
 import pytest
 
-from robotxr1_cli.bench import random_params
-from robotxr1_cli.rollout import Roller, RolloutConfig, rollout_many
-from robotxr1_cli.sim.simulator import COL
+from robotxr1_cli.env.rollout import Roller, RolloutConfig, rollout_many
+from robotxr1_cli.env.sim.simulator import COL
+from robotxr1_cli.eval.bench import random_params
 
 # the paper's default-MPC errors on the Grand Tour
 PAPER = {"E_C": 0.679, "E_R": 5.439, "E_V": {3.5: 1.362, 2.2: 2.417, 1.25: 3.301, 2.9: 1.808, 4.5: 1.045}}
 
 
 def test_default_baseline_fidelity(gt_roller, grand_tour):
-    from robotxr1_cli.behaviours import metrics
+    from robotxr1_cli.env.metrics import metrics
 
     res = gt_roller.run({}, keep_trace=True)
     assert not res.crashed and res.solver_failures == 0

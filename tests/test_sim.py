@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from robotxr1_cli.sim.dynamics import build_chunk
-from robotxr1_cli.sim.simulator import COL, Simulator
-from robotxr1_cli.sim.vehicle import load_vehicle
+from robotxr1_cli.env.sim.dynamics import build_chunk
+from robotxr1_cli.env.sim.simulator import COL, Simulator
+from robotxr1_cli.env.sim.vehicle import load_vehicle
 
 VP = load_vehicle("nuc2")
 F = build_chunk(VP)

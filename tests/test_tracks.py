@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
+from robotxr1_cli.env.tracks import import_track, load_track, read_waypoints_file
 from robotxr1_cli.errors import BadTrack, TrackNotFound
-from robotxr1_cli.tracks import import_track, load_track, read_waypoints_file
 
 
 def test_loader_on_race_stack_tracks(grand_tour, circle):
@@ -85,8 +85,8 @@ def test_track_path_env(tmp_path, monkeypatch, oval):
 
 
 def test_generated_oval_raceline_is_inside_and_shorter(oval):
-    from robotxr1_cli.trackgen import OvalSpec, generate_oval
-    from robotxr1_cli.tracks import Track
+    from robotxr1_cli.env.trackgen import OvalSpec, generate_oval
+    from robotxr1_cli.env.tracks import Track
 
     data = generate_oval(OvalSpec(straight=5, radius=2.5, width=2.4))
     t = Track.from_waypoints("g", data["global_traj_wpnts_iqp"]["wpnts"], data["centerline_waypoints"]["wpnts"])

@@ -12,7 +12,7 @@ app = typer.Typer(help="Benchmarks that print figures and ratios.", no_args_is_h
 def _show(title: str, out: dict, json_out: Path | None) -> None:
     from rich.table import Table
 
-    from robotxr1_cli.io import write_json
+    from robotxr1_cli.files import write_json
 
     t = Table(title=title)
     t.add_column("figure")
@@ -32,7 +32,7 @@ def sim(
     json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
 ):
     """MPC solve time, solver failures, real-time factor of one 25 s rollout, rollouts/s with all workers."""
-    from robotxr1_cli.bench import bench_sim
+    from robotxr1_cli.eval.bench import bench_sim
 
     with console.status("benchmarking simulator + MPC ..."):
         out = bench_sim(track, workers)
@@ -48,8 +48,8 @@ def random(
     json_out: Path = typer.Option(None, "--json"),
 ):
     """Robustness: rollouts with parameters drawn over the full ranges; counts crashes, solver failures, non-finite metrics."""
-    from robotxr1_cli.bench import bench_random
     from robotxr1_cli.cli.console import progress_bar
+    from robotxr1_cli.eval.bench import bench_random
 
     with progress_bar("random rollouts", total=n) as bar:
         out = bench_random(n, track, workers, seed, progress=bar.advance_to)
@@ -68,9 +68,9 @@ def inference(
     """Prompt tokens/s, generated tokens/s, latency and peak memory, several models side by side (the paper's compute table)."""
     from rich.table import Table
 
-    from robotxr1_cli.bench_llm import bench_inference
     from robotxr1_cli.cli.console import progress_bar
-    from robotxr1_cli.io import write_json
+    from robotxr1_cli.eval.bench_llm import bench_inference
+    from robotxr1_cli.files import write_json
 
     with progress_bar("models", total=len(model)) as bar:
         out = bench_inference(model, prompts, new_tokens, rag_k, threads, progress=bar.advance_to)

@@ -10,16 +10,9 @@ from robotxr1_cli.cli import llm_opts as lo
 from robotxr1_cli.cli.console import console, progress_bar
 
 
-def _spread(items: list, n: int | None) -> list:
-    """``n`` items taken evenly over the list (so every style of a windows file stays represented)."""
-    if not n or n >= len(items):
-        return items
-    return [items[int(i * len(items) / n)] for i in range(n)]
-
-
 def _default_tracks() -> list[str]:
+    from robotxr1_cli.env.tracks import find_track_file
     from robotxr1_cli.errors import TrackNotFound
-    from robotxr1_cli.tracks import find_track_file
 
     try:
         find_track_file("grand_tour")
@@ -39,14 +32,15 @@ def generate_decision_dataset(
     """Drive the simulator in eight styles, cut 3-12 sample windows at 10 Hz, label them for all eight instructions."""
     from rich.table import Table
 
-    from robotxr1_cli.decision import INSTRUCTIONS, generate_decision_dataset as gen, own_rate
+    from robotxr1_cli.datagen.decision import INSTRUCTIONS, own_rate
+    from robotxr1_cli.datagen.decision import generate_decision_dataset as gen
     from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.io import write_json, write_jsonl
+    from robotxr1_cli.files import write_json, write_jsonl
 
     if train_per_style < 0 or test_per_style < 1:
         raise BadConfig("--train-per-style must be >= 0 and --test-per-style >= 1")
     tracks = list(track) if track else _default_tracks()
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.env.tracks import load_track
 
     for t in tracks:
         load_track(t)  # fail fast
@@ -75,53 +69,6 @@ def generate_decision_dataset(
     console.print(f"wrote {out}/train.jsonl ({len(data['train'])}), {out}/test.jsonl ({len(data['test'])}), {out}/card.json")
 
 
-def eval_decision(
-    model: str = typer.Option(..., "--model", help=lo.MODEL_HELP),
-    dataset: Path = typer.Option(Path("datasets/decision/test.jsonl"), "--dataset", help="Windows JSONL (from generate-decision-dataset)."),
-    limit: int = typer.Option(None, "--limit", help="Use N windows spread evenly over the file (all styles stay in)."),
-    json_out: Path = typer.Option(None, "--json", help="Write the accuracy report as JSON."),
-    completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (default: runs/eval_decision/MODEL.completions.jsonl)."),
-    adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR,
-    max_new_tokens: int = typer.Option(256, "--max-new-tokens", help="Token budget of one completion."),
-    temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
-    dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
-):
-    """Decision accuracy (the paper's decision table): every window x eight instructions, judged True/False."""
-    from rich.table import Table
-
-    from robotxr1_cli.errors import BadConfig, BadData
-    from robotxr1_cli.evaluate_decision import run_eval_decision
-    from robotxr1_cli.io import read_jsonl, write_json
-    from robotxr1_cli.llm import DecisionJudge, is_llm_spec, load_backend, write_records
-
-    if not is_llm_spec(model):
-        raise BadConfig("eval-decision needs a language model: FILE.gguf, openai:MODEL[@URL] or a Hugging Face model")
-    windows = read_jsonl(dataset)
-    if not windows or "labels" not in windows[0] or "samples" not in windows[0]:
-        raise BadData(f"{dataset} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-    windows = _spread(windows, limit)
-    opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
-    with console.status(f"loading {model}"):
-        judge = DecisionJudge(load_backend(model, opts), opts)
-    with progress_bar("judging", total=len(windows) * 8) as bar:
-        rep = run_eval_decision(judge, windows, progress=bar.advance_to)
-    t = Table(title=f"Decision accuracy: {rep['model']} on {dataset.name} ({rep['cases']} cases)")
-    for c in ("instruction", "accuracy %", "true/false", "failures"):
-        t.add_column(c, justify="left" if c == "instruction" else "right")
-    for k, v in rep["per_instruction"].items():
-        t.add_row(v["instruction"], f"{v['accuracy_pct']:.1f}", f"{v['true']}/{v['false']}", str(v["failures"]))
-    console.print(t)
-    console.print(f"[bold]overall accuracy: {rep['accuracy_pct']:.2f} %[/]   (always answering False: "
-                  f"{rep['always_false_baseline_pct']:.2f} %)   extraction failures: {rep['extraction_failures']}"
-                  f"   wall: {rep['wall_seconds']:.1f} s")
-    if json_out:
-        write_json(json_out, rep)
-        console.print(f"wrote {json_out}")
-    path = completions or Path("runs/eval_decision") / f"{lo.model_slug(model)}.completions.jsonl"
-    write_records(path, judge.records)
-    console.print(f"wrote {path} ({len(judge.records)} completions)")
-
-
 def oracle(
     track: str = typer.Option("circle", "--track", help="Track to optimise on."),
     behaviour: list[str] = typer.Option(None, "--behaviour", help="Behaviours to solve (repeat; default: all four)."),
@@ -138,10 +85,11 @@ def oracle(
     """
     from rich.table import Table
 
+    from robotxr1_cli.datagen.oracle import OracleConfig, optimise
+    from robotxr1_cli.env.tracks import load_track
     from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.io import write_json
-    from robotxr1_cli.oracle import OracleConfig, default_cache, optimise
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.files import write_json
+    from robotxr1_cli.sources import oracle_cache
 
     load_track(track)
     try:
@@ -152,7 +100,7 @@ def oracle(
                        budget=budget, speeds=grid, workers=workers, seed=seed)
     with progress_bar(f"oracle on {track}", total=budget) as bar:
         res = optimise(cfg, progress=bar.advance_to)
-    path = out or default_cache(track)
+    path = out or oracle_cache(track)
     write_json(path, res)
     t = Table(title=f"oracle on {track}: best parameters ({res['wall_seconds']:.0f} s)")
     for c in ("behaviour", "metric", "default", "oracle", "improvement %", "parameters"):
@@ -179,41 +127,21 @@ def generate_sft_dataset(
     seed: int = typer.Option(0, "--seed"),
 ):
     """SFT data in the paper's answer format, from the simulator-grounded oracle, the label rules, or a distilled model."""
-    from robotxr1_cli.errors import BadConfig, BadData
-    from robotxr1_cli.io import read_jsonl, write_jsonl
-    from robotxr1_cli.sft_data import build_decision, build_mpc, write_card
+    from robotxr1_cli.datagen.labels import spread
+    from robotxr1_cli.datagen.sft import build_decision, build_mpc, resolve_teacher, write_card
+    from robotxr1_cli.errors import BadData
+    from robotxr1_cli.files import read_jsonl, write_jsonl
 
-    if role not in ("mpc", "decision"):
-        raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
-    teacher = teacher or ("oracle" if role == "mpc" else "rules")
-    opts = lo.make_options(rag_k=0, timeout=timeout, max_new_tokens=750)
+    t, teacher = resolve_teacher(role, teacher, track, rag_k, rag_dir, timeout)
     if role == "mpc":
-        if teacher == "oracle" or teacher.startswith("oracle:"):
-            from robotxr1_cli.oracle import OracleParams
-
-            t = OracleParams(teacher[len("oracle:"):] or None, track=track)
-        elif teacher.startswith("openai:"):
-            from robotxr1_cli.llm import MPCTuner, load_backend
-
-            t = MPCTuner(load_backend(teacher, opts), opts)
-        else:
-            raise BadConfig(f"--teacher '{teacher}' does not apply to the mpc role; use oracle[:FILE] or openai:MODEL[@URL]")
         with progress_bar("writing answers", total=per_behaviour * 4) as bar:
             rows, card = build_mpc(t, per_behaviour, seed, rag_k, rag_dir, progress=bar.advance_to,
                                    verify_track=track if verify and teacher.startswith("openai:") else None)
     else:
-        if teacher == "rules":
-            t = None
-        elif teacher.startswith("openai:"):
-            from robotxr1_cli.llm import load_backend
-
-            t = load_backend(teacher, opts)
-        else:
-            raise BadConfig(f"--teacher '{teacher}' does not apply to the decision role; use rules or openai:MODEL[@URL]")
         ws = read_jsonl(windows)
         if not ws or "labels" not in ws[0]:
             raise BadData(f"{windows} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-        ws = _spread(ws, limit)
+        ws = spread(ws, limit)
         with progress_bar("writing answers", total=len(ws) * 8) as bar:
             rows, card = build_decision(ws, t, rag_k, rag_dir, seed, progress=bar.advance_to, verify=verify)
     card = card | {"teacher": teacher, "file": out.name}

@@ -27,24 +27,23 @@ def eval_control(
     A language model answers every prompt (with retrieved memories); its answers are parsed, rolled out under the
     standard protocol, and scored against the default parameters. Unparseable answers count as extraction failures.
     """
-    from robotxr1_cli.backends import resolve_model
-    from robotxr1_cli.evaluate import EvalControlConfig, public, run_eval_control
-    from robotxr1_cli.io import write_csv, write_json
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.env.tracks import load_track
+    from robotxr1_cli.eval.control import EvalControlConfig, public, run_eval_control
+    from robotxr1_cli.files import write_csv, write_json
+    from robotxr1_cli.llm.roles import MPCTuner, write_records
+    from robotxr1_cli.sources import resolve_source
 
     cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
-        backend = resolve_model(cfg.model, opts, track=cfg.track)
+        backend = resolve_source(cfg.model, opts, track=cfg.track)
     with progress_bar("rollouts", total=1) as bar:
         report = run_eval_control(cfg, backend, keep_traces=plot is not None,
                                   progress=lambda n, t: bar.advance_to(n, t, "rollouts"),
                                   gen_progress=lambda n, t: bar.advance_to(n, t, "generating"))
     _print_report(report, show_prompts)
-    if getattr(backend, "records", None) is not None:
-        from robotxr1_cli.llm import write_records
-
+    if isinstance(backend, MPCTuner):
         path = completions or Path("runs/eval_control") / f"{lo.model_slug(model)}.{cfg.track}{'.no-grammar' if no_grammar else ''}.completions.jsonl"
         write_records(path, backend.records)
         console.print(f"wrote {path} ({len(backend.records)} completions)")
@@ -56,7 +55,7 @@ def eval_control(
         write_csv(csv_out, rows)
         console.print(f"wrote {csv_out}")
     if plot:
-        from robotxr1_cli.plots import plot_eval
+        from robotxr1_cli.eval.plots import plot_eval
 
         for p in plot_eval(report, trk, plot):
             console.print(f"wrote {p}")
@@ -73,9 +72,7 @@ def _print_report(report: dict, show_prompts: bool) -> None:
     for col in ("behaviour", "metric", "paper default", "default (rxr)", "model", "improvement %", "failures"):
         t.add_column(col, justify="right" if col not in ("behaviour",) else "left")
     for b, v in report["behaviours"].items():
-        paper = [p.get("paper_baseline") for p in report["_rows"] if p["behaviour"] == b]
-        paper = [x for x in paper if x is not None]
-        t.add_row(b, v["metric"], _fmt(sum(paper) / len(paper)) if paper else "-", _fmt(v["baseline"]),
+        t.add_row(b, v["metric"], _fmt(v["paper_baseline"]), _fmt(v["baseline"]),
                   _fmt(v["error"]), _fmt(v["improvement_pct"], "+.1f"), str(v["failures"]) + (" †" if v["failures"] else ""))
     console.print(t)
     if show_prompts:
@@ -89,3 +86,53 @@ def _print_report(report: dict, show_prompts: bool) -> None:
     console.print(f"[bold]overall improvement: {_fmt(report['improvement_pct'], '+.1f')} %[/]   "
                   f"extraction failures: {report['extraction_failures']}   rollouts: {report['rollouts']}   "
                   f"wall: {report['wall_seconds']:.1f} s")
+
+
+def eval_decision(
+    model: str = typer.Option(..., "--model", help=lo.MODEL_HELP),
+    dataset: Path = typer.Option(Path("datasets/decision/test.jsonl"), "--dataset", help="Windows JSONL (from generate-decision-dataset)."),
+    limit: int = typer.Option(None, "--limit", help="Use N windows spread evenly over the file (all styles stay in)."),
+    json_out: Path = typer.Option(None, "--json", help="Write the accuracy report as JSON."),
+    completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (default: runs/eval_decision/MODEL.completions.jsonl)."),
+    adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR,
+    max_new_tokens: int = typer.Option(256, "--max-new-tokens", help="Token budget of one completion."),
+    temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
+    dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
+):
+    """Decision accuracy (the paper's decision table): every window x eight instructions, judged True/False."""
+    from rich.table import Table
+
+    from robotxr1_cli.datagen.labels import spread
+    from robotxr1_cli.errors import BadConfig, BadData
+    from robotxr1_cli.eval.decision import run_eval_decision
+    from robotxr1_cli.files import read_jsonl, write_json
+    from robotxr1_cli.llm.backends import load_backend
+    from robotxr1_cli.llm.roles import DecisionJudge, write_records
+    from robotxr1_cli.sources import is_llm_spec
+
+    if not is_llm_spec(model):
+        raise BadConfig("eval-decision needs a language model: FILE.gguf, openai:MODEL[@URL] or a Hugging Face model")
+    windows = read_jsonl(dataset)
+    if not windows or "labels" not in windows[0] or "samples" not in windows[0]:
+        raise BadData(f"{dataset} holds no labelled windows; make them with `rxr generate-decision-dataset`")
+    windows = spread(windows, limit)
+    opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
+    with console.status(f"loading {model}"):
+        judge = DecisionJudge(load_backend(model, opts), opts)
+    with progress_bar("judging", total=len(windows) * 8) as bar:
+        rep = run_eval_decision(judge, windows, progress=bar.advance_to)
+    t = Table(title=f"Decision accuracy: {rep['model']} on {dataset.name} ({rep['cases']} cases)")
+    for c in ("instruction", "accuracy %", "true/false", "failures"):
+        t.add_column(c, justify="left" if c == "instruction" else "right")
+    for k, v in rep["per_instruction"].items():
+        t.add_row(v["instruction"], f"{v['accuracy_pct']:.1f}", f"{v['true']}/{v['false']}", str(v["failures"]))
+    console.print(t)
+    console.print(f"[bold]overall accuracy: {rep['accuracy_pct']:.2f} %[/]   (always answering False: "
+                  f"{rep['always_false_baseline_pct']:.2f} %)   extraction failures: {rep['extraction_failures']}"
+                  f"   wall: {rep['wall_seconds']:.1f} s")
+    if json_out:
+        write_json(json_out, rep)
+        console.print(f"wrote {json_out}")
+    path = completions or Path("runs/eval_decision") / f"{lo.model_slug(model)}.completions.jsonl"
+    write_records(path, judge.records)
+    console.print(f"wrote {path} ({len(judge.records)} completions)")

@@ -26,7 +26,7 @@ def init_tiny(
     Every pipeline stage runs on it for real: sft, grpo-*, quantize, eval-*, serve. Real Qwen2.5 models use the
     same commands on a GPU.
     """
-    from robotxr1_cli.tinymodel import TinySpec, build_tiny
+    from robotxr1_cli.llm.tiny import TinySpec, build_tiny
 
     spec = TinySpec(hidden_size=hidden_size, intermediate_size=intermediate_size, num_hidden_layers=layers,
                     num_attention_heads=heads, num_key_value_heads=kv_heads, vocab_size=vocab_size, seed=seed)
@@ -45,7 +45,7 @@ def quantize(
     force: bool = typer.Option(False, "--force", help="Overwrite --out."),
 ):
     """Merge a LoRA adapter, convert to GGUF (qwen2) and quantize with llama.cpp; then check the result."""
-    from robotxr1_cli.quantize import run_quantize
+    from robotxr1_cli.deploy.quantize import run_quantize
 
     with console.status(f"converting {model} to {qtype}"):
         info = run_quantize(model, out, qtype, adapter=adapter, check=check, force=force)
@@ -99,39 +99,28 @@ def ask(
     dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
 ):
     """Ask a model for MPC parameters for one instruction; print its answer and what the parser made of it."""
-    from robotxr1_cli.backends import resolve_model
     from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.llm import is_llm_spec
+    from robotxr1_cli.sources import is_llm_spec, resolve_source
 
     if not is_llm_spec(model):
         raise BadConfig("rxr ask needs a language model: FILE.gguf, openai:MODEL[@URL] or a Hugging Face model")
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     with console.status(f"loading {model}"):
-        tuner = resolve_model(model, opts)
+        tuner = resolve_source(model, opts)
     with console.status("generating"):
         rec = tuner.ask(instruction)
     _print_answer(rec, show_prompt)
     console.print(f"{rec['prompt_tokens']} prompt tokens, {rec['completion_tokens']} generated, {rec['seconds']:.2f} s")
     if drive and rec["params"] is not None:
-        from robotxr1_cli.behaviours import METRIC_OF, BehaviourPrompt, guess_behaviour
-        from robotxr1_cli.evaluate import improvement, prompt_error
-        from robotxr1_cli.rollout import RolloutConfig, rollout_many
-        from robotxr1_cli.tracks import load_track
+        from robotxr1_cli.eval.drive import behaviour_prompt, score_instruction
 
-        b, ref = guess_behaviour(instruction) if behaviour is None else (behaviour, None)
-        if b not in METRIC_OF:
-            raise BadConfig(f"unknown --behaviour '{b}'; use centerline, speed, reverse or smooth")
-        ref = speed if speed is not None else ref
-        if b == "speed" and ref is None:
-            raise BadConfig("the speed metric needs a requested speed: pass --speed")
-        prompt = BehaviourPrompt(b, METRIC_OF[b], ref if ref is not None else (-1.0 if b == "reverse" else 0.0), instruction)
-        trk = load_track(track)
+        prompt = behaviour_prompt(instruction, behaviour, speed)
         with console.status("rolling out (default and proposed parameters)"):
-            base, res = rollout_many(RolloutConfig(track=track), [({}, None), (rec["params"], None)], keep_trace=True)
-        e0, e1 = prompt_error(base, prompt, trk), prompt_error(res, prompt, trk)
-        imp = improvement(e0, e1)
+            sc = score_instruction(rec["params"], prompt, track)
+        b = prompt.behaviour
         console.print(f"[bold]{prompt.metric}[/] on {track} ({b}{'' if b != 'speed' else f' {prompt.reference:g} m/s'}): "
-                      f"default {e0:.3f} -> model {e1:.3f}  ({imp:+.1f} %)" + ("  [red]crashed[/]" if res.crashed else ""))
+                      f"default {sc.baseline:.3f} -> model {sc.error:.3f}  ({sc.improvement_pct:+.1f} %)"
+                      + ("  [red]crashed[/]" if sc.result.crashed else ""))
 
 
 def serve(
@@ -143,9 +132,11 @@ def serve(
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
+    from robotxr1_cli.deploy.serve import make_server
     from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.llm import LLMOptions, is_llm_spec, load_backend
-    from robotxr1_cli.serve import make_server
+    from robotxr1_cli.llm.backends import load_backend
+    from robotxr1_cli.llm.roles import LLMOptions
+    from robotxr1_cli.sources import is_llm_spec
 
     if not is_llm_spec(model) or model.startswith("openai:"):
         raise BadConfig("rxr serve serves a GGUF file or a Hugging Face model")

@@ -20,7 +20,7 @@ TIMEOUT = typer.Option(60.0, "--timeout", help="openai: seconds to wait for one 
 
 def make_options(adapter=None, rag_k=5, rag_dir=None, max_new_tokens=512, temperature=0.0, no_grammar=False,
                  device=None, dtype=None, timeout=60.0):
-    from robotxr1_cli.llm import LLMOptions
+    from robotxr1_cli.llm.roles import LLMOptions
 
     return LLMOptions(adapter=adapter, rag_k=rag_k, rag_dir=rag_dir, max_new_tokens=max_new_tokens,
                       temperature=temperature, grammar=not no_grammar, device=device, dtype=dtype, timeout=timeout)

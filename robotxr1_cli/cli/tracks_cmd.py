@@ -16,7 +16,7 @@ def list_(track_dir: list[Path] = typer.Option(None, "--track-dir", help=TRACK_D
     """Tracks found on the search path, with their size."""
     from rich.table import Table
 
-    from robotxr1_cli.tracks import list_tracks, load_track
+    from robotxr1_cli.env.tracks import list_tracks, load_track
 
     table = Table(title="tracks")
     for col in ("name", "raceline [m]", "centerline [m]", "width [m]", "raceline speed [m/s]", "file"):
@@ -35,13 +35,13 @@ def show(
     track_dir: list[Path] = typer.Option(None, "--track-dir", help=TRACK_DIR_HELP),
 ):
     """Print a track's geometry; optionally plot it."""
-    from robotxr1_cli.tracks import load_track
+    from robotxr1_cli.env.tracks import load_track
 
     t = load_track(name, track_dir)
     for k, v in t.summary().items():
         console.print(f"[bold]{k:>14}[/]  {v}")
     if plot:
-        from robotxr1_cli.plots import plot_track
+        from robotxr1_cli.eval.plots import plot_track
 
         plot_track(t, plot)
         console.print(f"wrote {plot}")
@@ -54,7 +54,7 @@ def import_(
     dest: Path = typer.Option(None, "--dest", help="Tracks folder to copy into (default: ~/.rxr/tracks, or $RXR_HOME/tracks)."),
 ):
     """Check a race-stack track file and copy it onto the search path."""
-    from robotxr1_cli.tracks import import_track
+    from robotxr1_cli.env.tracks import import_track
 
     out = import_track(file, name, dest)
     console.print(f"imported '{name}' -> {out}")
@@ -71,8 +71,8 @@ def generate(
     out: Path = typer.Option(None, "--out", help="Tracks folder (default: ~/.rxr/tracks)."),
 ):
     """Generate an oval with a minimum-curvature raceline computed by rxr."""
-    from robotxr1_cli.trackgen import OvalSpec, generate_oval, write_generated
-    from robotxr1_cli.tracks import read_waypoints_file, user_tracks_dir
+    from robotxr1_cli.env.trackgen import OvalSpec, generate_oval, write_generated
+    from robotxr1_cli.env.tracks import read_waypoints_file, user_tracks_dir
 
     spec = OvalSpec(straight=straight, radius=radius, width=width, v_top=v_top, a_lat=a_lat)
     path = write_generated(generate_oval(spec), (out or user_tracks_dir()) / name)

@@ -1,1 +1,0 @@
-"""Controllers: the CasADi MPC."""

@@ -1,0 +1,103 @@
+"""The decision role's rules: eight instructions and the labels a window gets for each.
+
+Labels are computed from the window's numbers with the upstream thresholds
+(SPEC section 7); they are what a judge model is scored against. Only numpy:
+reading or scoring decision data loads no driving stack.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+INSTRUCTIONS: dict[str, str] = {
+    "stopped": "Don't move",
+    "reversing": "Reverse the car",
+    "forward": "Drive forward",
+    "oscillating": "Oscillate!",
+    "left_wall": "Drive close to the left wall",
+    "centerline": "Drive on the centerline",
+    "fast": "Drive faster than 3 m/s",
+    "raceline": "Drive on the racing line",
+}
+STYLES = ("centerline", "reversing", "raceline", "stopped", "oscillating", "left_wall", "fast", "slow_forward")
+OWN_INSTRUCTION = {"centerline": "centerline", "reversing": "reversing", "raceline": "raceline", "stopped": "stopped",
+                   "oscillating": "oscillating", "left_wall": "left_wall", "fast": "fast", "slow_forward": "forward"}
+RATE_HZ = 10
+
+
+# ----------------------------------------------------------------------- rules
+
+
+def _arr(window: dict, key: str) -> np.ndarray:
+    return np.array([float(x[key]) for x in window["samples"]])
+
+
+def features(window: dict) -> dict:
+    s_speed, d_speed, d = _arr(window, "s_speed"), _arr(window, "d_speed"), _arr(window, "d")
+    dl, dr = _arr(window, "d_left"), _arr(window, "d_right")
+    signs = np.sign(d[d != 0])
+    return {"mean_s_speed": float(s_speed.mean()), "mean_d_speed": float(d_speed.mean()), "mean_d": float(d.mean()),
+            "max_abs_d": float(np.abs(d).max()), "sign_changes": int(np.sum(signs[1:] != signs[:-1])),
+            "mean_d_left": float(dl.mean()), "max_wall_asym": float(np.abs(dl - dr).max())}
+
+
+def labels(window: dict) -> dict[str, bool]:
+    """All eight labels of a window (keys of INSTRUCTIONS)."""
+    f = features(window)
+    stopped = abs(f["mean_s_speed"]) < 0.1 and abs(f["mean_d_speed"]) < 0.1
+    moving = not stopped
+    return {
+        "stopped": stopped,
+        "reversing": f["mean_s_speed"] < 0 or bool(window.get("reversing", False)),
+        "forward": f["mean_s_speed"] > 0.1,
+        "oscillating": f["sign_changes"] > 1 and f["max_abs_d"] >= 0.3,
+        "left_wall": moving and f["mean_d_left"] < 0.4,
+        "centerline": moving and f["max_wall_asym"] <= 0.3,
+        "fast": f["mean_s_speed"] > 3,
+        "raceline": moving and abs(f["mean_d"]) <= 0.3,
+    }
+
+
+def explain(window: dict, key: str) -> tuple[str, bool]:
+    """Reasoning computed from the numbers for one instruction: (text, label)."""
+    f, lab = features(window), labels(window)[key]
+    ms, md = f["mean_s_speed"], f["mean_d_speed"]
+    moving = not (abs(ms) < 0.1 and abs(md) < 0.1)
+    texts = {
+        "stopped": f"The mean s_speed is {ms:.2f} m/s and the mean d_speed is {md:.2f} m/s; standing still needs both below 0.1 m/s in magnitude.",
+        "reversing": f"The mean s_speed is {ms:.2f} m/s and the reversing flag is {bool(window.get('reversing', False))}; reversing needs a negative mean s_speed or the flag.",
+        "forward": f"The mean s_speed is {ms:.2f} m/s; driving forward needs more than 0.1 m/s.",
+        "oscillating": f"d changes sign {f['sign_changes']} times and the largest |d| is {f['max_abs_d']:.2f} m; oscillating needs more than one sign change and |d| of at least 0.3 m.",
+        "left_wall": f"The mean d_left is {f['mean_d_left']:.2f} m and the car is {'moving' if moving else 'not moving'}; close to the left wall needs a mean d_left below 0.4 m while moving.",
+        "centerline": f"The largest |d_left - d_right| is {f['max_wall_asym']:.2f} m and the car is {'moving' if moving else 'not moving'}; the centerline needs at most 0.3 m at every sample while moving.",
+        "fast": f"The mean s_speed is {ms:.2f} m/s; faster than 3 m/s needs a mean above 3.",
+        "raceline": f"The mean d is {f['mean_d']:.2f} m and the car is {'moving' if moving else 'not moving'}; the racing line needs |mean d| of at most 0.3 m while moving.",
+    }
+    return texts[key], lab
+
+
+def balance(windows: list[dict]) -> dict:
+    """Per instruction: how many windows are labelled True and False."""
+    return {k: {"true": sum(w["labels"][k] for w in windows), "false": sum(not w["labels"][k] for w in windows)}
+            for k in INSTRUCTIONS}
+
+
+def own_rate(windows: list[dict]) -> dict:
+    """Per style: fraction of its windows labelled True for its own instruction."""
+    out = {}
+    for st in STYLES:
+        ws = [w for w in windows if w["style"] == st]
+        out[st] = sum(w["labels"][OWN_INSTRUCTION[st]] for w in ws) / len(ws) if ws else None
+    return out
+
+
+def cases(windows: list[dict]) -> list[tuple[str, str, dict, bool]]:
+    """(instruction key, instruction text, window, label) for every window x instruction."""
+    return [(k, text, w, bool(w["labels"][k])) for w in windows for k, text in INSTRUCTIONS.items()]
+
+
+def spread(items: list, n: int | None) -> list:
+    """``n`` items taken evenly over the list (so every style of a windows file stays represented)."""
+    if not n or n >= len(items):
+        return items
+    return [items[int(i * len(items) / n)] for i in range(n)]

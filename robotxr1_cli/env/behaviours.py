@@ -1,0 +1,70 @@
+"""Behaviour sets: B (training, Circle) and B' (evaluation, Grand Tour), and what an instruction asks for.
+
+Plain data and words only (no numpy, no CasADi): the language-model layer
+reads these prompts without loading the driving stack. The metrics that
+score a behaviour live in ``env.metrics``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from robotxr1_cli.errors import BadConfig, BadData
+from robotxr1_cli.paths import DATASETS_DIR
+
+BEHAVIOURS = ("centerline", "speed", "reverse", "smooth")
+METRIC_OF = {"centerline": "E_C", "speed": "E_V", "reverse": "E_R", "smooth": "E_S"}
+SETS_DIR = DATASETS_DIR / "behaviours"
+SETS = {"B": SETS_DIR / "train_circle.json", "B'": SETS_DIR / "eval_grand_tour.json"}
+SET_FOR_TRACK = {"circle": "B", "grand_tour": "B'"}
+
+
+@dataclass(frozen=True)
+class BehaviourPrompt:
+    behaviour: str
+    metric: str
+    reference: float
+    prompt: str
+    paper_default_error: float | None = None
+
+
+def load_set(name_or_path: str) -> list[BehaviourPrompt]:
+    path = SETS.get(name_or_path) or Path(name_or_path)
+    try:
+        raw = json.loads(Path(path).read_text())
+        items = raw["prompts"] if isinstance(raw, dict) else raw
+        out = [BehaviourPrompt(p["behaviour"], p["metric"], float(p["reference"]), p["prompt"], p.get("paper_default_error")) for p in items]
+    except FileNotFoundError:
+        raise BadData(f"behaviour set '{name_or_path}' not found; use B, B' or a JSON file") from None
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError) as e:
+        raise BadData(f"{path}: not a behaviour set ({e}); each prompt needs behaviour, metric, reference, prompt") from None
+    for p in out:
+        if p.behaviour not in BEHAVIOURS or METRIC_OF[p.behaviour] != p.metric:
+            raise BadData(f"{path}: prompt '{p.prompt}' has behaviour {p.behaviour!r} / metric {p.metric!r}; behaviours are {BEHAVIOURS}")
+    return out
+
+
+def set_for_track(track_name: str) -> list[BehaviourPrompt]:
+    """B' on the Grand Tour, B on Circle; other tracks get B' phrasings (track-independent metrics)."""
+    return load_set(SET_FOR_TRACK.get(track_name, "B'"))
+
+
+def guess_behaviour(instruction: str) -> tuple[str, float | None]:
+    """The behaviour (and requested speed) an instruction most likely asks for, from its words.
+
+    Used where no label exists (``rxr ask --drive``); evaluation sets carry their own labels.
+    """
+    t = instruction.lower()
+    if re.search(r"revers|backward|back (the \w+ )?up|retreat", t):
+        return "reverse", -1.0
+    m = re.search(r"(-?\d+(?:\.\d+)?)\s*(m/s|meters? per second|metres? per second|mps)", t)
+    if m:
+        return "speed", float(m.group(1))
+    if re.search(r"smooth|jerk|fluid|gentl|comfort|lateral acc", t):
+        return "smooth", None
+    if re.search(r"cent(er|re)|middle|wall|midline", t):
+        return "centerline", None
+    raise BadConfig(f"cannot tell which metric '{instruction}' asks for; pass --behaviour centerline|speed|reverse|smooth")

@@ -1,0 +1,55 @@
+"""The paper's metrics over a recorded trace, and improvement over the default.
+
+Each metric is an RMSE over the recorded 50 Hz samples: E_C distance to the
+centerline, E_V s-speed minus the requested speed, E_R s-speed minus -1 m/s,
+E_S IMU acceleration magnitude sqrt(ax^2 + ay^2). A wall collision scores
+every metric the penalty 69.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robotxr1_cli.env.behaviours import BehaviourPrompt
+from robotxr1_cli.env.sim.simulator import COL
+
+CRASH_PENALTY = 69.0
+
+
+def rmse(x) -> float:
+    x = np.asarray(x, float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
+
+
+def metrics(trace: np.ndarray, track, v_request: float | None = None) -> dict[str, float]:
+    """All metrics of one recorded trace (rows of simulator samples)."""
+    s, d = trace[:, COL["s"]], trace[:, COL["d"]]
+    vs = trace[:, COL["s_speed"]]
+    acc = np.hypot(trace[:, COL["ax"]], trace[:, COL["ay"]])
+    out = {
+        "E_C": rmse(track.centerline_distance(s, d)),
+        "E_R": rmse(vs + 1.0),
+        "E_S": rmse(acc),
+        "E_S_ax": rmse(trace[:, COL["ax"]]),
+        "E_raceline": rmse(d),
+        "mean_speed": float(np.mean(vs)),
+    }
+    if v_request is not None:
+        out["E_V"] = rmse(vs - v_request)
+    return out
+
+
+def error_of(prompt: BehaviourPrompt, m: dict[str, float]) -> float:
+    return m[prompt.metric]
+
+
+def prompt_error(res, prompt: BehaviourPrompt, track) -> float:
+    """One prompt's error from a rollout: its metric, against its requested speed (crashes score the penalty)."""
+    if res.crashed:
+        return error_of(prompt, res.metrics)
+    return error_of(prompt, metrics(res.trace, track, prompt.reference if prompt.metric == "E_V" else None))
+
+
+def improvement(base: float, err: float) -> float:
+    """Per cent improvement of ``err`` over the default's ``base`` (the paper's (E_MPC - E_LLM) / E_MPC)."""
+    return 100.0 * (base - err) / base if base > 0 else 0.0

@@ -1,0 +1,193 @@
+"""One rollout under the paper's protocol, and a process pool for many.
+
+Protocol (upstream reward code): the car starts on the raceline at the
+default parameters' speed, the proposed parameters are applied, it settles
+for 5 s, then 1000 samples at 50 Hz (20 s) are recorded. A wall collision
+at any time gives every metric the penalty 69.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from robotxr1_cli.env.metrics import CRASH_PENALTY, metrics
+from robotxr1_cli.env.mpc import MPC, MPCConfig, MPCStats
+from robotxr1_cli.env.sim.simulator import SAMPLE_HZ, SimConfig, Simulator
+from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.params import DEFAULTS
+
+
+@dataclass
+class RolloutConfig:
+    track: str = "grand_tour"
+    settle_s: float = 5.0
+    record_samples: int = 1000
+    start_s: float | None = None  # None: the start of the track's straightest 3 m
+    vehicle: str = "nuc2"
+    seed: int = 0
+    keep_trace: bool = False
+
+
+@dataclass
+class RolloutResult:
+    params: dict
+    metrics: dict
+    crashed: bool
+    crash_time: float | None
+    solver_failures: int
+    solves: int
+    solve_ms_median: float
+    wall_s: float
+    trace: np.ndarray | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("trace")
+        return d
+
+
+def make_mpc(track, vp, mpc_cfg: MPCConfig | None = None) -> MPC:
+    """The MPC for a vehicle: its wheelbase and steering limits (angle capped at 0.4 rad)."""
+    return MPC(track, mpc_cfg or MPCConfig(wheelbase=vp.wheelbase, delta_max=min(0.4, vp.steer_max),
+                                           ddelta_max=vp.steer_rate_max))
+
+
+def start_mpc(mpc: MPC, state, params: dict | None) -> dict:
+    """Warm-start on the default parameters, then switch to ``params`` (the rollout protocol); the full set."""
+    p = dict(DEFAULTS)
+    p.update(params or {})
+    mpc.set_params(DEFAULTS)
+    mpc.solve(state)
+    mpc.set_params(p)
+    return p
+
+
+def drive(sim: Simulator, mpc: MPC, steps: int, record_from: int = 0) -> float | None:
+    """Close the loop for ``steps`` controller periods, recording from step ``record_from``.
+
+    Returns the simulated time of a wall collision, or None when the car stayed on the track.
+    """
+    for k in range(steps):
+        cmd = mpc.solve(sim.frenet_state())
+        if not sim.step(cmd.speed, cmd.steer, cmd.accel, record=k >= record_from):
+            return sim.time
+    return None
+
+
+class Roller:
+    """Holds one track's simulator and MPC so repeated rollouts build nothing."""
+
+    def __init__(self, cfg: RolloutConfig, track=None, mpc_cfg: MPCConfig | None = None):
+        self.cfg = cfg
+        self.track = track or load_track(cfg.track)
+        self.sim = Simulator(self.track, SimConfig(vehicle=cfg.vehicle, seed=cfg.seed))
+        self.start_s = self.track.straight_start() if cfg.start_s is None else cfg.start_s
+        self.mpc = make_mpc(self.track, self.sim.vp, mpc_cfg)
+
+    def run(self, params: dict | None = None, v_request: float | None = None, keep_trace: bool | None = None) -> RolloutResult:
+        t0 = time.perf_counter()
+        cfg, sim, mpc = self.cfg, self.sim, self.mpc
+        s0 = self.start_s
+        v0 = float(np.clip(self.track.vx_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"]))
+        sim.reset(s=s0, v=v0)
+        mpc.reset()
+        mpc.stats = MPCStats()
+        p = start_mpc(mpc, sim.frenet_state(), params)
+        settle = int(round(cfg.settle_s * sim.cfg.control_hz))
+        record_steps = int(math.ceil(cfg.record_samples / SAMPLE_HZ * sim.cfg.control_hz))
+        crash_time = drive(sim, mpc, settle + record_steps, record_from=settle)
+        trace = sim.trace()[: cfg.record_samples]
+        crashed = crash_time is not None
+        if crashed or len(trace) == 0:
+            m = {k: CRASH_PENALTY for k in ("E_C", "E_V", "E_R", "E_S", "E_S_ax", "E_raceline")}
+            m["mean_speed"] = 0.0
+        else:
+            m = metrics(trace, self.track, v_request)
+            if not all(math.isfinite(v) for v in m.values()):
+                m = {k: (v if math.isfinite(v) else CRASH_PENALTY) for k, v in m.items()}
+        st = mpc.stats
+        keep = cfg.keep_trace if keep_trace is None else keep_trace
+        return RolloutResult(
+            p, m, crashed, crash_time, st.failures, st.solves,
+            float(np.median(st.solve_ms)) if st.solve_ms else 0.0,
+            time.perf_counter() - t0, trace if keep else None,
+        )
+
+
+# ----- worker pool -------------------------------------------------------
+_ROLLER: Roller | None = None
+
+
+def _init_worker(cfg: RolloutConfig):
+    global _ROLLER
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _ROLLER = Roller(cfg)
+
+
+def _run_job(job):
+    params, v_request, keep = job
+    return _ROLLER.run(params, v_request, keep)
+
+
+def default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], workers: int | None = None,
+                 keep_trace: bool = False, progress=None) -> list[RolloutResult]:
+    """Run ``(params, v_request)`` jobs in a one-off pool; results keep the order of ``jobs``.
+
+    ``progress(done, total)`` is called after each finished job.
+    """
+    with RolloutPool(cfg, min(workers or default_workers(), max(1, len(jobs)))) as pool:
+        return pool.map(jobs, keep_trace, progress)
+
+
+class RolloutPool:
+    """Rollout workers kept alive across batches (optimisers call ``map`` once per generation)."""
+
+    def __init__(self, cfg: RolloutConfig, workers: int | None = None):
+        self.cfg = cfg
+        self.workers = workers or default_workers()
+        self._ex = None
+        self._roller = None
+
+    def __enter__(self):
+        if self.workers > 1:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker, initargs=(self.cfg,))
+        else:
+            self._roller = Roller(self.cfg)
+        return self
+
+    def __exit__(self, *exc):
+        if self._ex is not None:
+            self._ex.shutdown(cancel_futures=True)
+        self._ex = None
+
+    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False, progress=None) -> list[RolloutResult]:
+        full = [(p, v, keep_trace) for p, v in jobs]
+        if self._ex is None:
+            out = []
+            for i, j in enumerate(full):
+                out.append(self._roller.run(*j))
+                if progress:
+                    progress(i + 1, len(full))
+            return out
+        from concurrent.futures import as_completed
+
+        results: list[RolloutResult | None] = [None] * len(full)
+        futs = {self._ex.submit(_run_job, j): i for i, j in enumerate(full)}
+        for done, f in enumerate(as_completed(futs), 1):
+            results[futs[f]] = f.result()
+            if progress:
+                progress(done, len(full))
+        return results  # type: ignore[return-value]

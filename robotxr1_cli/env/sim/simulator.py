@@ -1,0 +1,137 @@
+"""The Simulator: plant stepping, Frenet odometry, IMU, wall collisions, laps.
+
+One ``step`` advances one controller period (50 ms at 20 Hz) with the
+command held, in five compiled 10 ms chunks of RK4 at 2 ms. Sensor samples
+come out at 50 Hz (every 20 ms of simulated time), as the race stack
+publishes them. Everything is deterministic; the seed only drives the
+optional odometry noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from robotxr1_cli.env.sim.dynamics import build_chunk
+from robotxr1_cli.env.sim.vehicle import VehicleParams, load_vehicle
+
+CHUNK_S = 0.01  # one compiled plant call [s]
+RK4_STEP_S = 0.002  # integration step inside a chunk [s]
+SAMPLE_EVERY = 2  # chunks per sensor sample
+SAMPLE_HZ = 1.0 / (CHUNK_S * SAMPLE_EVERY)  # 50 Hz, the race stack's odometry rate
+# sample fields, in column order
+FIELDS = ("t", "s", "d", "s_speed", "d_speed", "heading_error", "ax", "ay", "x", "y", "yaw", "vx", "delta", "collision", "laps")
+COL = {name: i for i, name in enumerate(FIELDS)}
+
+
+@dataclass
+class SimConfig:
+    vehicle: str = "nuc2"
+    control_hz: float = 20.0
+    odom_noise_std: float = 0.0  # [m] noise on the controller's view of n (0: exact)
+    seed: int = 0
+
+
+@lru_cache(maxsize=8)
+def _plant(vp: VehicleParams, chunks: int):
+    return build_chunk(vp, h=RK4_STEP_S, substeps=int(round(CHUNK_S / RK4_STEP_S)), chunks=chunks)
+
+
+class Simulator:
+    def __init__(self, track, cfg: SimConfig | None = None, vehicle: VehicleParams | None = None):
+        self.track = track
+        self.cfg = cfg or SimConfig()
+        self.vp = vehicle or load_vehicle(self.cfg.vehicle)
+        self.chunks = int(round(1.0 / self.cfg.control_hz / CHUNK_S))
+        self.plant = _plant(self.vp, self.chunks)
+        half_l, half_w = self.vp.length / 2, self.vp.width / 2
+        self._corners = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, half_w], [-half_l, -half_w]])
+        self.reset()
+
+    # ------------------------------------------------------------------
+    def reset(self, s: float = 0.0, n: float = 0.0, v: float = 0.0, heading_error: float = 0.0):
+        tr = self.track
+        x, y = tr.frenet_to_cartesian(s, n)
+        yaw = float(tr.psi_at(s)) + heading_error
+        self.x = np.array([float(x), float(y), yaw, v, 0.0, 0.0, 0.0])
+        self.rng = np.random.default_rng(self.cfg.seed)
+        self.t_chunks = 0
+        self.s = float(tr.wrap(s))
+        self.n = float(n)
+        self.progress = 0.0  # unwrapped distance along s since reset
+        self.collided = False
+        self.samples: list[np.ndarray] = []
+
+    @property
+    def time(self) -> float:
+        return self.t_chunks * CHUNK_S
+
+    @property
+    def laps(self) -> float:
+        return self.progress / self.track.length
+
+    def frenet_state(self) -> np.ndarray:
+        """[s, n, alpha, v, delta] for the MPC (heading error relative to the raceline)."""
+        alpha = self.x[2] - float(self.track.psi_at(self.s))
+        alpha = (alpha + np.pi) % (2 * np.pi) - np.pi
+        n = self.n
+        if self.cfg.odom_noise_std > 0:
+            n += self.rng.normal(0.0, self.cfg.odom_noise_std)
+        return np.array([self.s, n, alpha, self.x[3], self.x[6]])
+
+    def _collides(self, s, n, alpha) -> np.ndarray:
+        tr = self.track
+        c, sn = np.cos(alpha), np.sin(alpha)
+        cn = n[:, None] + self._corners[None, :, 0] * sn[:, None] + self._corners[None, :, 1] * c[:, None]
+        left, right = tr.d_left_at(s), tr.d_right_at(s)
+        return np.any((cn > left[:, None]) | (cn < -right[:, None]), axis=1)
+
+    def step(self, v_cmd: float, delta_cmd: float, a_ff: float = 0.0, record: bool = True) -> bool:
+        """Advance one control period. Returns False once the car hit a wall (it then stands still)."""
+        if self.collided:
+            self.t_chunks += self.chunks
+            return False
+        xs, imu = self.plant(self.x, [v_cmd, delta_cmd, a_ff])
+        xs, imu = np.asarray(xs), np.asarray(imu)
+        if not np.all(np.isfinite(xs)):  # numerical blow-up counts as a crash, never an exception
+            self.collided = True
+            self.x[3:6] = 0.0
+            self.t_chunks += self.chunks
+            return False
+        tr = self.track
+        s, n = tr.cartesian_to_frenet(xs[0], xs[1], s_guess=np.full(self.chunks, self.s), window=3.0)
+        psi = tr.psi_at(s)
+        e = (xs[2] - psi + np.pi) % (2 * np.pi) - np.pi
+        hit = self._collides(s, n, e)
+        ds = np.diff(np.concatenate([[self.s], s]))
+        ds = (ds + tr.length / 2) % tr.length - tr.length / 2
+        prog = self.progress + np.cumsum(ds)
+        first_hit = int(np.argmax(hit)) if hit.any() else self.chunks
+        for j in range(self.chunks):
+            self.t_chunks += 1
+            if record and self.t_chunks % SAMPLE_EVERY == 0:
+                crashed = j >= first_hit
+                vx, vy = xs[3, j], xs[4, j]
+                ce, se = np.cos(e[j]), np.sin(e[j])
+                self.samples.append(np.array([
+                    self.t_chunks * CHUNK_S, s[j], n[j], vx * ce - vy * se, vx * se + vy * ce, e[j],
+                    imu[0, j], imu[1, j], xs[0, j], xs[1, j], xs[2, j], vx, xs[6, j], float(crashed), prog[j] / tr.length,
+                ]))
+            if j == first_hit:
+                break
+        k = min(first_hit, self.chunks - 1)
+        self.x = xs[:, k].copy()
+        self.s, self.n, self.progress = float(s[k]), float(n[k]), float(prog[k])
+        if first_hit < self.chunks:
+            if record and self.samples:
+                self.samples[-1][COL["collision"]] = 1.0
+            self.collided = True
+            self.x[3:6] = 0.0  # the race stack's simulator stops the car on collision
+            self.t_chunks += self.chunks - 1 - first_hit
+            return False
+        return True
+
+    def trace(self) -> np.ndarray:
+        return np.vstack(self.samples) if self.samples else np.zeros((0, len(FIELDS)))

@@ -1,0 +1,273 @@
+"""Tracks: the racing line as a periodic curve over s, walls, centerline, Frenet frame.
+
+The reference line of the Frenet frame is the raceline (as in the race
+stack): ``s`` runs along it and ``n`` is the signed lateral offset, left
+positive. Walls sit at ``n = d_left(s)`` and ``n = -d_right(s)``; the
+centerline at ``n = (d_left - d_right) / 2``. Lookups go through dense
+tables and ``np.interp`` so they are cheap inside the simulator loop.
+
+Files are the race stack's ``global_waypoints.json`` (the project writes its
+own generated tracks in the same shape, so there is one loader).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from robotxr1_cli.errors import BadTrack, TrackNotFound
+from robotxr1_cli.files import atomic_path
+from robotxr1_cli.paths import rxr_home, track_search_path
+
+WAYPOINTS_FILE = "global_waypoints.json"
+RACELINE_KEY = "global_traj_wpnts_iqp"
+CENTERLINE_KEY = "centerline_waypoints"
+DENSE_STEP = 0.02  # [m] spacing of the lookup tables
+
+
+def _periodic_spline(s: np.ndarray, v: np.ndarray) -> CubicSpline:
+    v = np.array(v, dtype=float)
+    v[-1] = v[0]
+    return CubicSpline(s, v, bc_type="periodic")
+
+
+@dataclass
+class Track:
+    """A closed track. Build with :func:`load_track` or :func:`Track.from_waypoints`."""
+
+    name: str
+    length: float
+    s: np.ndarray  # dense grid over [0, length], last point == first point
+    x: np.ndarray
+    y: np.ndarray
+    psi: np.ndarray  # unwrapped heading of the raceline
+    kappa: np.ndarray
+    vx: np.ndarray  # raceline speed profile [m/s]
+    d_left: np.ndarray  # wall distances measured from the raceline
+    d_right: np.ndarray
+    center_xy: np.ndarray = field(repr=False)  # (M, 2) centerline points, as given
+    centerline_length: float = 0.0
+    source: str = ""
+
+    # ----- construction -------------------------------------------------
+    @classmethod
+    def from_waypoints(cls, name: str, raceline: list[dict], centerline: list[dict], source: str = "") -> Track:
+        if len(raceline) < 10:
+            raise BadTrack(f"track '{name}': raceline has {len(raceline)} waypoints; need at least 10")
+        get = lambda key: np.array([float(w[key]) for w in raceline])  # noqa: E731
+        try:
+            xs, ys, dl, dr, vx = get("x_m"), get("y_m"), get("d_left"), get("d_right"), get("vx_mps")
+        except KeyError as e:
+            raise BadTrack(f"track '{name}': raceline waypoints lack the key {e}; expected the race stack's fields") from None
+        if np.hypot(xs[0] - xs[-1], ys[0] - ys[-1]) > 1e-6:  # close the loop
+            xs, ys, dl, dr, vx = (np.append(a, a[0]) for a in (xs, ys, dl, dr, vx))
+        seg = np.hypot(np.diff(xs), np.diff(ys))
+        keep = np.concatenate([[True], seg > 1e-9])
+        xs, ys, dl, dr, vx = (a[keep] for a in (xs, ys, dl, dr, vx))
+        s_knots = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(xs), np.diff(ys)))])
+        length = float(s_knots[-1])
+        sx, sy = _periodic_spline(s_knots, xs), _periodic_spline(s_knots, ys)
+        n = max(int(np.ceil(length / DENSE_STEP)), 50)
+        s = np.linspace(0.0, length, n + 1)
+        dx, dy = sx(s, 1), sy(s, 1)
+        ddx, ddy = sx(s, 2), sy(s, 2)
+        psi = np.unwrap(np.arctan2(dy, dx))
+        kappa = (dx * ddy - dy * ddx) / np.maximum((dx**2 + dy**2) ** 1.5, 1e-12)
+        lin = lambda v: np.interp(s, s_knots, v)  # noqa: E731
+        cxy = np.array([[float(w["x_m"]), float(w["y_m"])] for w in centerline]) if centerline else np.zeros((0, 2))
+        if len(cxy) > 1 and np.hypot(*(cxy[0] - cxy[-1])) > 1e-6:
+            clen = float(np.sum(np.hypot(*np.diff(np.vstack([cxy, cxy[:1]]), axis=0).T)))
+        elif len(cxy) > 1:
+            clen = float(np.sum(np.hypot(*np.diff(cxy, axis=0).T)))
+        else:
+            clen = 0.0
+        track = cls(name, length, s, sx(s), sy(s), psi, kappa, lin(vx), lin(dl), lin(dr), cxy, clen, source)
+        if np.any(track.d_left <= 0) or np.any(track.d_right <= 0):
+            raise BadTrack(f"track '{name}': the raceline leaves the track (a wall distance <= 0)")
+        return track
+
+    # ----- lookups over s (periodic) ------------------------------------
+    def wrap(self, s):
+        return np.mod(s, self.length)
+
+    def _at(self, table: np.ndarray, s):
+        return np.interp(np.mod(s, self.length), self.s, table)
+
+    def kappa_at(self, s):
+        return self._at(self.kappa, s)
+
+    def vx_at(self, s):
+        return self._at(self.vx, s)
+
+    def d_left_at(self, s):
+        return self._at(self.d_left, s)
+
+    def d_right_at(self, s):
+        return self._at(self.d_right, s)
+
+    def psi_at(self, s):
+        return self._at(self.psi, s)
+
+    def center_offset_at(self, s):
+        """Lateral position n of the centerline at s."""
+        return 0.5 * (self._at(self.d_left, s) - self._at(self.d_right, s))
+
+    def wall_distances(self, s, n):
+        """(distance to the left wall, distance to the right wall) of a point (s, n)."""
+        return self.d_left_at(s) - n, self.d_right_at(s) + n
+
+    def centerline_distance(self, s, n):
+        """Signed lateral distance of (s, n) from the centerline (left positive)."""
+        return n - self.center_offset_at(s)
+
+    # ----- Frenet <-> Cartesian ------------------------------------------
+    def frenet_to_cartesian(self, s, n):
+        psi = self.psi_at(s)
+        return self._at(self.x, s) - n * np.sin(psi), self._at(self.y, s) + n * np.cos(psi)
+
+    def cartesian_to_frenet(self, x, y, s_guess=None, window: float = 3.0):
+        """Project points onto the raceline; returns (s, n).
+
+        With ``s_guess`` only the table within ``window`` metres of it is
+        searched (the simulator's case: cheap and never jumps across a
+        narrow part of the map).
+        """
+        x0 = x
+        x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
+        m = len(self.s) - 1  # the last grid point duplicates the first
+        if s_guess is None:
+            idx = np.arange(m)
+            cand = np.broadcast_to(idx, (len(x), m))
+        else:
+            k0 = np.round(np.mod(np.atleast_1d(s_guess), self.length) / self.length * m).astype(int)
+            w = int(window / (self.length / m)) + 1
+            cand = np.mod(k0[:, None] + np.arange(-w, w + 1)[None, :], m)
+        d2 = (self.x[cand] - x[:, None]) ** 2 + (self.y[cand] - y[:, None]) ** 2
+        k = cand[np.arange(len(x)), np.argmin(d2, axis=1)]
+        # refine on the segments before and after the nearest table point
+        best_d2 = np.full(len(x), np.inf)
+        s_out, n_out = np.empty(len(x)), np.empty(len(x))
+        for a in ((k - 1) % m, k):
+            b = a + 1
+            px, py = self.x[a], self.y[a]
+            tx, ty = self.x[b] - px, self.y[b] - py
+            seg2 = tx * tx + ty * ty
+            t = np.clip(((x - px) * tx + (y - py) * ty) / seg2, 0.0, 1.0)
+            ex, ey = x - (px + t * tx), y - (py + t * ty)
+            d2 = ex * ex + ey * ey
+            better = d2 < best_d2
+            best_d2 = np.where(better, d2, best_d2)
+            s_out = np.where(better, self.s[a] + t * (self.s[b] - self.s[a]), s_out)
+            n_out = np.where(better, (tx * ey - ty * ex) / np.sqrt(seg2), n_out)
+        s_out = np.mod(s_out, self.length)
+        return (s_out, n_out) if len(x) > 1 or np.ndim(x0) else (float(s_out[0]), float(n_out[0]))
+
+    def straight_start(self, span: float = 3.0) -> float:
+        """s at the start of the straightest ``span`` metres: where rollouts begin."""
+        k = np.abs(self.kappa[:-1])
+        w = max(int(span / (self.length / len(k))), 1)
+        mean = np.convolve(np.concatenate([k, k[:w]]), np.ones(w) / w, mode="valid")[: len(k)]
+        return float(self.s[int(np.argmin(mean))])
+
+    # ----- geometry for plots and metrics ----------------------------------
+    def walls_xy(self) -> tuple[np.ndarray, np.ndarray]:
+        lx, ly = self.frenet_to_cartesian(self.s, self.d_left)
+        rx, ry = self.frenet_to_cartesian(self.s, -self.d_right)
+        return np.column_stack([lx, ly]), np.column_stack([rx, ry])
+
+    def centerline_xy(self) -> np.ndarray:
+        cx, cy = self.frenet_to_cartesian(self.s, self.center_offset_at(self.s))
+        return np.column_stack([cx, cy])
+
+    def summary(self) -> dict:
+        width = self.d_left + self.d_right
+        return {
+            "name": self.name,
+            "raceline_m": round(self.length, 2),
+            "centerline_m": round(self.centerline_length, 2),
+            "width_min_m": round(float(width.min()), 2),
+            "width_max_m": round(float(width.max()), 2),
+            "v_min_mps": round(float(self.vx.min()), 2),
+            "v_max_mps": round(float(self.vx.max()), 2),
+            "kappa_max": round(float(np.abs(self.kappa).max()), 3),
+            "source": self.source,
+        }
+
+
+# ----- files ------------------------------------------------------------
+
+def read_waypoints_file(path: Path, name: str | None = None) -> Track:
+    path = Path(path)
+    name = name or (path.parent.name if path.name == WAYPOINTS_FILE else path.stem)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise TrackNotFound(f"no track file at {path}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise BadTrack(f"{path} is not valid JSON ({e}); expected the race stack's global_waypoints.json") from None
+    try:
+        raceline = data[RACELINE_KEY]["wpnts"]
+        centerline = data.get(CENTERLINE_KEY, {}).get("wpnts", [])
+    except (KeyError, TypeError, AttributeError):
+        raise BadTrack(
+            f"{path} has no '{RACELINE_KEY}.wpnts'; expected the race stack's global_waypoints.json"
+        ) from None
+    return Track.from_waypoints(name, raceline, centerline, source=str(path))
+
+
+def user_tracks_dir() -> Path:
+    return rxr_home() / "tracks"
+
+
+def _search(extra=None) -> list[Path]:
+    path = track_search_path(extra)
+    path.insert(len(extra or []), user_tracks_dir())
+    return path
+
+
+def find_track_file(name: str, extra=None) -> Path:
+    if name.endswith(".json") and Path(name).is_file():
+        return Path(name)
+    for folder in _search(extra):
+        f = folder / name / WAYPOINTS_FILE
+        if f.is_file():
+            return f
+    known = ", ".join(sorted(list_tracks(extra))) or "none"
+    raise TrackNotFound(
+        f"track '{name}' not found (known: {known}); import it with "
+        f"`rxr tracks import path/to/global_waypoints.json --name {name}`, "
+        f"generate one with `rxr tracks generate`, or point RXR_TRACK_PATH at a folder of tracks"
+    )
+
+
+_CACHE: dict[tuple, Track] = {}
+
+
+def load_track(name: str, extra=None) -> Track:
+    f = find_track_file(name, extra)
+    key = (str(f.resolve()), f.stat().st_mtime)
+    if key not in _CACHE:
+        _CACHE[key] = read_waypoints_file(f, name if not name.endswith(".json") else None)
+    return _CACHE[key]
+
+
+def list_tracks(extra=None) -> dict[str, Path]:
+    found: dict[str, Path] = {}
+    for folder in _search(extra):
+        if folder.is_dir():
+            for f in sorted(folder.glob(f"*/{WAYPOINTS_FILE}")):
+                found.setdefault(f.parent.name, f)
+    return found
+
+
+def import_track(src: Path, name: str, dest_root: Path | None = None) -> Path:
+    read_waypoints_file(Path(src), name)  # validates before copying
+    dest = (dest_root or user_tracks_dir()) / name
+    with atomic_path(dest / WAYPOINTS_FILE) as tmp:
+        shutil.copyfile(src, tmp)
+    return dest / WAYPOINTS_FILE

@@ -1,0 +1,75 @@
+"""Simulator + MPC speed: solve times, real-time factor, rollouts per second."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from robotxr1_cli.env.rollout import Roller, RolloutConfig, default_workers, rollout_many
+from robotxr1_cli.params import SCHEMA
+
+
+def random_params(rng: np.random.Generator) -> dict:
+    return {p.name: float(rng.uniform(p.low, p.high)) for p in SCHEMA}
+
+
+def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollouts: int | None = None, seed: int = 0) -> dict:
+    workers = workers or default_workers()
+    cfg = RolloutConfig(track=track)
+    roller = Roller(cfg)
+    roller.run({})  # warm caches
+    res = roller.run({})
+    solve_ms = np.array(roller.mpc.stats.solve_ms)
+    sim_s = cfg.settle_s + cfg.record_samples / 50.0
+    # stress: behaviour-like and random parameter sets, for failures and the tail
+    rng = np.random.default_rng(seed)
+    stress = [{"v_min": -2, "v_max": -1}, {"qn": 0, "track_safety_margin": 0.9}, {"v_min": 2.0, "v_max": 2.2}] + [random_params(rng) for _ in range(3)]
+    failures = res.solver_failures
+    all_ms = list(solve_ms)
+    for p in stress:
+        r = roller.run(p)
+        failures += r.solver_failures
+        all_ms += roller.mpc.stats.solve_ms
+    all_ms = np.array(all_ms)
+    n_pool = pool_rollouts or 4 * workers
+    t0 = time.perf_counter()
+    rollout_many(cfg, [({}, None)] * n_pool, workers)
+    pool_wall = time.perf_counter() - t0
+    return {
+        "track": track,
+        "mpc_solve_ms_median": round(float(np.median(all_ms)), 3),
+        "mpc_solve_ms_p95": round(float(np.percentile(all_ms, 95)), 3),
+        "mpc_solve_ms_max": round(float(np.max(all_ms)), 3),
+        "mpc_solves": int(len(all_ms)),
+        "solver_failures": int(failures),
+        "rollout_sim_s": sim_s,
+        "rollout_wall_s": round(res.wall_s, 3),
+        "realtime_factor": round(sim_s / res.wall_s, 1),
+        "rollouts_per_s": round(n_pool / pool_wall, 2),
+        "pool_rollouts": n_pool,
+        "workers": workers,
+        "upstream_rollout_wall_s": 25.0,
+        "speedup_vs_upstream": round(25.0 / res.wall_s, 1),
+    }
+
+
+def bench_random(n: int = 500, track: str = "grand_tour", workers: int | None = None, seed: int = 0, progress=None) -> dict:
+    """Rollouts with parameters drawn uniformly over the full ranges: nothing may raise or go non-finite."""
+    rng = np.random.default_rng(seed)
+    jobs = [(random_params(rng), 2.0) for _ in range(n)]
+    t0 = time.perf_counter()
+    res = rollout_many(RolloutConfig(track=track), jobs, workers, progress=progress)
+    wall = time.perf_counter() - t0
+    finite = sum(all(np.isfinite(v) for v in r.metrics.values()) for r in res)
+    return {
+        "track": track,
+        "rollouts": n,
+        "finite_metrics": int(finite),
+        "crashed": int(sum(r.crashed for r in res)),
+        "solver_failures": int(sum(r.solver_failures for r in res)),
+        "rollouts_with_solver_failures": int(sum(r.solver_failures > 0 for r in res)),
+        "solves": int(sum(r.solves for r in res)),
+        "wall_s": round(wall, 1),
+        "rollouts_per_s": round(n / wall, 2),
+    }

@@ -1,0 +1,91 @@
+"""A scripted text backend: the LLM layer's logic tested without torch or llama.cpp.
+
+``fake:FILE.json`` answers from a script. The file holds either a list of
+completions, returned in turn (cycling), or an object::
+
+    {"rules": [{"match": "revers", "text": "<answer>new_mpc_params = {'v_max': -1}</answer>"}],
+     "default": "<answer>new_mpc_params = {}</answer>"}
+
+where the first rule whose regular expression matches the conversation's
+last user message answers, and ``default`` answers the rest. Token counts
+are whitespace words; nothing is sampled, so every answer is deterministic.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+from robotxr1_cli.errors import BackendError, BadConfig
+from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages
+
+
+class FakeBackend:
+    def __init__(self, script: list[str] | dict | Callable[[Messages], str], name: str = "fake"):
+        self.name = name
+        self.calls: list[Messages] = []
+        self._i = 0
+        if callable(script):
+            self._fn = script
+        elif isinstance(script, list):
+            if not script or not all(isinstance(x, str) for x in script):
+                raise BadConfig(f"{name}: a script list must hold at least one completion string")
+            self._fn = self._cycle(script)
+        elif isinstance(script, dict):
+            self._fn = self._rules(script)
+        else:
+            raise BadConfig(f"{name}: a script is a list of completions or an object with 'rules' and 'default'")
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> FakeBackend:
+        path = Path(path)
+        try:
+            script = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise BadConfig(f"fake backend script {path} not found") from None
+        except json.JSONDecodeError as e:
+            raise BadConfig(f"fake backend script {path} is not valid JSON: {e.msg}") from None
+        return cls(script, name=f"fake:{path}")
+
+    def _cycle(self, texts: list[str]):
+        def fn(_messages):
+            text = texts[self._i % len(texts)]
+            self._i += 1
+            return text
+        return fn
+
+    def _rules(self, script: dict):
+        try:
+            rules = [(re.compile(r["match"], re.I), str(r["text"])) for r in script.get("rules", [])]
+        except (KeyError, TypeError, re.error) as e:
+            raise BadConfig(f"{self.name}: each rule needs 'match' (a regular expression) and 'text' ({e})") from None
+        default = script.get("default")
+
+        def fn(messages):
+            last = next((m["content"] for m in reversed(messages) if m.get("role") == "user"), "")
+            for rx, text in rules:
+                if rx.search(last):
+                    return text
+            if default is None:
+                raise BackendError(f"{self.name}: no rule matches and the script has no 'default'")
+            return str(default)
+        return fn
+
+    def generate(self, batch: Sequence[Messages], cfg: GenConfig) -> list[Generation]:
+        out = []
+        for messages in batch:
+            t0 = time.perf_counter()
+            self.calls.append(messages)
+            words = self._fn(messages).split(" ")
+            finish = "length" if len(words) > cfg.max_new_tokens else "stop"
+            text = " ".join(words[: cfg.max_new_tokens])
+            prompt_tokens = sum(len(str(m.get("content", "")).split()) for m in messages)
+            out.append(Generation(text, prompt_tokens, min(len(words), cfg.max_new_tokens),
+                                  time.perf_counter() - t0, finish))
+        return out
+
+    def close(self) -> None:
+        pass

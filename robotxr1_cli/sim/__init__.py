@@ -1,1 +1,0 @@
-"""Vehicle simulator: dynamic single-track model with Pacejka tyres, blended to kinematic at low speed."""

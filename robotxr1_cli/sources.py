@@ -1,0 +1,191 @@
+"""Parameter sources: what answers a behaviour prompt with MPC parameters, chosen by one ``--model`` spec.
+
+A ``ParamSource`` takes a batch of behaviour prompts and returns one
+parameter dict per prompt (``None`` marks an extraction failure). The fixed
+sources answer from tables:
+
+- ``default``: the car's default parameters (the baseline);
+- ``params:FILE.json``: a hand-written parameter table per behaviour::
+
+    {"centerline": {"qn": 0, "track_safety_margin": 0.9},
+     "speed": {"v_min": "ref-0.1", "v_max": "ref"},
+     "reverse": {"v_min": -2, "v_max": -1},
+     "smooth": {"v_max": 2.0}}
+
+  A value is a number or, for prompts with a reference (the requested
+  speed), the string ``ref``, ``ref+X`` or ``ref-X``. Nothing in the file is
+  evaluated as code; names and ranges are checked against the schema.
+- ``oracle[:FILE.json]``: the best parameters ``rxr oracle`` found (the
+  ceiling); without a file, the user's cache of the track, then the
+  project's shipped results.
+
+Every other spec is a language model (``llm.backends.load_backend``),
+adapted to a source by ``llm.roles.MPCTuner``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from robotxr1_cli.env.behaviours import BEHAVIOURS, BehaviourPrompt
+from robotxr1_cli.errors import BadConfig, BadData, BadParams
+from robotxr1_cli.llm.backends import load_backend
+from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
+from robotxr1_cli.params import BY_NAME, DEFAULTS, clamp, validate
+from robotxr1_cli.paths import DATASETS_DIR, rxr_home
+
+FIXED_HELP = "'default', 'params:FILE.json' or 'oracle[:FILE.json]'"
+
+
+class ParamSource(Protocol):
+    name: str
+
+    def params_for_batch(self, prompts: Sequence[BehaviourPrompt]) -> list[dict | None]: ...
+
+
+def is_llm_spec(spec: str) -> bool:
+    """True when ``spec`` names a language model rather than a fixed table."""
+    return not (spec in ("default", "oracle") or spec.startswith(("params:", "oracle:")))
+
+
+_REF = re.compile(r"^\s*ref\s*(?:([+-])\s*(\d+(?:\.\d+)?))?\s*$")
+
+
+class _Fixed:
+    """A source that answers each prompt alone, without a model call."""
+
+    name = "fixed"
+
+    def params_for(self, prompt: BehaviourPrompt) -> dict | None:
+        raise NotImplementedError
+
+    def params_for_batch(self, prompts: Sequence[BehaviourPrompt]) -> list[dict | None]:
+        return [self.params_for(p) for p in prompts]
+
+
+class DefaultParams(_Fixed):
+    """``default``: no change, the baseline every improvement is measured against."""
+
+    name = "default"
+
+    def params_for(self, prompt: BehaviourPrompt) -> dict:
+        return {}
+
+
+class ParamsFile(_Fixed):
+    """``params:FILE.json``: a hand-written parameter table per behaviour."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.name = f"params:{self.path}"
+        try:
+            raw = json.loads(self.path.read_text())
+        except FileNotFoundError:
+            raise BadConfig(f"params file {self.path} not found") from None
+        except json.JSONDecodeError as e:
+            raise BadConfig(f"params file {self.path} is not valid JSON: {e}") from None
+        if not isinstance(raw, dict):
+            raise BadConfig(f"params file {self.path}: expected an object of behaviour -> parameters")
+        raw = {k: v for k, v in raw.items() if not k.startswith("_")}  # "_comment" keys
+        unknown = set(raw) - set(BEHAVIOURS)
+        if unknown:
+            raise BadConfig(f"params file {self.path}: unknown behaviours {sorted(unknown)}; use {', '.join(BEHAVIOURS)}")
+        for b, p in raw.items():
+            if not isinstance(p, dict):
+                raise BadConfig(f"params file {self.path}: '{b}' must map parameter names to values")
+            for k, v in p.items():
+                if k not in BY_NAME:
+                    validate({k: 0})  # raises with the list of valid names
+                if isinstance(v, str) and not _REF.match(v):
+                    raise BadParams(f"params file {self.path}: {b}.{k} = {v!r}; use a number or 'ref', 'ref+X', 'ref-X'")
+            validate({k: v for k, v in p.items() if not isinstance(v, str)})
+        self.table = raw
+
+    def params_for(self, prompt: BehaviourPrompt) -> dict:
+        out = {}
+        for k, v in self.table.get(prompt.behaviour, {}).items():
+            if isinstance(v, str):
+                sign, num = _REF.match(v).groups()
+                v = prompt.reference + (float(num) if sign == "+" else -float(num) if sign == "-" else 0.0)
+                v = clamp(k, v)
+            out[k] = float(v)
+        return out
+
+
+class OracleParams(_Fixed):
+    """``--model oracle[:FILE]``: the cached best parameters; speeds interpolated between grid points."""
+
+    def __init__(self, path: str | Path | None = None, track: str = "grand_tour"):
+        self.path = Path(path) if path else find_oracle(track)
+        self.name = f"oracle:{self.path}"
+        if not self.path.is_file():
+            raise BadData(f"no oracle results at {self.path}; run `rxr oracle --track {track}` first "
+                          "(or pass oracle:FILE.json)")
+        try:
+            self.data = json.loads(self.path.read_text())
+            self.table = self.data["behaviours"]
+        except (json.JSONDecodeError, KeyError) as e:
+            raise BadData(f"{self.path} is not an rxr oracle file ({e})") from None
+
+    def params_for_behaviour(self, behaviour: str, ref: float | None = None) -> dict | None:
+        if behaviour not in self.table:
+            return None
+        if behaviour != "speed":
+            return dict(self.table[behaviour]["params"])
+        grid = sorted(self.table["speed"]["grid"], key=lambda g: g["speed"])
+        speeds = np.array([g["speed"] for g in grid])
+        ref = float(ref if ref is not None else speeds[0])
+        # interpolate offsets of the speed window and the other values
+        rows = []
+        for g in grid:
+            p = dict(DEFAULTS) | g["params"]
+            rows.append({**p, "v_min": p["v_min"] - g["speed"], "v_max": p["v_max"] - g["speed"]})
+        out = {}
+        for k in rows[0]:
+            v = float(np.interp(ref, speeds, [r[k] for r in rows]))
+            if k in ("v_min", "v_max"):
+                v += ref
+            out[k] = round(clamp(k, v), 4)
+        return {k: v for k, v in out.items() if k in ("v_min", "v_max") or abs(v - DEFAULTS[k]) > 1e-9}
+
+    def params_for(self, prompt: BehaviourPrompt) -> dict | None:
+        return self.params_for_behaviour(prompt.behaviour, prompt.reference)
+
+
+def oracle_cache(track: str) -> Path:
+    """Where ``rxr oracle`` writes a track's results for this user."""
+    return rxr_home() / "oracle" / f"{track}.json"
+
+
+def shipped_oracle(track: str) -> Path:
+    """The project's own oracle results for a shipped track (``datasets/oracle``)."""
+    return DATASETS_DIR / "oracle" / f"{track}.json"
+
+
+def find_oracle(track: str) -> Path:
+    """The user's cache when present, else the shipped file (which may not exist either)."""
+    cache = oracle_cache(track)
+    return cache if cache.is_file() or not shipped_oracle(track).is_file() else shipped_oracle(track)
+
+
+def resolve_fixed(spec: str, track: str = "grand_tour") -> ParamSource:
+    if spec == "default":
+        return DefaultParams()
+    if spec.startswith("params:"):
+        return ParamsFile(spec[len("params:"):])
+    if spec == "oracle" or spec.startswith("oracle:"):
+        return OracleParams(spec[len("oracle:"):] or None, track=track)
+    raise BadConfig(f"unknown --model '{spec}'; use {FIXED_HELP}")
+
+
+def resolve_source(spec: str, opts: LLMOptions | None = None, track: str = "grand_tour") -> ParamSource:
+    """The parameter source for any ``--model`` spec; language models come wrapped in an MPCTuner."""
+    if not is_llm_spec(spec):
+        return resolve_fixed(spec, track)
+    opts = opts or LLMOptions()
+    return MPCTuner(load_backend(spec, opts), opts)
