@@ -3,12 +3,15 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 SHARED_TRACKS := ../shared/data/tracks
 
-.PHONY: install test test-quick bench bench-llm demo demo-llm baseline tiny data oracle clean
+.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny data oracle clean
 
 install:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
+
+lint:
+	$(BIN)/ruff check robotxr1_cli tests
 
 test:
 	$(BIN)/python -m pytest -q -n 2

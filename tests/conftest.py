@@ -6,6 +6,15 @@ from pathlib import Path
 import pytest
 
 SHARED_TRACKS = Path(__file__).resolve().parents[2] / "shared" / "data" / "tracks"
+# tests that build or load a real model (torch, llama.cpp) or run the oracle search are slow:
+# `make test-quick` leaves them out, `make test` (and CI) runs them
+SLOW_FIXTURES = {"tiny_dir", "tiny_f16", "tiny_q5", "hf", "gguf16", "oracle_file", "retriever_mpc"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if SLOW_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
 
 
 def _need_shared():

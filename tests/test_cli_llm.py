@@ -14,6 +14,7 @@ def _rxr(*args, env=None):
                           env={**os.environ, **(env or {})})
 
 
+@pytest.mark.slow
 def test_init_tiny_then_quantize(tmp_path):
     out = tmp_path / "tiny"
     r = _rxr("init-tiny", "--out", str(out), "--layers", "2")

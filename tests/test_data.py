@@ -46,16 +46,16 @@ def test_oracle_interpolates_speeds(oracle_file):
 
 
 def test_missing_oracle_says_how_to_make_it(tmp_path):
-    from robotxr1_cli.sources import OracleParams
     from robotxr1_cli.errors import BadData
+    from robotxr1_cli.sources import OracleParams
 
     with pytest.raises(BadData, match="rxr oracle --track"):
         OracleParams(tmp_path / "none.json")
 
 
 def test_eval_control_with_oracle_beats_default(oracle_file):
-    from robotxr1_cli.sources import OracleParams
     from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
+    from robotxr1_cli.sources import OracleParams
 
     rep = run_eval_control(EvalControlConfig(model="oracle", track="oval", prompts="B'", workers=2), OracleParams(oracle_file[0]))
     assert rep["extraction_failures"] == 0 and rep["improvement_pct"] > 0

@@ -71,6 +71,7 @@ def test_shipped_test_set_shape_and_own_labels(dataset):
         assert set(w["labels"]) == set(INSTRUCTIONS)
 
 
+@pytest.mark.slow
 def test_generation_is_seeded_and_splits_are_disjoint(oval):
     from robotxr1_cli.datagen.decision import generate_decision_dataset
 

@@ -116,7 +116,7 @@ def oracle(
 
 def generate_sft_dataset(
     role: str = typer.Option("mpc", "--role", help="mpc (instruction -> parameters) or decision (state window -> True/False)."),
-    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL] (default: oracle / rules)."),
+    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: fake:SCRIPT.json (default: oracle / rules)."),
     out: Path = typer.Option(..., "--out", help="Output chat JSONL; a dataset card (.card.json, .card.md) is written beside it."),
     per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
     track: str = typer.Option("grand_tour", "--track", help="mpc: whose oracle cache to use, and the track for --verify."),
@@ -128,7 +128,7 @@ def generate_sft_dataset(
 ):
     """SFT data in the paper's answer format, from the simulator-grounded oracle, the label rules, or a distilled model."""
     from robotxr1_cli.datagen.labels import spread
-    from robotxr1_cli.datagen.sft import build_decision, build_mpc, resolve_teacher, write_card
+    from robotxr1_cli.datagen.sft import DISTIL_PREFIXES, build_decision, build_mpc, resolve_teacher, write_card
     from robotxr1_cli.errors import BadData
     from robotxr1_cli.files import read_jsonl, write_jsonl
 
@@ -136,7 +136,7 @@ def generate_sft_dataset(
     if role == "mpc":
         with progress_bar("writing answers", total=per_behaviour * 4) as bar:
             rows, card = build_mpc(t, per_behaviour, seed, rag_k, rag_dir, progress=bar.advance_to,
-                                   verify_track=track if verify and teacher.startswith("openai:") else None)
+                                   verify_track=track if verify and teacher.startswith(DISTIL_PREFIXES) else None)
     else:
         ws = read_jsonl(windows)
         if not ws or "labels" not in ws[0]:

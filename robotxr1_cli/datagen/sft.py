@@ -158,6 +158,9 @@ def decision_answer(window: dict, key: str) -> str:
 # --------------------------------------------------------------------------- builders
 
 
+DISTIL_PREFIXES = ("openai:", "fake:")  # a served model, or a scripted one (tests, demos)
+
+
 def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_k: int = 5, rag_dir=None,
                     timeout: float = 60.0):
     """The teacher a ``--teacher`` spec names for a role, and the spec with its default filled in.
@@ -172,12 +175,12 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
     if role == "mpc":
         if spec == "oracle" or spec.startswith("oracle:"):
             return OracleParams(spec[len("oracle:"):] or None, track=track), spec
-        if spec.startswith("openai:"):
+        if spec.startswith(DISTIL_PREFIXES):
             return MPCTuner(load_backend(spec, opts), opts), spec
         raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE] or openai:MODEL[@URL]")
     if spec == "rules":
         return None, spec
-    if spec.startswith("openai:"):
+    if spec.startswith(DISTIL_PREFIXES):
         return DecisionJudge(load_backend(spec, opts), opts), spec
     raise BadConfig(f"--teacher '{spec}' does not apply to the decision role; use rules or openai:MODEL[@URL]")
 

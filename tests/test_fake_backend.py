@@ -1,0 +1,137 @@
+"""The LLM layer's logic through the scripted backend: no torch, no llama.cpp, real parser, rollouts and server."""
+
+import json
+import threading
+
+import pytest
+from typer.testing import CliRunner
+
+from robotxr1_cli.cli import app
+from robotxr1_cli.errors import BackendError, BadConfig
+from robotxr1_cli.llm.backends import load_backend
+from robotxr1_cli.llm.backends.base import GenConfig
+from robotxr1_cli.llm.backends.fake import FakeBackend
+from robotxr1_cli.llm.prompts import mpc_messages
+from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
+
+REVERSE = "<reasoning>Backwards needs negative speed bounds.</reasoning>\n<answer>new_mpc_params = {'v_min': -2, 'v_max': -1}</answer>"
+# the prompt's own text mentions reversing and m/s: rules look at the instruction, its last line
+SCRIPT = {"rules": [{"match": r"instruction: [^\n]*(revers|backward|back( the vehicle)? (up|out)|retreat)", "text": REVERSE},
+                    {"match": r"instruction: [^\n]*(m/s|meters per second)",
+                     "text": "<answer>new_mpc_params = {'v_max': 'fast'}</answer>"}],
+          "default": "I would rather not say."}
+NO_RAG = LLMOptions(rag_k=0)
+
+
+@pytest.fixture
+def script(tmp_path):
+    f = tmp_path / "script.json"
+    f.write_text(json.dumps(SCRIPT))
+    return f
+
+
+def test_list_script_cycles_and_truncates():
+    b = FakeBackend(["one two three", "four"])
+    gens = b.generate([mpc_messages("a"), mpc_messages("b"), mpc_messages("c")], GenConfig(max_new_tokens=2))
+    assert [g.text for g in gens] == ["one two", "four", "one two"]
+    assert [g.finish_reason for g in gens] == ["length", "stop", "length"]
+    assert gens[1].completion_tokens == 1 and gens[0].prompt_tokens > 50
+
+
+def test_rules_answer_the_last_user_message(script):
+    b = load_backend(f"fake:{script}")
+    assert b.name == f"fake:{script}"
+    (g,) = b.generate([mpc_messages("Reverse the vehicle")], GenConfig())
+    assert g.text == REVERSE
+
+
+@pytest.mark.parametrize("script, match", [
+    ([], "at least one"),
+    ({"rules": [{"match": "("}]}, "regular expression"),
+    (42, "list of completions"),
+])
+def test_bad_scripts_are_rejected(script, match):
+    with pytest.raises(BadConfig, match=match):
+        FakeBackend(script)
+
+
+def test_no_rule_and_no_default_is_a_backend_error():
+    b = FakeBackend({"rules": [{"match": "qqqzzz", "text": "y"}]})
+    with pytest.raises(BackendError, match="no rule matches"):
+        b.generate([mpc_messages("Drive")], GenConfig())
+
+
+def test_missing_or_broken_script_file(tmp_path):
+    with pytest.raises(BadConfig, match="not found"):
+        load_backend(f"fake:{tmp_path / 'none.json'}")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    with pytest.raises(BadConfig, match="not valid JSON"):
+        load_backend(f"fake:{bad}")
+
+
+def test_tuner_parses_and_records_every_answer(script):
+    tuner = MPCTuner(load_backend(f"fake:{script}"), NO_RAG)
+    recs = tuner.ask_many(["Reverse the car", "Drive at 2 m/s", "Drive smoothly"])
+    assert recs[0]["params"] == {"v_min": -2.0, "v_max": -1.0} and recs[0]["format_score"] == 1.0
+    assert recs[1]["params"] is None and "v_max" in " ".join(recs[1]["changes"]) + str(recs[1]["error"])
+    assert recs[2]["params"] is None and recs[2]["format_score"] == 0.0
+    assert len(tuner.records) == 3 and recs[0]["messages"][-1]["content"].endswith("Reverse the car")
+
+
+def test_eval_control_counts_extraction_failures(script, tmp_path):
+    out = tmp_path / "r.json"
+    r = CliRunner().invoke(app, ["eval-control", "--model", f"fake:{script}", "--track", "oval", "--prompts", "B'",
+                                 "--rag-k", "0", "--workers", "1", "--json", str(out),
+                                 "--completions", str(tmp_path / "c.jsonl")])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(out.read_text())
+    # only the five reverse prompts parse; the speed answers carry a string and the rest no dict at all
+    assert rep["extraction_failures"] == 15 and rep["rollouts"] == 2
+    assert rep["behaviours"]["reverse"]["improvement_pct"] > 90
+    assert rep["behaviours"]["speed"]["improvement_pct"] is None and rep["behaviours"]["speed"]["failures"] == 5
+    assert rep["improvement_pct"] == pytest.approx(rep["behaviours"]["reverse"]["improvement_pct"])
+    assert len((tmp_path / "c.jsonl").read_text().splitlines()) == 20
+
+
+def test_decision_judge_and_eval_decision_tables(tmp_path):
+    from robotxr1_cli.eval.decision import run_eval_decision
+    from robotxr1_cli.files import read_jsonl
+    from robotxr1_cli.paths import DATASETS_DIR
+
+    windows = read_jsonl(DATASETS_DIR / "decision" / "test.jsonl")[:10]
+    judge = DecisionJudge(FakeBackend(["<answer>Adhering to Human: False</answer>"]), NO_RAG)
+    rep = run_eval_decision(judge, windows)
+    assert rep["cases"] == 80 and rep["extraction_failures"] == 0
+    assert rep["accuracy_pct"] == pytest.approx(rep["always_false_baseline_pct"])  # it is the always-False judge
+    garbage = DecisionJudge(FakeBackend(["maybe?"]), NO_RAG)
+    assert run_eval_decision(garbage, windows[:2])["extraction_failures"] == 16
+
+
+def test_distilled_sft_set_drops_what_does_not_parse(script, tmp_path):
+    out = tmp_path / "distil.jsonl"
+    r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"fake:{script}",
+                                 "--per-behaviour", "3", "--rag-k", "0", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(x) for x in out.read_text().splitlines()]
+    card = json.loads(out.with_suffix(".card.json").read_text())
+    assert {x["behaviour"] for x in rows} == {"reverse"} and len(rows) == 3
+    assert card["dropped"]["unparseable"] == 9 and card["rows"] == 3
+    assert all(x["messages"][-1]["content"] == REVERSE for x in rows)
+
+
+def test_served_fake_answers_the_openai_backend(script):
+    from robotxr1_cli.deploy.serve import make_server
+    from robotxr1_cli.llm.backends.openai_http import OpenAIBackend
+
+    local = load_backend(f"fake:{script}")
+    srv = make_server(local, "127.0.0.1", 0, served_name="scripted")
+    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th.start()
+    try:
+        remote = OpenAIBackend(f"openai:scripted@http://127.0.0.1:{srv.server_address[1]}/v1", retries=0)
+        gens = remote.generate([mpc_messages("Reverse the car"), mpc_messages("Drive smoothly")], GenConfig())
+        assert [g.text for g in gens] == [REVERSE, SCRIPT["default"]]
+    finally:
+        srv.shutdown()
+        srv.server_close()
