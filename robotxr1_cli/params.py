@@ -30,12 +30,23 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("qac", 0, 1, 0.01, "weight on acceleration (penalises speed changes)", ("q_ac", "weight_qac", "q_acc")),
     ParamSpec("qddelta", 0, 100, 0.1, "weight on steering rate (penalises fast steering)", ("q_ddelta", "weight_qddelta")),
     ParamSpec("alat_max", 0, 20, 10, "maximum lateral acceleration [m/s^2]", ("a_lat_max", "alat")),
-    ParamSpec("a_min", -20, 0, -5, "minimum (braking) acceleration [m/s^2]", ("amin", "acc_min")),
-    ParamSpec("a_max", 0, 20, 5, "maximum acceleration [m/s^2]", ("amax", "acc_max")),
+    ParamSpec("a_min", -20, 0, -10, "minimum (braking) acceleration [m/s^2]", ("amin", "acc_min")),
+    ParamSpec("a_max", 0, 20, 10, "maximum acceleration [m/s^2]", ("amax", "acc_max")),
     ParamSpec("v_min", -2, 5, 1, "minimum speed [m/s]; negative allows reversing", ("vmin", "min_speed")),
-    ParamSpec("v_max", -1, 10, 5, "maximum speed [m/s]; negative forces reversing", ("vmax", "max_speed")),
-    ParamSpec("track_safety_margin", 0, 1, 0.45, "boundary inflation: keep this far from the walls [m]", ("safety_margin", "margin", "track_margin")),
+    ParamSpec("v_max", -1, 12, 12, "maximum speed [m/s]; negative forces reversing", ("vmax", "max_speed")),
+    ParamSpec("track_safety_margin", 0, 1, 0.3, "boundary inflation: keep this far from the walls [m]",
+              ("boundary_inflation", "safety_margin", "margin", "track_margin")),
 )
+# The defaults are what the car runs with: upstream's DEFAULT_MPC_PARAMS (LLMxRobot llm_mpc.py), the
+# race stack's kinematic MPC settings. Names upstream's MPC has and this one lacks; the parser drops them
+# and says so.
+UPSTREAM_ONLY: dict[str, str] = {
+    "qadv": "weight on progress",
+    "dv_min": "bound on the speed's rate of change",
+    "dv_max": "bound on the speed's rate of change",
+    "ddelta_min": "bound on the steering rate",
+    "ddelta_max": "bound on the steering rate",
+}
 
 NAMES: tuple[str, ...] = tuple(p.name for p in SCHEMA)
 BY_NAME: dict[str, ParamSpec] = {p.name: p for p in SCHEMA}

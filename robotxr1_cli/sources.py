@@ -123,6 +123,7 @@ class OracleParams(_Fixed):
     def __init__(self, path: str | Path | None = None, track: str = "grand_tour"):
         self.path = Path(path) if path else find_oracle(track)
         self.name = f"oracle:{self.path}"
+        self.shipped = path is None and self.path == shipped_oracle(track)
         if not self.path.is_file():
             raise BadData(f"no oracle results at {self.path}; run `rxr oracle --track {track}` first "
                           "(or pass oracle:FILE.json)")

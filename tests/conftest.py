@@ -1,11 +1,9 @@
 import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # tests never reach a hub; loaders must say so clearly
-from pathlib import Path
 
 import pytest
 
-SHARED_TRACKS = Path(__file__).resolve().parents[2] / "shared" / "data" / "tracks"
 # tests that build or load a real model (torch, llama.cpp) or run the oracle search are slow:
 # `make test-quick` leaves them out, `make test` (and CI) runs them
 SLOW_FIXTURES = {"tiny_dir", "tiny_f16", "tiny_q5", "hf", "gguf16", "oracle_file", "retriever_mpc"}
@@ -17,14 +15,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.slow)
 
 
-def _need_shared():
-    if not (SHARED_TRACKS / "grand_tour" / "global_waypoints.json").is_file():
-        pytest.skip("needs ../shared/data/tracks (the race stack's tracks) beside the repository")
-
-
 @pytest.fixture(scope="session")
 def grand_tour():
-    _need_shared()
     from robotxr1_cli.env.tracks import load_track
 
     return load_track("grand_tour")
@@ -32,7 +24,6 @@ def grand_tour():
 
 @pytest.fixture(scope="session")
 def circle():
-    _need_shared()
     from robotxr1_cli.env.tracks import load_track
 
     return load_track("circle")

@@ -189,3 +189,16 @@ def test_chat_reader_errors(tmp_path):
     ok = tmp_path / "ok.jsonl"
     ok.write_text('{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}], "tag": 1}\n')
     assert read_chat(ok) == [{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}], "tag": 1}]
+
+
+@pytest.mark.skipif(not UPSTREAM.is_dir(), reason="needs ../shared/data/upstream_sft")
+def test_every_upstream_gpt4o_answer_yields_known_parameters():
+    """The 150 GPT-4o answers of upstream's distillation set, through our parser (upstream's names included)."""
+    from robotxr1_cli.datagen.chat import read_chat
+    from robotxr1_cli.llm.parsing import parse_mpc
+
+    answers = [c["messages"][-1]["content"] for c in read_chat(UPSTREAM / "gpt_distil_mpc_dataset.json")]
+    parsed = [parse_mpc(a) for a in answers]
+    assert len(parsed) == 150 and all(p.params for p in parsed)  # at least one known, in-range parameter each
+    with_inflation = [p for a, p in zip(answers, parsed) if "boundary_inflation" in a]
+    assert with_inflation and all("track_safety_margin" in p.params for p in with_inflation)

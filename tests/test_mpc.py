@@ -28,7 +28,7 @@ def test_parameters_change_without_rebuild(oval):
     mpc.set_params({"v_min": -2, "v_max": -1})
     cmd = mpc.solve(x0)
     assert mpc.qp is qp  # the same compiled solver
-    assert cmd.accel < -1.0  # reversing request: brake now
+    assert cmd.speed < 2.0  # reversing request: the commanded speed drops at once (the speed loop brakes)
     assert mpc.X[-1, 3] < 0.0  # and the plan ends driving backwards
 
 

@@ -7,7 +7,7 @@ from robotxr1_cli.params import ALIASES, DEFAULTS, NAMES, SCHEMA, clamp, validat
 def test_schema_has_the_papers_eleven_parameters_and_defaults():
     assert NAMES == ("qv", "qn", "qalpha", "qac", "qddelta", "alat_max", "a_min", "a_max", "v_min", "v_max", "track_safety_margin")
     assert DEFAULTS == {"qv": 10, "qn": 20, "qalpha": 7, "qac": 0.01, "qddelta": 0.1, "alat_max": 10,
-                        "a_min": -5, "a_max": 5, "v_min": 1, "v_max": 5, "track_safety_margin": 0.45}
+                        "a_min": -10, "a_max": 10, "v_min": 1, "v_max": 12, "track_safety_margin": 0.3}
     for p in SCHEMA:
         assert p.low <= p.default <= p.high
 
@@ -20,7 +20,7 @@ def test_aliases_point_to_real_names():
 @pytest.mark.parametrize("params, match", [
     ({"qz": 1}, "unknown MPC parameter 'qz'"),          # unknown name lists the valid ones
     ({"q_alpha": 1}, "did you mean 'qalpha'"),         # alias gets a hint, not silent repair
-    ({"v_max": 11}, r"outside its range \[-1, 10\]"),  # out of range
+    ({"v_max": 13}, r"outside its range \[-1, 12\]"),  # out of range
     ({"qv": float("nan")}, "outside its range"),        # NaN is never in range
     ({"qv": "fast"}, "must be a number"),
 ])

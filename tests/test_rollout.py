@@ -20,14 +20,22 @@ def test_default_baseline_fidelity(gt_roller, grand_tour):
     assert m["E_R"] == pytest.approx(PAPER["E_R"], rel=0.25)
     ev = {v: metrics(res.trace, grand_tour, v)["E_V"] for v in PAPER["E_V"]}
     assert np.mean(list(ev.values())) == pytest.approx(np.mean(list(PAPER["E_V"].values())), rel=0.25)
-    for v in (3.5, 2.2, 1.25, 2.9):
+    for v in PAPER["E_V"]:
         assert ev[v] == pytest.approx(PAPER["E_V"][v], rel=0.25)
-    assert ev[4.5] == pytest.approx(PAPER["E_V"][4.5], rel=0.6)  # documented: our car slows less in corners
+    # the paper's five E_V follow from a speed distribution of 4.38 +- 1.04 m/s
+    vs = res.trace[:, COL["s_speed"]]
+    assert np.mean(vs) == pytest.approx(4.38, rel=0.1) and np.std(vs) == pytest.approx(1.04, rel=0.2)
 
 
-def test_default_laps_circle_without_collision(circle):
+def test_default_baseline_fidelity_on_circle(circle):
+    from robotxr1_cli.env.metrics import metrics
+
     res = Roller(RolloutConfig(track="circle"), track=circle).run({}, keep_trace=True)
     assert not res.crashed and res.trace[-1, COL["laps"]] > 3
+    m = metrics(res.trace, circle, 1.83)
+    assert m["E_C"] == pytest.approx(1.23, rel=0.25)
+    assert m["E_V"] == pytest.approx(2.1, rel=0.25)
+    assert m["E_R"] == pytest.approx(4.93, rel=0.25)
 
 
 def test_reverse_drives_backwards_at_minus_one(gt_roller):
@@ -56,3 +64,60 @@ def test_random_parameters_always_give_finite_metrics(grand_tour):
     for r in res:
         assert all(np.isfinite(v) for v in r.metrics.values())
         assert r.crashed or r.metrics["E_C"] < 5
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_workers_exit_when_their_parent_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import sys, time\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool\n"
+        "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
+        "pool.map([({}, None), ({}, None)])\n"
+        "print(' '.join(map(str, pool.pids())), flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    pids = [int(x) for x in p.stdout.readline().split()]
+    assert len(pids) == 2 and all(_alive(x) for x in pids)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(x) for x in pids):
+        time.sleep(0.2)
+    assert not any(_alive(x) for x in pids), "rollout workers outlived their killed parent"
+
+
+def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
+    import os
+    import signal
+
+    from robotxr1_cli.env.rollout import RolloutPool
+
+    cfg = RolloutConfig(track="oval", settle_s=0.5, record_samples=50)
+    with RolloutPool(cfg, 2) as pool:
+        first = pool.map_safe([({}, None)])
+        assert first[0] is not None and not first[0].crashed
+        for pid in pool.pids():
+            os.kill(pid, signal.SIGKILL)
+        res = pool.map_safe([({}, None), ({"qn": 5}, None)])
+        assert res == [None, None] and pool.infra_failures == 2
+        again = pool.map_safe([({}, None)])  # fresh workers answer the next batch
+        assert again[0] is not None and again[0].metrics == first[0].metrics

@@ -34,8 +34,9 @@ def test_low_speed_turn_radius_is_kinematic():
     x, imu = _run(np.array([0, 0, 0, 0.5, 0, 0, delta]), [0.5, delta, 0.0], 60)
     radius = x[3] / x[5]
     assert radius == pytest.approx(VP.wheelbase / np.tan(delta), rel=1e-3)
-    # IMU ay is the centripetal v * r
-    assert imu[1] == pytest.approx(x[3] * x[5], rel=1e-3)
+    # in a steady turn the IMU's centripetal channel is v * r and the lateral dvy/dt vanishes
+    assert imu[2] == pytest.approx(x[3] * x[5], rel=1e-3)
+    assert abs(imu[1]) < 1e-3 and abs(imu[0]) < 1e-3
 
 
 def test_high_speed_turn_understeers():
@@ -45,8 +46,21 @@ def test_high_speed_turn_understeers():
 
 
 def test_reversing_at_minus_one():
-    x, _ = _run(np.array([0, 0, 0, 0.0, 0, 0, 0.0]), [-1.0, 0.0, 0.0], 100)
-    assert x[3] == pytest.approx(-1.0, abs=1e-3) and x[0] < -3.0
+    x, _ = _run(np.array([0, 0, 0, 0.0, 0, 0, 0.0]), [-1.0, 0.0, 0.0], 300)  # 15 s: the P loop's time constant is 1/0.6 s
+    assert x[3] == pytest.approx(-1.0, abs=1e-3) and x[0] < -10.0
+
+
+def test_speed_loop_is_the_f1tenth_simulators():
+    # below the command: P control, kp = 2 a_max / max_speed = 0.6 per second, within a_max
+    _, imu = _run(np.array([0, 0, 0, 2.0, 0, 0, 0.0]), [3.0, 0.0, 0.0], 1)
+    assert imu[0] == pytest.approx(VP.speed_gain * (3.0 - 2.0), rel=0.05)
+    _, imu = _run(np.array([0, 0, 0, 2.0, 0, 0, 0.0]), [12.0, 0.0, 0.0], 1)
+    assert imu[0] == pytest.approx(VP.accel_max)
+    # faster than the command, forwards or backwards: full braking
+    x, imu = _run(np.array([0, 0, 0, 3.0, 0, 0, 0.0]), [2.0, 0.0, 0.0], 1)  # 50 ms
+    assert x[3] == pytest.approx(3.0 - VP.decel_max * 0.05, abs=1e-9) and imu[0] == -VP.decel_max
+    x, imu = _run(np.array([0, 0, 0, -1.0, 0, 0, 0.0]), [-0.5, 0.0, 0.0], 1)
+    assert x[3] == pytest.approx(-1.0 + VP.decel_max * 0.05, abs=1e-9) and imu[0] == VP.decel_max
 
 
 def test_steering_rate_limit():
@@ -62,11 +76,21 @@ def test_simulator_samples_at_50hz_and_detects_walls(oval):
     tr = sim.trace()
     assert len(tr) == 25 and np.allclose(np.diff(tr[:, COL["t"]]), 0.02)
     assert tr[-1, COL["s_speed"]] == pytest.approx(3.0, abs=0.05)
-    # full steering into the wall ends in a collision, the car stops, nothing raises
+    # heading at the wall ends in a collision, the car stops, nothing raises
+    sim.reset(s=oval.straight_start(), v=3.0, heading_error=0.6)
     hit = False
     for _ in range(100):
-        if not sim.step(3.0, 0.4):
+        if not sim.step(3.0, 0.0):
             hit = True
             break
     assert hit and sim.collided and sim.x[3] == 0.0
     assert sim.trace()[-1, COL["collision"]] == 1.0
+
+
+def test_steering_reaches_the_servo_one_period_late(oval):
+    sim = Simulator(oval)
+    sim.reset(s=oval.straight_start(), v=2.0)
+    sim.step(2.0, 0.3)  # the race stack's 50 ms buffer: this period still steers at 0
+    assert sim.x[6] == pytest.approx(0.0, abs=1e-12)
+    sim.step(2.0, 0.3)
+    assert sim.x[6] == pytest.approx(min(0.3, VP.steer_rate_max * 0.05), abs=1e-6)

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,3 +98,17 @@ def test_generated_oval_raceline_is_inside_and_shorter(oval):
     assert max(w["vx_mps"] ** 2 * abs(w["kappa_radpm"]) for w in wp) <= 7.0 + 1e-6
     assert max(w["vx_mps"] for w in wp) <= 8.0 + 1e-9
     assert oval.length == pytest.approx(31.76, abs=0.05)  # the shipped oval is what the generator makes
+
+
+def test_speed_scaling_sits_beside_the_waypoints(tmp_path, grand_tour, circle, oval):
+    from robotxr1_cli.env.tracks import read_waypoints_file
+
+    assert (grand_tour.speed_scaling, circle.speed_scaling, oval.speed_scaling) == (0.75, 0.7, 1.0)
+    s = np.linspace(0, grand_tour.length, 50)
+    assert np.allclose(grand_tour.vref_at(s), 0.75 * grand_tour.vx_at(s))
+    d = tmp_path / "t"
+    d.mkdir()
+    (d / "global_waypoints.json").write_text(Path(oval.source).read_text())
+    (d / "speed_scaling.yaml").write_text("speed_scaling: fast\n")
+    with pytest.raises(BadTrack, match="speed_scaling"):
+        read_waypoints_file(d / "global_waypoints.json")

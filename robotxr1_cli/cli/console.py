@@ -17,3 +17,9 @@ def progress_bar(description: str, total: int):
 
     prog.advance_to = advance_to  # type: ignore[attr-defined]
     return prog
+
+
+def say_oracle(oracle) -> None:
+    """Name the oracle file a command reads: the user's cache, or the results rxr ships."""
+    note = "  (shipped with rxr; `rxr oracle` makes your own)" if oracle.shipped else ""
+    console.print(f"oracle results: {oracle.path}{note}")

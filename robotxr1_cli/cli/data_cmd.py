@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from robotxr1_cli.cli import llm_opts as lo
-from robotxr1_cli.cli.console import console, progress_bar
+from robotxr1_cli.cli.console import console, progress_bar, say_oracle
 
 
 def _default_tracks() -> list[str]:
@@ -131,8 +131,11 @@ def generate_sft_dataset(
     from robotxr1_cli.datagen.sft import DISTIL_PREFIXES, build_decision, build_mpc, resolve_teacher, write_card
     from robotxr1_cli.errors import BadData
     from robotxr1_cli.files import read_jsonl, write_jsonl
+    from robotxr1_cli.sources import OracleParams
 
     t, teacher = resolve_teacher(role, teacher, track, rag_k, rag_dir, timeout)
+    if isinstance(t, OracleParams):
+        say_oracle(t)
     if role == "mpc":
         with progress_bar("writing answers", total=per_behaviour * 4) as bar:
             rows, card = build_mpc(t, per_behaviour, seed, rag_k, rag_dir, progress=bar.advance_to,

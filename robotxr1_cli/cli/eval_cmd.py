@@ -5,7 +5,7 @@ from pathlib import Path
 import typer
 
 from robotxr1_cli.cli import llm_opts as lo
-from robotxr1_cli.cli.console import console, progress_bar
+from robotxr1_cli.cli.console import console, progress_bar, say_oracle
 
 
 def eval_control(
@@ -31,13 +31,15 @@ def eval_control(
     from robotxr1_cli.eval.control import EvalControlConfig, public, run_eval_control
     from robotxr1_cli.files import write_csv, write_json
     from robotxr1_cli.llm.roles import MPCTuner, write_records
-    from robotxr1_cli.sources import resolve_source
+    from robotxr1_cli.sources import OracleParams, resolve_source
 
     cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
         backend = resolve_source(cfg.model, opts, track=cfg.track)
+    if isinstance(backend, OracleParams):
+        say_oracle(backend)
     with progress_bar("rollouts", total=1) as bar:
         report = run_eval_control(cfg, backend, keep_traces=plot is not None,
                                   progress=lambda n, t: bar.advance_to(n, t, "rollouts"),

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotxr1_cli import __version__
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF
 from robotxr1_cli.env.metrics import CRASH_PENALTY, improvement
 from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool
@@ -94,6 +95,15 @@ class OracleConfig:
         if self.budget < 8 * len(self.tasks()):
             raise BadConfig(f"--budget {self.budget} is too small: at least 8 rollouts per task ({len(self.tasks())} tasks)")
 
+    def command(self) -> str:
+        """The ``rxr oracle`` command line that reproduces these results."""
+        cmd = f"rxr oracle --track {self.track} --budget {self.budget} --seed {self.seed}"
+        if tuple(self.speeds) != SPEED_GRID:
+            cmd += " --speeds " + ",".join(f"{v:g}" for v in self.speeds)
+        if tuple(self.behaviours) != BEHAVIOURS:
+            cmd += "".join(f" --behaviour {b}" for b in self.behaviours)
+        return cmd
+
     def tasks(self) -> list[tuple[str, float | None]]:
         out = []
         for b in self.behaviours:
@@ -122,7 +132,8 @@ def optimise(cfg: OracleConfig, progress=None) -> dict:
     share = {t: max(8, int(cfg.budget * w / sum(weight.values()))) for t, w in weight.items()}
     total = sum(share.values())
     done = 0
-    results: dict = {"track": cfg.track, "budget": cfg.budget, "seed": cfg.seed, "min_mean_speed": MIN_MEAN_SPEED,
+    results: dict = {"track": cfg.track, "budget": cfg.budget, "seed": cfg.seed, "speeds": list(cfg.speeds),
+                     "min_mean_speed": MIN_MEAN_SPEED, "version": __version__, "command": cfg.command(),
                      "behaviours": {}}
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed)
     with RolloutPool(rcfg, cfg.workers) as pool:

@@ -14,6 +14,8 @@ from robotxr1_cli.env.behaviours import BehaviourPrompt
 from robotxr1_cli.env.sim.simulator import COL
 
 CRASH_PENALTY = 69.0
+# which acceleration E_S measures (the headline); the others are reported beside it in every rollout
+E_S_CONVENTION = "E_S_lat"
 
 
 def rmse(x) -> float:
@@ -25,12 +27,17 @@ def metrics(trace: np.ndarray, track, v_request: float | None = None) -> dict[st
     """All metrics of one recorded trace (rows of simulator samples)."""
     s, d = trace[:, COL["s"]], trace[:, COL["d"]]
     vs = trace[:, COL["s_speed"]]
-    acc = np.hypot(trace[:, COL["ax"]], trace[:, COL["ay"]])
+    ax, ay, ay_c = trace[:, COL["ax"]], trace[:, COL["ay"]], trace[:, COL["ay_c"]]
+    smooth = {
+        "E_S_imu": rmse(np.hypot(ax, ay_c - ay)),  # what the open-source F1TENTH simulator's IMU publishes
+        "E_S_lat": rmse(np.hypot(ax, ay)),  # lateral acceleration without the centripetal term
+        "E_S_ax": rmse(ax),  # longitudinal only
+    }
     out = {
         "E_C": rmse(track.centerline_distance(s, d)),
         "E_R": rmse(vs + 1.0),
-        "E_S": rmse(acc),
-        "E_S_ax": rmse(trace[:, COL["ax"]]),
+        "E_S": smooth[E_S_CONVENTION],
+        **smooth,
         "E_raceline": rmse(d),
         "mean_speed": float(np.mean(vs)),
     }

@@ -42,8 +42,8 @@ class MPCConfig:
     warmup_iterations: int = 5  # on the first solve from a cold start
     hpipm_mode: str = "speed_abs"
     qp_tol: float = 1e-5  # HPIPM residual tolerances (RTI needs no tighter QP than this)
-    speed_lookahead: int = 1  # plan stage whose speed is sent as the command
-    accel_feedforward: float = 1.0  # share of the planned acceleration sent as feed-forward
+    speed_lookahead: int = 3  # plan stage whose speed is sent as the command (the race stack's MPC: 3 nodes ahead)
+    accel_feedforward: float = 0.0  # share of the planned acceleration sent as feed-forward (the race stack: none)
 
 
 class Command(NamedTuple):
@@ -205,7 +205,7 @@ class MPC:
         t = np.arange(c.N + 1) * c.dt
         vub = np.maximum(p["v_max"], x0[3] + p["a_min"] * t)
         vlb = np.minimum(np.minimum(p["v_min"], x0[3] + p["a_max"] * t), vub)
-        vref = np.clip(tr.vx_at(s), p["v_min"], p["v_max"])
+        vref = tr.vref_at(s)  # not clipped: v_min and v_max bound the state, the cost pulls toward the scaled raceline
         return np.vstack([tr.kappa_at(s), vref, nl, nr, vlb, vub])
 
     def _pack(self, X, U):

@@ -8,10 +8,17 @@ at any time gives every metric the penalty 69.
 
 from __future__ import annotations
 
+import ctypes
 import math
+import multiprocessing as mp
 import os
+import signal
+import sys
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import TimeoutError as FuturesTimeout
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -94,7 +101,7 @@ class Roller:
         t0 = time.perf_counter()
         cfg, sim, mpc = self.cfg, self.sim, self.mpc
         s0 = self.start_s
-        v0 = float(np.clip(self.track.vx_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"]))
+        v0 = float(np.clip(self.track.vref_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"]))
         sim.reset(s=s0, v=v0)
         mpc.reset()
         mpc.stats = MPCStats()
@@ -105,7 +112,7 @@ class Roller:
         trace = sim.trace()[: cfg.record_samples]
         crashed = crash_time is not None
         if crashed or len(trace) == 0:
-            m = {k: CRASH_PENALTY for k in ("E_C", "E_V", "E_R", "E_S", "E_S_ax", "E_raceline")}
+            m = {k: CRASH_PENALTY for k in ("E_C", "E_V", "E_R", "E_S", "E_S_imu", "E_S_lat", "E_S_ax", "E_raceline")}
             m["mean_speed"] = 0.0
         else:
             m = metrics(trace, self.track, v_request)
@@ -124,8 +131,29 @@ class Roller:
 _ROLLER: Roller | None = None
 
 
-def _init_worker(cfg: RolloutConfig):
+def _exit_with_parent(parent_pid: int) -> None:
+    """A worker must never outlive the process that started it (kill -9, an out-of-memory kill)."""
+    if sys.platform.startswith("linux"):
+        try:  # the kernel sends SIGKILL when the parent dies
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(0)
+
+    def watch():  # portable fallback: re-parented means orphaned
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(0)
+
+    threading.Thread(target=watch, daemon=True, name="rxr-parent-watch").start()
+
+
+def _init_worker(cfg: RolloutConfig, parent_pid: int):
     global _ROLLER
+    _exit_with_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _ROLLER = Roller(cfg)
 
@@ -139,6 +167,13 @@ def default_workers() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+def _context():
+    """fork is fastest, but forking a process whose torch thread pools run can hang: then forkserver."""
+    if os.name == "nt":
+        return mp.get_context("spawn")
+    return mp.get_context("forkserver" if "torch" in sys.modules else "fork")
+
+
 def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], workers: int | None = None,
                  keep_trace: bool = False, progress=None) -> list[RolloutResult]:
     """Run ``(params, v_request)`` jobs in a one-off pool; results keep the order of ``jobs``.
@@ -150,30 +185,46 @@ def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], work
 
 
 class RolloutPool:
-    """Rollout workers kept alive across batches (optimisers call ``map`` once per generation)."""
+    """Rollout workers kept alive across batches (optimisers and trainers call ``map`` once per batch).
+
+    With one worker the rollouts run in this process. Workers exit when this
+    process dies. ``map`` raises when a worker fails; ``map_safe`` returns
+    None for the jobs an infrastructure failure (a dead worker, a timeout)
+    took, starts fresh workers, and counts the failures.
+    """
 
     def __init__(self, cfg: RolloutConfig, workers: int | None = None):
         self.cfg = cfg
         self.workers = workers or default_workers()
+        self.infra_failures = 0
         self._ex = None
         self._roller = None
 
-    def __enter__(self):
+    def _start(self):
         if self.workers > 1:
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
-            self._ex = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker, initargs=(self.cfg,))
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=_context(), initializer=_init_worker,
+                                           initargs=(self.cfg, os.getpid()))
         else:
             self._roller = Roller(self.cfg)
+
+    def __enter__(self):
+        self._start()
         return self
 
     def __exit__(self, *exc):
+        self.close()
+
+    def close(self):
         if self._ex is not None:
             self._ex.shutdown(cancel_futures=True)
         self._ex = None
 
-    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False, progress=None) -> list[RolloutResult]:
+    def pids(self) -> list[int]:
+        """The worker processes' ids (empty when rollouts run in this process)."""
+        return list(self._ex._processes) if self._ex is not None else []
+
+    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False, progress=None,
+            timeout: float | None = None) -> list[RolloutResult]:
         full = [(p, v, keep_trace) for p, v in jobs]
         if self._ex is None:
             out = []
@@ -182,12 +233,38 @@ class RolloutPool:
                 if progress:
                     progress(i + 1, len(full))
             return out
-        from concurrent.futures import as_completed
-
         results: list[RolloutResult | None] = [None] * len(full)
         futs = {self._ex.submit(_run_job, j): i for i, j in enumerate(full)}
-        for done, f in enumerate(as_completed(futs), 1):
+        for done, f in enumerate(as_completed(futs, timeout=timeout), 1):
             results[futs[f]] = f.result()
             if progress:
                 progress(done, len(full))
         return results  # type: ignore[return-value]
+
+    def map_safe(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False,
+                 timeout: float | None = None) -> list[RolloutResult | None]:
+        """Like ``map``, but an infrastructure failure gives None for the jobs it took instead of raising."""
+        if self._ex is None:
+            return list(self.map(jobs, keep_trace))
+        full = [(p, v, keep_trace) for p, v in jobs]
+        results: list[RolloutResult | None] = [None] * len(full)
+        futs = {self._ex.submit(_run_job, j): i for i, j in enumerate(full)}
+        broken = False
+        try:
+            for f in as_completed(futs, timeout=timeout):
+                try:
+                    results[futs[f]] = f.result()
+                except BrokenProcessPool:
+                    broken = True
+        except FuturesTimeout:
+            broken = True
+        if broken:
+            self.infra_failures += sum(r is None for r in results)
+            for pid in self.pids():  # a hung or half-dead pool is replaced whole
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+            self._ex.shutdown(wait=False, cancel_futures=True)
+            self._start()
+        return results

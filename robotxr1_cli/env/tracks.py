@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import yaml
 from scipy.interpolate import CubicSpline
 
 from robotxr1_cli.errors import BadTrack, TrackNotFound
@@ -25,6 +26,7 @@ from robotxr1_cli.files import atomic_path
 from robotxr1_cli.paths import rxr_home, track_search_path
 
 WAYPOINTS_FILE = "global_waypoints.json"
+SCALING_FILE = "speed_scaling.yaml"
 RACELINE_KEY = "global_traj_wpnts_iqp"
 CENTERLINE_KEY = "centerline_waypoints"
 DENSE_STEP = 0.02  # [m] spacing of the lookup tables
@@ -53,6 +55,7 @@ class Track:
     center_xy: np.ndarray = field(repr=False)  # (M, 2) centerline points, as given
     centerline_length: float = 0.0
     source: str = ""
+    speed_scaling: float = 1.0  # the race stack's velocity scaler: v_ref = speed_scaling * vx
 
     # ----- construction -------------------------------------------------
     @classmethod
@@ -103,6 +106,10 @@ class Track:
 
     def vx_at(self, s):
         return self._at(self.vx, s)
+
+    def vref_at(self, s):
+        """The MPC's reference speed: the raceline's speed profile times the track's speed scaling."""
+        return self.speed_scaling * self._at(self.vx, s)
 
     def d_left_at(self, s):
         return self._at(self.d_left, s)
@@ -195,6 +202,7 @@ class Track:
             "v_min_mps": round(float(self.vx.min()), 2),
             "v_max_mps": round(float(self.vx.max()), 2),
             "kappa_max": round(float(np.abs(self.kappa).max()), 3),
+            "speed_scaling": self.speed_scaling,
             "source": self.source,
         }
 
@@ -217,7 +225,23 @@ def read_waypoints_file(path: Path, name: str | None = None) -> Track:
         raise BadTrack(
             f"{path} has no '{RACELINE_KEY}.wpnts'; expected the race stack's global_waypoints.json"
         ) from None
-    return Track.from_waypoints(name, raceline, centerline, source=str(path))
+    track = Track.from_waypoints(name, raceline, centerline, source=str(path))
+    track.speed_scaling = read_speed_scaling(path.parent / SCALING_FILE)
+    return track
+
+
+def read_speed_scaling(path: Path) -> float:
+    """``speed_scaling`` from a track's speed_scaling.yaml (1.0 when there is none)."""
+    if not path.is_file():
+        return 1.0
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+        v = float(raw["speed_scaling"])
+    except (yaml.YAMLError, KeyError, TypeError, ValueError):
+        raise BadTrack(f"{path}: expected 'speed_scaling: NUMBER' (0 < scaling <= 2)") from None
+    if not 0 < v <= 2:
+        raise BadTrack(f"{path}: speed_scaling {v} is outside (0, 2]")
+    return v
 
 
 def user_tracks_dir() -> Path:

@@ -14,7 +14,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from robotxr1_cli.params import ALIASES, BY_NAME
+from robotxr1_cli.params import ALIASES, BY_NAME, UPSTREAM_ONLY
 
 MAX_TEXT = 20_000  # characters scanned per completion; longer text is cut
 MAX_ENTRIES = 64
@@ -65,8 +65,16 @@ class _Scan:
         self.t, self.i = text, pos
 
     def ws(self):
-        while self.i < len(self.t) and self.t[self.i] in " \t\r\n":
-            self.i += 1
+        """Skip whitespace and Python comments (GPT-4o annotates values: ``'v_max': 2.77,  # ~10 km/h``)."""
+        while self.i < len(self.t):
+            c = self.t[self.i]
+            if c in " \t\r\n":
+                self.i += 1
+            elif c == "#":
+                end = self.t.find("\n", self.i)
+                self.i = len(self.t) if end < 0 else end + 1
+            else:
+                break
 
     def peek(self) -> str:
         self.ws()
@@ -165,6 +173,8 @@ def _canonical(key: str) -> tuple[str | None, str | None]:
     if k in ALIASES or low in ALIASES:
         name = ALIASES.get(k) or ALIASES[low]
         return name, f"renamed alias '{k}' to '{name}'"
+    if low in UPSTREAM_ONLY:
+        return None, f"dropped '{k}': an upstream MPC parameter ({UPSTREAM_ONLY[low]}) that this MPC does not have"
     return None, f"dropped unknown parameter '{k[:40]}'"
 
 

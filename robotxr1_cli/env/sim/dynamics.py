@@ -4,8 +4,8 @@ State x = [X, Y, yaw, vx, vy, r, delta] (body-frame velocities at the CoG),
 input u = [v_cmd, delta_cmd, a_ff]: the race stack's Ackermann command (speed
 and steering angle) plus an acceleration feed-forward. The dynamic single-track model with Pacejka
 lateral forces and longitudinal load transfer is blended into a kinematic
-bicycle between ``blend_v_low`` and ``blend_v_high`` (forward speed), so the
-car can stand still and reverse. Longitudinal tyre slip is not modelled: the
+bicycle with the F1TENTH simulator's weight 0.5 (1 + tanh((v - center) /
+width)), so the car can stand still and reverse. Longitudinal tyre slip is not modelled: the
 drive applies the commanded acceleration within the car's limits.
 """
 
@@ -31,19 +31,24 @@ def dynamics(x, u, vp: VehicleParams):
 
     u = [v_cmd, delta_cmd, a_ff]: the Ackermann command of the race stack
     (speed and steering angle) plus an acceleration feed-forward. The drive
-    is a P speed loop, a = a_ff + speed_gain * (v_cmd - vx), clipped to the
-    car's limits.
+    is the F1TENTH simulator's speed loop: a = a_ff + speed_gain * (v_cmd -
+    vx) within the car's acceleration limit while the command is ahead of the
+    speed, and full braking (decel_max) whenever the car moves faster than
+    the command in its direction of travel.
     """
     _, _, yaw, vx, vy, r, delta = (x[i] for i in range(NX))
     v_cmd, delta_cmd, a_ff = u[0], u[1], u[2]
     L = vp.wheelbase
-    a = ca.fmin(ca.fmax(a_ff + vp.speed_gain * (v_cmd - vx), -vp.decel_max), vp.accel_max)
+    dif = v_cmd - vx
+    a_p = ca.fmin(ca.fmax(a_ff + vp.speed_gain * dif, -vp.accel_max), vp.accel_max)
+    a = ca.if_else(ca.logic_and(vx > 0, dif < 0), -vp.decel_max,
+                   ca.if_else(ca.logic_and(vx < 0, dif > 0), vp.decel_max, a_p))
     ddelta = ca.fmin(ca.fmax(STEER_GAIN * (delta_cmd - delta), -vp.steer_rate_max), vp.steer_rate_max)
 
     # dynamic single track
     Fzf = vp.m * (G * vp.l_r - a * vp.h_cg) / L
     Fzr = vp.m * (G * vp.l_f + a * vp.h_cg) / L
-    vxs = ca.fmax(vx, 0.1)  # only used where the blend weight is > 0 (vx > blend_v_low)
+    vxs = ca.fmax(vx, 0.5)  # slip angles need a forward speed; below it the kinematic model carries the car
     alpha_f = delta - ca.atan2(vy + vp.l_f * r, vxs)
     alpha_r = -ca.atan2(vy - vp.l_r * r, vxs)
     Fyf = _pacejka(alpha_f, Fzf, vp.pacejka_front, vp.mu)
@@ -61,8 +66,7 @@ def dynamics(x, u, vp: VehicleParams):
     vy_dot_k = vp.l_r / L * (a * tan_d + vx * dtan) + (vy_kin - vy) / KIN_RELAX
     r_dot_k = (a * tan_d + vx * dtan) / L + (r_kin - r) / KIN_RELAX
 
-    w = ca.fmin(ca.fmax((vx - vp.blend_v_low) / (vp.blend_v_high - vp.blend_v_low), 0.0), 1.0)
-    w = w * w * (3 - 2 * w)  # smoothstep
+    w = 0.5 * (1 + ca.tanh((vx - vp.blend_v_center) / vp.blend_v_width))
     xdot = ca.vertcat(
         vx * ca.cos(yaw) - vy * ca.sin(yaw),
         vx * ca.sin(yaw) + vy * ca.cos(yaw),
@@ -86,19 +90,22 @@ def rk4(f, x, u, h):
 def build_chunk(vp: VehicleParams, h: float = 0.002, substeps: int = 5, chunks: int = 5) -> ca.Function:
     """One CasADi call advances ``chunks`` x ``substeps`` x ``h`` seconds.
 
-    Returns F(x0, u) -> (X [NX x chunks], IMU [2 x chunks]) with the state and
-    the IMU (ax, ay in the body frame, ay including vx * r) at the end of each
-    chunk; the input is held over the call (one MPC period).
+    Returns F(x0, u) -> (X [NX x chunks], IMU [3 x chunks]) with the state and
+    the IMU at the end of each chunk: ax (the speed loop's acceleration, as
+    the F1TENTH simulator publishes it), dvy/dt (lateral, without the
+    centripetal term) and vx * r (the centripetal term). The input is held
+    over the call (one MPC period).
     """
     x = ca.SX.sym("x", NX)
     u = ca.SX.sym("u", NU)
-    xdot, _ = dynamics(x, u, vp)
+    xdot, a = dynamics(x, u, vp)
     f = ca.Function("f", [x, u], [xdot])
+    fa = ca.Function("fa", [x, u], [xdot, a])
     xk = x
     for _ in range(substeps):
         xk = rk4(f, xk, u, h)
-    xd = f(xk, u)
-    imu = ca.vertcat(xd[3] - xk[5] * xk[4], xd[4] + xk[3] * xk[5])
+    xd, ak = fa(xk, u)
+    imu = ca.vertcat(ak, xd[4], xk[3] * xk[5])
     step = ca.Function("step", [x, u], [xk, imu])
     acc = step.mapaccum("chunks", chunks, [0], [0])
     x0 = ca.MX.sym("x0", NX)

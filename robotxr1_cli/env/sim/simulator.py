@@ -1,7 +1,8 @@
 """The Simulator: plant stepping, Frenet odometry, IMU, wall collisions, laps.
 
 One ``step`` advances one controller period (50 ms at 20 Hz) with the
-command held, in five compiled 10 ms chunks of RK4 at 2 ms. Sensor samples
+command held, in five compiled 10 ms chunks of RK4 at 2 ms. The steering
+command goes through the race stack's delay buffer (50 ms: one period). Sensor samples
 come out at 50 Hz (every 20 ms of simulated time), as the race stack
 publishes them. Everything is deterministic; the seed only drives the
 optional odometry noise.
@@ -22,7 +23,9 @@ RK4_STEP_S = 0.002  # integration step inside a chunk [s]
 SAMPLE_EVERY = 2  # chunks per sensor sample
 SAMPLE_HZ = 1.0 / (CHUNK_S * SAMPLE_EVERY)  # 50 Hz, the race stack's odometry rate
 # sample fields, in column order
-FIELDS = ("t", "s", "d", "s_speed", "d_speed", "heading_error", "ax", "ay", "x", "y", "yaw", "vx", "delta", "collision", "laps")
+# ax: the speed loop's acceleration; ay: dvy/dt (lateral, no centripetal term); ay_c: vx * yaw rate (centripetal)
+FIELDS = ("t", "s", "d", "s_speed", "d_speed", "heading_error", "ax", "ay", "x", "y", "yaw", "vx", "delta", "collision",
+          "laps", "ay_c")
 COL = {name: i for i, name in enumerate(FIELDS)}
 
 
@@ -45,6 +48,7 @@ class Simulator:
         self.cfg = cfg or SimConfig()
         self.vp = vehicle or load_vehicle(self.cfg.vehicle)
         self.chunks = int(round(1.0 / self.cfg.control_hz / CHUNK_S))
+        self.steer_delay_steps = int(round(self.vp.steer_delay_s * self.cfg.control_hz))  # whole control periods
         self.plant = _plant(self.vp, self.chunks)
         half_l, half_w = self.vp.length / 2, self.vp.width / 2
         self._corners = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, half_w], [-half_l, -half_w]])
@@ -63,6 +67,7 @@ class Simulator:
         self.progress = 0.0  # unwrapped distance along s since reset
         self.collided = False
         self.samples: list[np.ndarray] = []
+        self._steer_queue = [0.0] * self.steer_delay_steps
 
     @property
     def time(self) -> float:
@@ -93,6 +98,9 @@ class Simulator:
         if self.collided:
             self.t_chunks += self.chunks
             return False
+        # the steering command reaches the servo through the race stack's delay buffer
+        self._steer_queue.append(float(delta_cmd))
+        delta_cmd = self._steer_queue.pop(0)
         xs, imu = self.plant(self.x, [v_cmd, delta_cmd, a_ff])
         xs, imu = np.asarray(xs), np.asarray(imu)
         if not np.all(np.isfinite(xs)):  # numerical blow-up counts as a crash, never an exception
@@ -118,6 +126,7 @@ class Simulator:
                 self.samples.append(np.array([
                     self.t_chunks * CHUNK_S, s[j], n[j], vx * ce - vy * se, vx * se + vy * ce, e[j],
                     imu[0, j], imu[1, j], xs[0, j], xs[1, j], xs[2, j], vx, xs[6, j], float(crashed), prog[j] / tr.length,
+                    imu[2, j],
                 ]))
             if j == first_hit:
                 break

@@ -29,9 +29,10 @@ class VehicleParams:
     decel_max: float
     length: float
     width: float
-    blend_v_low: float
-    blend_v_high: float
+    blend_v_center: float
+    blend_v_width: float
     speed_gain: float
+    steer_delay_s: float
 
     @property
     def wheelbase(self) -> float:
