@@ -121,3 +121,33 @@ def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
         assert res == [None, None] and pool.infra_failures == 2
         again = pool.map_safe([({}, None)])  # fresh workers answer the next batch
         assert again[0] is not None and again[0].metrics == first[0].metrics
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_parent():
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import sys, time, torch\n"  # torch's thread pools are up: the pool must not fork this process
+        "torch.ones(64, 64) @ torch.ones(64, 64)\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool, _context\n"
+        "assert _context().get_start_method() == 'forkserver'\n"
+        "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
+        "r = pool.map([({}, None), ({'qn': 5}, None)])\n"
+        "assert not r[0].crashed\n"
+        "print(' '.join(map(str, pool.pids())), flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    pids = [int(x) for x in p.stdout.readline().split()]
+    assert len(pids) == 2 and all(_alive(x) for x in pids)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(x) for x in pids):
+        time.sleep(0.2)
+    assert not any(_alive(x) for x in pids)

@@ -72,6 +72,11 @@ def held_out() -> set[str]:
     return {_norm(p.prompt) for p in load_set("B'")}
 
 
+def is_held_out(text: str) -> bool:
+    """True for a B' phrasing (after normalising case and punctuation)."""
+    return _norm(text) in held_out()
+
+
 def _speed_str(rng: random.Random, v: float) -> str:
     txt = f"{v:.1f}" if rng.random() < 0.7 else f"{v:.2f}".rstrip("0").rstrip(".")
     return rng.choice(_SPEED_FMT).format(v=txt)

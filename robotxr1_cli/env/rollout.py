@@ -131,29 +131,48 @@ class Roller:
 _ROLLER: Roller | None = None
 
 
-def _exit_with_parent(parent_pid: int) -> None:
-    """A worker must never outlive the process that started it (kill -9, an out-of-memory kill)."""
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+        return True
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+
+
+def _exit_with_parent(main_pid: int) -> None:
+    """A worker must never outlive the process that owns its pool (kill -9, an out-of-memory kill).
+
+    The direct parent is the owner (fork) or the forkserver it started; the kernel kills the worker when
+    that parent dies (Linux), and a watchdog thread also exits once it is re-parented or the owner is gone.
+    """
     if sys.platform.startswith("linux"):
-        try:  # the kernel sends SIGKILL when the parent dies
+        try:
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+    parent = os.getppid()
+
+    def orphaned() -> bool:
+        return os.getppid() != parent or not _alive(main_pid)
+
+    if orphaned():  # the owner died before prctl took effect
         os._exit(0)
 
-    def watch():  # portable fallback: re-parented means orphaned
+    def watch():
         while True:
             time.sleep(1.0)
-            if os.getppid() != parent_pid:
+            if orphaned():
                 os._exit(0)
 
     threading.Thread(target=watch, daemon=True, name="rxr-parent-watch").start()
 
 
-def _init_worker(cfg: RolloutConfig, parent_pid: int):
+def _init_worker(cfg: RolloutConfig, main_pid: int):
     global _ROLLER
-    _exit_with_parent(parent_pid)
+    _exit_with_parent(main_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _ROLLER = Roller(cfg)
 

@@ -30,6 +30,7 @@ class MPCParse:
     params: dict[str, float] | None  # None: extraction failure
     changes: list[str] = field(default_factory=list)  # what the parser repaired, clamped or dropped
     error: str | None = None  # why extraction failed
+    name_score: float = 0.0  # upstream's name score over the dict's keys: 1 exact, 0.5 near-miss (alias, case), 0 unknown
 
     @property
     def ok(self) -> bool:
@@ -200,8 +201,10 @@ def parse_mpc(text: str) -> MPCParse:
     if problem:
         changes.append(f"read a partial dict ({problem})")
     out: dict[str, float] = {}
+    scores = []
     for key, v in entries:
         name, note = _canonical(key)
+        scores.append(0.0 if name is None else 0.5 if note else 1.0)
         if note:
             changes.append(note)
         if name is None:
@@ -222,9 +225,10 @@ def parse_mpc(text: str) -> MPCParse:
         if name in out:
             changes.append(f"duplicate '{name}': kept the last value")
         out[name] = float(c)
+    name_score = sum(scores) / len(scores) if scores else 0.0
     if not out:
-        return MPCParse(None, changes, error="the dict holds no usable parameter")
-    return MPCParse(out, changes)
+        return MPCParse(None, changes, error="the dict holds no usable parameter", name_score=name_score)
+    return MPCParse(out, changes, name_score=name_score)
 
 
 # ----------------------------------------------------------------------- decision

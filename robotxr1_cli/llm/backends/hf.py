@@ -78,7 +78,7 @@ def _hub_reachable(timeout: float = 3.0) -> bool:
 
 
 def load_hf(model_id: str, adapter: str | None = None, device: str | None = None, dtype: str | None = None,
-            for_training: bool = False):
+            for_training: bool = False, load_in_4bit: bool = False):
     """(model, tokenizer, device) with a clear error when the weights are not reachable."""
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from transformers.utils import logging as hf_logging
@@ -101,7 +101,13 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
                            "or build the offline tiny model with `rxr init-tiny`")
     try:
         tok = AutoTokenizer.from_pretrained(model_id, local_files_only=local_only)
-        model = AutoModelForCausalLM.from_pretrained(model_id, dtype=dt, local_files_only=local_only)
+        kw = {}
+        if load_in_4bit:  # QLoRA: 4-bit NF4 weights, compute in the chosen dtype (CUDA + bitsandbytes, checked by the trainer)
+            from transformers import BitsAndBytesConfig
+
+            kw["quantization_config"] = BitsAndBytesConfig(load_in_4bit=True, bnb_4bit_quant_type="nf4",
+                                                           bnb_4bit_compute_dtype=dt)
+        model = AutoModelForCausalLM.from_pretrained(model_id, dtype=dt, local_files_only=local_only, **kw)
     except OSError as e:
         offline = os.environ.get("HF_HUB_OFFLINE") == "1"
         where = "the folder" if is_local else ("the Hugging Face hub (HF_HUB_OFFLINE=1 is set)" if offline else "the Hugging Face hub")
@@ -117,7 +123,8 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
     if tok.pad_token_id is None:
         tok.pad_token = tok.eos_token
     tok.padding_side = "left"
-    model.to(dev)
+    if not load_in_4bit:  # a quantized model is placed by bitsandbytes
+        model.to(dev)
     if not for_training:
         model.eval()
     return model, tok, dev
@@ -140,6 +147,13 @@ class HFBackend:
         self.model, self.tok, self.device = load_hf(model_id, adapter, device, dtype)
         self.name = hub_id(model_id) + (f"+{adapter}" if adapter else "")
         self.batch_size = batch_size
+
+    @classmethod
+    def wrap(cls, model, tok, name: str, batch_size: int = 8) -> HFBackend:
+        """A backend over a model already in memory (a trainer's, evaluated between steps)."""
+        self = cls.__new__(cls)
+        self.model, self.tok, self.device, self.name, self.batch_size = model, tok, model.device, name, batch_size
+        return self
 
     def render(self, messages: Messages) -> str:
         if not self.tok.chat_template:

@@ -1,0 +1,198 @@
+"""One config dataclass per trainer, with the paper's settings as defaults (SPEC section 8).
+
+A YAML file (``--config``) sets fields, command-line flags override it, and
+an unknown key is an error that lists the valid ones. The tiny model
+(``rxr init-tiny``) gets tiny defaults of its own where the paper's would
+not fit a CPU: they apply to fields neither the file nor a flag set.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from robotxr1_cli.errors import BadConfig
+
+GRPO_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+
+@dataclass
+class TrainCommon:
+    model: str = "qwen2.5-3b"  # alias, hub id or folder
+    out: str = "runs/train"
+    adapter: str | None = None  # a LoRA adapter to start from (e.g. the SFT one); training continues it
+    full: bool = False  # fine-tune every weight instead of a LoRA adapter
+    lora_r: int = 16
+    lora_alpha: int = 16
+    lora_dropout: float = 0.0
+    lora_targets: tuple[str, ...] = GRPO_TARGETS
+    learning_rate: float = 2e-4
+    max_steps: int = 150
+    save_steps: int = 50
+    logging_steps: int = 1
+    warmup_steps: int = 0
+    warmup_ratio: float = 0.0
+    weight_decay: float = 0.01
+    lr_scheduler: str = "linear"
+    max_grad_norm: float = 1.0
+    seed: int = 0
+    device: str | None = None  # cpu | cuda (None: CUDA when available)
+    load_in_4bit: bool = False  # QLoRA through bitsandbytes (CUDA only)
+    report_to: tuple[str, ...] = ("tensorboard",)  # add "wandb" to log there too (never interactive)
+    resume: bool = False  # continue from the last checkpoint in out/checkpoints
+    merge: bool = False  # also write out/merged: the adapter merged into the model (what `rxr quantize` takes)
+    rag_k: int = 5
+    rag_dir: str | None = None
+
+    def check(self) -> None:
+        if self.max_steps < 1:
+            raise BadConfig(f"max_steps must be at least 1, got {self.max_steps}")
+        if self.save_steps < 1:
+            raise BadConfig(f"save_steps must be at least 1, got {self.save_steps}")
+        if self.learning_rate <= 0:
+            raise BadConfig(f"learning_rate must be positive, got {self.learning_rate}")
+        if self.lora_r < 1 and not self.full:
+            raise BadConfig(f"lora_r must be at least 1, got {self.lora_r}")
+        if self.rag_k < 0:
+            raise BadConfig(f"rag_k must be 0 (off) or more, got {self.rag_k}")
+        if self.full and self.adapter:
+            raise BadConfig("--full trains every weight; an --adapter applies to LoRA training only "
+                            "(merge it first with `rxr sft --merge`)")
+        if "wandb" in self.report_to:
+            os.environ.setdefault("WANDB_MODE", "offline" if not os.environ.get("WANDB_API_KEY") else "online")
+            os.environ.setdefault("WANDB_SILENT", "true")
+
+
+@dataclass
+class SFTRunConfig(TrainCommon):
+    """``rxr sft``: LoRA r 16 / alpha 16, lr 2e-4, 150 steps, batch 2 x grad-accum 4, warm-up 5, wd 0.01, linear."""
+
+    datasets: tuple[str, ...] = ()
+    batch_size: int = 2
+    grad_accum: int = 4
+    warmup_steps: int = 5
+    max_length: int = 2048
+    epochs: float = 1.0  # upper bound; max_steps normally ends training first
+
+    def check(self) -> None:
+        super().check()
+        if not self.datasets:
+            raise BadConfig("rxr sft needs --dataset FILE (chat JSONL from generate-sft-dataset, or ShareGPT JSON)")
+        if self.batch_size < 1 or self.grad_accum < 1:
+            raise BadConfig("--batch-size and --grad-accum must be at least 1")
+
+
+@dataclass
+class GRPORunConfig(TrainCommon):
+    """The GRPO settings shared by both roles: LoRA r 64 / alpha 64 on q,k,v,o,gate,up,down, lr 5e-6,
+    Adam betas 0.9 / 0.99, weight decay 0.1, warm-up ratio 0.1, cosine, max grad norm 0.1."""
+
+    lora_r: int = 64
+    lora_alpha: int = 64
+    learning_rate: float = 5e-6
+    weight_decay: float = 0.1
+    warmup_ratio: float = 0.1
+    lr_scheduler: str = "cosine"
+    max_grad_norm: float = 0.1
+    adam_beta1: float = 0.9
+    adam_beta2: float = 0.99
+    num_generations: int = 4
+    prompts_per_step: int = 1  # the paper's batch 1: one prompt and its group per optimizer step
+    max_completion_length: int = 750
+    temperature: float = 1.0
+    beta: float = 0.0  # KL weight (0: no reference model, TRL's default)
+    use_vllm: bool = False  # TRL's colocate mode (needs vLLM and CUDA)
+    eval_steps: int = 50  # evaluate every N steps (0: never)
+
+    def check(self) -> None:
+        super().check()
+        if self.num_generations < 2:
+            raise BadConfig(f"GRPO needs at least 2 generations per prompt to compare them, got {self.num_generations}")
+        if self.prompts_per_step < 1:
+            raise BadConfig(f"prompts_per_step must be at least 1, got {self.prompts_per_step}")
+        if self.eval_steps < 0:
+            raise BadConfig(f"eval_steps must be 0 (never) or more, got {self.eval_steps}")
+
+
+@dataclass
+class GRPOMPCConfig(GRPORunConfig):
+    """``rxr grpo-mpc``: 4 generations, 750 completion tokens, 750 steps; rollouts on Circle, B' on the Grand Tour."""
+
+    max_steps: int = 750
+    track: str = "circle"
+    eval_track: str = "grand_tour"
+    phrasings: int = 50  # generated phrasings per behaviour, beside B (never B')
+    workers: int | None = None  # rollout worker processes (None: all cores)
+    rollout_timeout: float = 120.0  # seconds for one batch of rollouts before it counts as an infrastructure failure
+    drive_floor: float = -4.0  # R_drive = max(improvement, floor); also what an unparseable answer scores
+
+
+@dataclass
+class GRPODecisionConfig(GRPORunConfig):
+    """``rxr grpo-decision``: 8 generations, 250 completion tokens, 800 steps; test accuracy every eval_steps."""
+
+    max_steps: int = 800
+    num_generations: int = 8
+    max_completion_length: int = 250
+    dataset: str = "datasets/decision/train.jsonl"
+    test_dataset: str = "datasets/decision/test.jsonl"
+    windows: int | None = None  # use N training windows spread over the file (None: all)
+    eval_windows: int = 25  # test windows in each evaluation (x 8 instructions)
+
+
+# The tiny model learns from scratch: bigger steps, short completions, fewer of them.
+TINY_DEFAULTS: dict[type, dict] = {
+    SFTRunConfig: {"learning_rate": 1e-3, "max_steps": 300, "batch_size": 8, "grad_accum": 1, "warmup_steps": 10,
+                   "max_length": 1024, "lora_r": 16, "lora_alpha": 32},
+    GRPOMPCConfig: {"learning_rate": 2e-4, "max_steps": 40, "max_completion_length": 96, "phrasings": 20,
+                    "eval_steps": 20, "save_steps": 10, "lora_r": 16, "lora_alpha": 32, "warmup_ratio": 0.05},
+    GRPODecisionConfig: {"learning_rate": 2e-4, "max_steps": 40, "max_completion_length": 64, "num_generations": 4,
+                         "eval_steps": 20, "save_steps": 10, "windows": 200, "eval_windows": 10, "lora_r": 16,
+                         "lora_alpha": 32, "warmup_ratio": 0.05},
+}
+
+
+def is_tiny(model: str) -> bool:
+    """A folder written by ``rxr init-tiny`` (or trained from one)."""
+    return (Path(model) / "rxr_tiny.json").is_file()
+
+
+def build_config(cls: type, file: str | Path | None = None, **flags):
+    """``cls`` from a YAML file, then the flags that were given (None: not given), then tiny defaults."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    given: dict = {}
+    if file:
+        try:
+            raw = yaml.safe_load(Path(file).read_text()) or {}
+        except FileNotFoundError:
+            raise BadConfig(f"config file {file} not found") from None
+        except yaml.YAMLError as e:
+            raise BadConfig(f"config file {file} is not valid YAML: {e}") from None
+        if not isinstance(raw, dict):
+            raise BadConfig(f"config file {file} must map field names to values")
+        unknown = sorted(set(raw) - names)
+        if unknown:
+            raise BadConfig(f"config file {file}: unknown keys {unknown}; valid keys: {', '.join(sorted(names))}")
+        given.update(raw)
+    unknown = sorted(set(flags) - names)
+    if unknown:
+        raise BadConfig(f"unknown options {unknown}")
+    given.update({k: v for k, v in flags.items() if v is not None})
+    model = given.get("model", cls.model)
+    if is_tiny(str(model)):
+        for k, v in TINY_DEFAULTS.get(cls, {}).items():
+            given.setdefault(k, v)
+    for k, v in list(given.items()):
+        if isinstance(v, list):
+            given[k] = tuple(v)
+    cfg = cls(**given)
+    cfg.check()
+    return cfg
+
+
+def config_dict(cfg) -> dict:
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}

@@ -1,0 +1,67 @@
+"""What each trainer learns from, as Hugging Face datasets.
+
+- SFT: conversations (rxr chat JSONL or upstream ShareGPT) as prompt /
+  completion pairs, so the loss falls on the assistant's answer only.
+- grpo-mpc: the MPC prompts of B (Circle's four instructions) plus generated
+  phrasings of the four behaviours, never a B' phrasing. Two of B's four
+  ("Drive on the centerline", "Drive smoothly") are also B' phrasings in the
+  paper's sets; they are left out so that B' stays unseen. Each row carries
+  its behaviour and requested speed as columns for the driving reward.
+- grpo-decision: labelled windows x the eight instructions, each row with
+  its rule label.
+"""
+
+from __future__ import annotations
+
+import random
+
+from robotxr1_cli.datagen.chat import read_chat
+from robotxr1_cli.datagen.labels import INSTRUCTIONS, spread
+from robotxr1_cli.datagen.sft import is_held_out, phrasings
+from robotxr1_cli.env.behaviours import BEHAVIOURS, load_set
+from robotxr1_cli.errors import BadData
+from robotxr1_cli.files import read_jsonl
+from robotxr1_cli.llm.prompts import decision_messages
+from robotxr1_cli.llm.rag import retriever_for
+from robotxr1_cli.llm.roles import mpc_prompts
+
+
+def sft_rows(paths) -> list[dict]:
+    rows = []
+    for path in paths:
+        for conv in read_chat(path):
+            msgs = conv["messages"]
+            rows.append({"prompt": msgs[:-1], "completion": [msgs[-1]]})
+    if not rows:
+        raise BadData("the SFT datasets hold no conversations")
+    return rows
+
+
+def mpc_prompt_rows(n_phrasings: int = 50, seed: int = 0, rag_k: int = 5, rag_dir=None) -> list[dict]:
+    """B plus ``n_phrasings`` generated phrasings per behaviour, with memories retrieved for each."""
+    items = [(p.prompt, p.behaviour, p.reference) for p in load_set("B") if not is_held_out(p.prompt)]
+    rng = random.Random(seed)
+    for b in BEHAVIOURS:
+        for text, ref in phrasings(b, rng, n_phrasings):
+            items.append((text, b, ref if b == "speed" else (-1.0 if b == "reverse" else 0.0)))
+    msgs = mpc_prompts([t for t, _, _ in items], retriever_for("mpc", rag_k, rag_dir), rag_k)
+    return [{"prompt": m, "instruction": t, "behaviour": b, "reference": float(r)} for m, (t, b, r) in zip(msgs, items)]
+
+
+def decision_rows(path, windows: int | None = None, rag_k: int = 5, rag_dir=None, seed: int = 0) -> list[dict]:
+    ws = read_jsonl(path)
+    if not ws or "labels" not in ws[0] or "samples" not in ws[0]:
+        raise BadData(f"{path} holds no labelled windows; make them with `rxr generate-decision-dataset`")
+    ws = spread(ws, windows)
+    retr = retriever_for("decision", rag_k, rag_dir)
+    hints = dict(zip(INSTRUCTIONS, retr.top_k_batch(list(INSTRUCTIONS.values()), rag_k))) if retr else {k: [] for k in INSTRUCTIONS}
+    rows = [{"prompt": decision_messages(INSTRUCTIONS[k], w, hints[k]), "instruction": k, "window_id": w.get("id"),
+             "label": bool(w["labels"][k])} for w in ws for k in INSTRUCTIONS]
+    random.Random(seed).shuffle(rows)
+    return rows
+
+
+def to_dataset(rows: list[dict]):
+    from datasets import Dataset
+
+    return Dataset.from_list(rows)

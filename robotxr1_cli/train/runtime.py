@@ -1,0 +1,235 @@
+"""What the three trainers share: the model, the hardware checks, the logs, resuming and saving.
+
+One code path for every size: the tiny model on a CPU (fp32) and Qwen2.5 on
+a GPU (bf16, optionally 4-bit through bitsandbytes, optionally vLLM in TRL's
+colocate mode). Paths that need what the machine lacks fail at once with a
+message that says what to install or which flag to drop.
+
+The run folder holds ``metrics.jsonl`` (one row per optimizer step),
+``completions.jsonl`` (GRPO: every completion with what became of it),
+``evals.jsonl``, TensorBoard logs in ``tb/``, checkpoints in
+``checkpoints/`` and, at the end, the adapter (or the model) with its
+tokenizer; ``merged/`` with ``--merge``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.files import atomic_path, write_json
+from robotxr1_cli.llm.backends.hf import HFBackend, load_hf
+from robotxr1_cli.train.config import config_dict
+
+# nothing here may call home: TRL and the hub send telemetry unless told not to
+os.environ.setdefault("HF_HUB_DISABLE_TELEMETRY", "1")
+os.environ.setdefault("TRL_EXPERIMENTAL_SILENCE", "1")
+os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+
+
+def check_hardware(cfg) -> str:
+    """The training device, after the checks that ``--load-in-4bit`` and ``--use-vllm`` need."""
+    import torch
+
+    cuda = torch.cuda.is_available()
+    device = cfg.device or ("cuda" if cuda else "cpu")
+    if device == "cuda" and not cuda:
+        raise BadConfig("--device cuda: no CUDA device is visible (torch.cuda.is_available() is False); drop --device")
+    if getattr(cfg, "load_in_4bit", False):
+        if not cuda:
+            raise BadConfig("--load-in-4bit needs a CUDA GPU (bitsandbytes 4-bit kernels); on a CPU train without it")
+        if importlib.util.find_spec("bitsandbytes") is None:
+            raise BadConfig("--load-in-4bit needs bitsandbytes: pip install bitsandbytes")
+    if getattr(cfg, "use_vllm", False):
+        if not cuda:
+            raise BadConfig("--use-vllm needs a CUDA GPU; on a CPU generation runs in transformers (drop --use-vllm)")
+        if importlib.util.find_spec("vllm") is None:
+            raise BadConfig("--use-vllm needs vLLM: pip install vllm (a version your TRL supports), or drop --use-vllm")
+    return device
+
+
+def load_model(cfg, device: str):
+    """(model, tokenizer, peft_config): a LoRA config to apply, or None (full training, or a given adapter)."""
+    import torch
+    from peft import LoraConfig
+
+    dtype = "bf16" if device == "cuda" and torch.cuda.is_bf16_supported() else ("fp16" if device == "cuda" else "fp32")
+    model, tok, _ = load_hf(cfg.model, adapter=cfg.adapter, device=device, dtype=dtype, for_training=True,
+                            load_in_4bit=cfg.load_in_4bit)
+    model.config.use_cache = False
+    peft_config = None
+    if not cfg.full and not cfg.adapter:
+        peft_config = LoraConfig(r=cfg.lora_r, lora_alpha=cfg.lora_alpha, lora_dropout=cfg.lora_dropout,
+                                 target_modules=list(cfg.lora_targets), task_type="CAUSAL_LM")
+    return model, tok, peft_config
+
+
+def common_args(cfg, device: str) -> dict:
+    """TrainingArguments fields every trainer sets the same way."""
+    import torch
+
+    out = Path(cfg.out)
+    bf16 = device == "cuda" and torch.cuda.is_bf16_supported()
+    os.environ["TENSORBOARD_LOGGING_DIR"] = str(out / "tb")  # transformers 5 reads it when the trainer is built
+    return dict(
+        output_dir=str(out / "checkpoints"), max_steps=cfg.max_steps, learning_rate=cfg.learning_rate,
+        weight_decay=cfg.weight_decay, lr_scheduler_type=cfg.lr_scheduler,
+        # transformers 5 takes a ratio as a float below 1 in warmup_steps
+        warmup_steps=cfg.warmup_ratio if cfg.warmup_ratio > 0 else cfg.warmup_steps,
+        max_grad_norm=cfg.max_grad_norm, logging_steps=cfg.logging_steps,
+        save_steps=cfg.save_steps, save_strategy="steps", seed=cfg.seed, data_seed=cfg.seed,
+        bf16=bf16, fp16=device == "cuda" and not bf16, use_cpu=device == "cpu",
+        report_to=list(cfg.report_to), disable_tqdm=True,
+        dataloader_num_workers=0, save_total_limit=3,
+    )
+
+
+def checkpoint_to_resume(cfg) -> str | None:
+    """The last checkpoint with ``--resume``; refuse to train over an earlier run's checkpoints without it."""
+    from transformers.trainer_utils import get_last_checkpoint
+
+    ck = Path(cfg.out) / "checkpoints"
+    last = get_last_checkpoint(str(ck)) if ck.is_dir() else None
+    if cfg.resume:
+        if last is None:
+            raise BadConfig(f"--resume: no checkpoint in {ck}; start without --resume")
+        return last
+    if last is not None:
+        raise BadConfig(f"{cfg.out} holds checkpoints of an earlier run ({Path(last).name}); pass --resume to "
+                        "continue it, or choose another --out")
+    return None
+
+
+def step_of(checkpoint: str | None) -> int:
+    return int(Path(checkpoint).name.rsplit("-", 1)[-1]) if checkpoint else 0
+
+
+def truncate_log(path: Path, step: int) -> None:
+    """Keep the rows of a JSONL log up to ``step`` (a resumed run logs the later steps again)."""
+    if not path.is_file():
+        return
+    rows = [x for x in path.read_text().splitlines() if x.strip() and json.loads(x).get("step", 0) <= step]
+    with atomic_path(path) as tmp:
+        tmp.write_text("".join(r + "\n" for r in rows))
+
+
+def append_jsonl(path: Path, rows: list[dict]) -> None:
+    with open(path, "a") as f:
+        for r in rows:
+            f.write(json.dumps(r) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def in_memory_backend(model, tok, name: str) -> HFBackend:
+    """The model being trained, as a text backend (the evaluation callbacks ask it like any model)."""
+    return HFBackend.wrap(model, tok, name)
+
+
+class StepLog:
+    """The TrainerCallback that writes metrics.jsonl and drives the progress line."""
+
+    KEEP = ("loss", "reward", "reward_std", "kl", "learning_rate", "grad_norm", "entropy", "frac_reward_zero_std",
+            "completions/mean_length", "completions/clipped_ratio", "mean_token_accuracy", "num_tokens")
+
+    def __init__(self, out: Path, max_steps: int, timing: dict | None = None, progress=None):
+        from transformers import TrainerCallback
+
+        self.path = out / "metrics.jsonl"
+        self.max_steps = max_steps
+        self.timing = timing if timing is not None else {}
+        self.progress = progress
+        self._t_step = None
+        self._step_s = None
+        self._t0 = time.perf_counter()
+        self._first_step = None
+        log = self
+
+        class _CB(TrainerCallback):
+            def on_step_begin(self, args, state, control, **kw):
+                log._t_step, log._step_s = time.perf_counter(), None
+
+            def on_step_end(self, args, state, control, **kw):  # before any evaluation of this step
+                if log._t_step is not None:
+                    log._step_s = time.perf_counter() - log._t_step
+
+            def on_log(self, args, state, control, logs=None, **kw):
+                log.write(state.global_step, logs or {})
+
+        self.callback = _CB()
+
+    def write(self, step: int, logs: dict) -> None:
+        if "train_runtime" in logs or step == 0:  # the summary at the end, not a step
+            return
+        row = {"step": step}
+        for k, v in logs.items():
+            if k in self.KEEP or k.startswith(("rewards/", "eval/")):
+                row[k.replace("completions/mean_length", "completion_length")] = v
+        now = time.perf_counter()
+        step_s = self._step_s
+        if step_s is not None:
+            row["step_seconds"] = round(step_s, 3)
+            gen = self.timing.pop("generate_and_score_s", None)
+            roll = self.timing.pop("rollout_s", None)
+            if gen is not None:
+                row["generation_seconds"] = round(gen - (roll or 0.0), 3)
+                row["update_seconds"] = round(max(step_s - gen, 0.0), 3)
+            if roll is not None:
+                row["rollout_seconds"] = round(roll, 3)
+                row["rollout_share"] = round(roll / step_s, 4) if step_s > 0 else None
+        row.update({k: v for k, v in self.timing.items() if k.startswith("eval/")})
+        self.timing.clear()
+        append_jsonl(self.path, [row])
+        if self._first_step is None:
+            self._first_step, self._t0 = step, now - (step_s or 0.0)
+        if self.progress:
+            done = step - self._first_step + 1
+            per = (now - self._t0) / max(done, 1)
+            self.progress(step, self.max_steps, {"reward": row.get("reward", row.get("loss")), "s_per_step": per,
+                                                 "eta_s": per * (self.max_steps - step)})
+
+
+def save_final(trainer, tok, cfg, summary: dict) -> dict:
+    """The trained adapter (or model) and tokenizer in ``out``; ``out/merged`` with ``--merge``."""
+    out = Path(cfg.out)
+    model = trainer.model
+    model.save_pretrained(str(out))
+    tok.save_pretrained(str(out))
+    src_marker = Path(cfg.model) / "rxr_tiny.json"
+    if src_marker.is_file():
+        shutil.copyfile(src_marker, out / "rxr_tiny.json")
+    from peft import PeftModel
+
+    saved = {"out": str(out), "kind": "adapter" if isinstance(model, PeftModel) else "model"}
+    if cfg.merge:
+        merged_dir = out / "merged"
+        merged = model.merge_and_unload() if saved["kind"] == "adapter" else model
+        merged.save_pretrained(str(merged_dir))
+        tok.save_pretrained(str(merged_dir))
+        if src_marker.is_file():
+            shutil.copyfile(src_marker, merged_dir / "rxr_tiny.json")
+        saved["merged"] = str(merged_dir)
+    write_json(out / "rxr_train.json", {"config": config_dict(cfg), **summary, **saved})
+    return saved
+
+
+def quiet(trainer) -> None:
+    """Our step log and progress line replace the trainer's printed dicts and datasets' bars."""
+    from transformers.trainer_callback import PrinterCallback, ProgressCallback
+
+    trainer.remove_callback(PrinterCallback)
+    trainer.remove_callback(ProgressCallback)
+
+
+def quiet_datasets() -> None:
+    from transformers.utils import logging as hf_logging
+
+    import datasets
+
+    datasets.disable_progress_bars()
+    hf_logging.set_verbosity_error()
