@@ -67,7 +67,6 @@ def test_random_parameters_always_give_finite_metrics(grand_tour):
 
 
 def _alive(pid: int) -> bool:
-    import os
 
     try:
         with open(f"/proc/{pid}/stat") as f:

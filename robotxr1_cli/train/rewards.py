@@ -76,8 +76,7 @@ class DriveStats:
     """What the last call cost and found (read by the trainer's step log)."""
 
     seconds: float = 0.0
-    rollouts: int = 0
-    unique: int = 0
+    rollouts: int = 0  # distinct parameter sets (and baselines) rolled out
     crashes: int = 0
     unparsed: int = 0
     infra_failures: int = 0
@@ -156,5 +155,5 @@ class DriveReward:
         par = self._param(prompts, completions)
         for rec, f, q in zip(records, fmt, par):
             rec["r_fmt"], rec["r_param"] = f, q
-        self.stats = DriveStats(time.perf_counter() - t0, len(jobs), len(index), crashes, unparsed, infra, records)
+        self.stats = DriveStats(time.perf_counter() - t0, len(jobs), crashes, unparsed, infra, records)
         return out

@@ -1,0 +1,100 @@
+"""The reward functions on tables of known completions, with real rollouts on the oval."""
+
+import os
+import signal
+
+import pytest
+
+from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool
+from robotxr1_cli.train.rewards import AccuracyReward, DriveReward, FormatReward, ParamReward, completion_text
+
+
+def conv(text):  # TRL hands conversational completions as lists of messages
+    return [{"role": "assistant", "content": text}]
+
+
+GOOD = "<reasoning>Backwards.</reasoning><answer>new_mpc_params = {'v_min': -2, 'v_max': -1}</answer>"
+CRASH = ("<reasoning>Flat out.</reasoning><answer>new_mpc_params = {'v_min': 4.5, 'v_max': 12, 'alat_max': 20, "
+         "'track_safety_margin': 0, 'qn': 0, 'qalpha': 0}</answer>")
+
+FORMAT_TABLE = [
+    (GOOD, 1.0),                                                    # both tags once
+    ("<reasoning>x</reasoning> new_mpc_params = {'qv': 1}", 0.5),   # no answer tag
+    ("<reasoning>a</reasoning><reasoning>b</reasoning><answer>x</answer>", 0.5),  # reasoning twice
+    ("plain text", 0.0),
+]
+
+PARAM_TABLE = [
+    (GOOD, 1.0),                                                          # real names only
+    ("new_mpc_params = {'q_alpha': 3, 'qv': 2}", 0.75),                   # one near-miss (alias): 0.5
+    ("new_mpc_params = {'qv': 2, 'foo': 1}", 0.5),                        # one unknown name: 0
+    ("new_mpc_params = {'foo': 1}", 0.0),                                 # nothing usable: no dict extracted
+    ("I would rather not.", 0.0),
+]
+
+
+@pytest.mark.parametrize("text, expected", FORMAT_TABLE)
+def test_format_reward(text, expected):
+    assert FormatReward()([None], [conv(text)]) == [expected]
+
+
+@pytest.mark.parametrize("text, expected", PARAM_TABLE)
+def test_param_reward_with_upstream_name_score(text, expected):
+    assert ParamReward()([None], [conv(text)]) == [pytest.approx(expected)]
+
+
+def test_accuracy_reward_and_decision_format():
+    comps = [conv("<answer>Adhering to Human: True</answer>"), conv("Adhering to Human: False"), conv("unsure")]
+    assert AccuracyReward()([None] * 3, comps, label=[True, True, False]) == [1.0, 0.0, 0.0]
+    full = "<reasoning>r</reasoning><explanation>e</explanation><answer>Adhering to Human: True</answer>"
+    assert FormatReward(("reasoning", "explanation", "answer"))([None], [conv(full)]) == [1.0]
+
+
+def test_completion_text_accepts_both_shapes():
+    assert completion_text("abc") == "abc" and completion_text(conv("abc")) == "abc" and completion_text([]) == ""
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with RolloutPool(RolloutConfig(track="oval", settle_s=1.0, record_samples=250), 1) as p:
+        yield p
+
+
+def test_drive_reward_well_formed_malformed_and_crash(pool):
+    r = DriveReward(pool, floor=-4.0)
+    comps = [conv(GOOD), conv("no parameters here"), conv(CRASH), conv(GOOD)]
+    out = r([None] * 4, comps, behaviour=["reverse"] * 4, reference=[-1.0] * 4)
+    good, malformed, crash, dup = out
+    assert good > 0.5  # reversing at -1 m/s removes most of E_R (the 1 s settle leaves the braking in the record)
+    assert malformed == -4.0  # an answer with no parameters scores the floor
+    assert crash == -4.0  # a wall hit scores the metric's penalty 69: a real outcome, clipped to the floor
+    assert dup == good
+    st = r.stats
+    assert st.rollouts == 3 and st.crashes == 1 and st.unparsed == 1  # baseline + GOOD + CRASH, the duplicate once
+    assert [x["crashed"] for x in st.records] == [False, None, True, False]
+    assert st.records[2]["error"] == 69.0 and st.records[0]["r_fmt"] == 1.0 and st.records[1]["r_param"] == 0.0
+    # the baseline is cached: a second call rolls out only the new parameter set
+    r([None], [conv("<answer>new_mpc_params = {'v_min': -1.5, 'v_max': -1}</answer>")], behaviour=["reverse"],
+      reference=[-1.0])
+    assert r.stats.rollouts == 1
+
+
+def test_drive_reward_speed_prompt_uses_its_requested_speed(pool):
+    r = DriveReward(pool)
+    slow = conv("<answer>new_mpc_params = {'v_min': 1.9, 'v_max': 2.0}</answer>")
+    out = r([None, None], [slow, slow], behaviour=["speed", "speed"], reference=[2.0, 4.0])
+    assert out[0] > 0.8 and out[1] < out[0]  # the same answer is right for 2 m/s, wrong for 4 m/s
+    assert set(r.baselines) == {("speed", 2.0), ("speed", 4.0)}
+
+
+def test_drive_reward_abstains_on_infrastructure_failure():
+    with RolloutPool(RolloutConfig(track="oval", settle_s=0.5, record_samples=50), 2) as pool:
+        r = DriveReward(pool)
+        pool.map([({}, None), ({}, None)])  # workers start on first use
+        for pid in pool.pids():
+            os.kill(pid, signal.SIGKILL)
+        out = r([None, None], [conv(GOOD), conv("garbage")], behaviour=["reverse"] * 2, reference=[-1.0] * 2)
+        assert out == [None, -4.0]  # None: TRL leaves it out; the unparseable answer still scores
+        assert r.stats.infra_failures == 1 and r.stats.records[0]["rollout_error"].startswith("infrastructure")
+        again = r([None], [conv(GOOD)], behaviour=["reverse"], reference=[-1.0])
+        assert again[0] is not None and again[0] > 0.3  # fresh workers serve the next batch

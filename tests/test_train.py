@@ -1,0 +1,199 @@
+"""The real TRL trainers for a few steps on the tiny model on the CPU, resume after kill -9, and their clear errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, build_config
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def sft_set(tmp_path_factory, rxr_home):
+    from robotxr1_cli.datagen.sft import build_mpc
+    from robotxr1_cli.files import write_jsonl
+    from robotxr1_cli.sources import OracleParams, shipped_oracle
+
+    rows, _ = build_mpc(OracleParams(shipped_oracle("oval")), per_behaviour=4, rag_k=0)
+    path = tmp_path_factory.mktemp("sft") / "mpc.jsonl"
+    write_jsonl(path, rows)
+    return path
+
+
+def _rows(path: Path) -> list[dict]:
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+
+
+def test_sft_lora_trains_saves_and_merges(tiny_dir, sft_set, tmp_path):
+    from robotxr1_cli.llm.backends.hf import HFBackend
+    from robotxr1_cli.train.sft import run_sft
+
+    out = tmp_path / "lora"
+    cfg = build_config(SFTRunConfig, model=str(tiny_dir), datasets=(str(sft_set),), out=str(out), max_steps=2,
+                       save_steps=1, batch_size=4, merge=True, rag_k=0)
+    res = run_sft(cfg)
+    assert res["steps"] == 2 and res["kind"] == "adapter"
+    assert (out / "adapter_config.json").is_file() and (out / "merged" / "model.safetensors").is_file()
+    rows = _rows(out / "metrics.jsonl")
+    assert [r["step"] for r in rows] == [1, 2] and all(r["loss"] > 0 and "learning_rate" in r for r in rows)
+    # the adapter loads on its base, and the merged model stands alone (what rxr quantize takes)
+    assert HFBackend(str(tiny_dir), adapter=str(out)).model is not None
+    assert (out / "merged" / "rxr_tiny.json").is_file()
+
+
+def test_sft_full_writes_a_model(tiny_dir, sft_set, tmp_path):
+    from robotxr1_cli.train.sft import run_sft
+
+    out = tmp_path / "full"
+    res = run_sft(build_config(SFTRunConfig, model=str(tiny_dir), datasets=(str(sft_set),), out=str(out), full=True,
+                               max_steps=2, save_steps=5, batch_size=4))
+    assert res["kind"] == "model" and (out / "model.safetensors").is_file() and (out / "rxr_tiny.json").is_file()
+    info = json.loads((out / "rxr_train.json").read_text())
+    assert info["config"]["full"] is True and info["steps"] == 2
+
+
+def test_grpo_mpc_runs_real_rollouts_and_logs_every_completion(tiny_dir, tmp_path):
+    from robotxr1_cli.train.grpo import run_grpo_mpc
+
+    out = tmp_path / "grpo"
+    cfg = build_config(GRPOMPCConfig, model=str(tiny_dir), out=str(out), track="oval", eval_track="oval", max_steps=2,
+                       save_steps=5, eval_steps=2, num_generations=2, max_completion_length=24, phrasings=3,
+                       rag_k=0, workers=2)
+    res = run_grpo_mpc(cfg)
+    assert res["steps"] == 2 and res["infra_failures"] == 0
+    rows = _rows(out / "metrics.jsonl")
+    assert [r["step"] for r in rows] == [1, 2]
+    for r in rows:
+        for k in ("rewards/r_drive/mean", "rewards/r_fmt/mean", "rewards/r_param/mean", "reward", "reward_std",
+                  "completion_length", "learning_rate", "step_seconds", "generation_seconds", "rollout_seconds",
+                  "update_seconds"):
+            assert k in r, k
+    assert rows[0]["rollout_seconds"] > 0  # the default baselines at least were driven (then cached)
+    comps = _rows(out / "completions.jsonl")
+    assert len(comps) == 4 and {c["step"] for c in comps} == {1, 2}
+    assert all("r_drive" in c and "params" in c and "changes" in c for c in comps)
+    ev = _rows(out / "evals.jsonl")
+    assert [e["step"] for e in ev] == [2] and ev[0]["extraction_failures"] + 0 <= 20
+    assert "eval/extraction_failures" in rows[1]
+
+
+def test_grpo_decision_runs_and_reports_test_accuracy(tiny_dir, tmp_path):
+    from robotxr1_cli.train.grpo import run_grpo_decision
+
+    out = tmp_path / "dec"
+    cfg = build_config(GRPODecisionConfig, model=str(tiny_dir), out=str(out), max_steps=2, save_steps=5, eval_steps=2,
+                       num_generations=2, max_completion_length=16, windows=4, eval_windows=2, rag_k=0)
+    res = run_grpo_decision(cfg)
+    assert res["steps"] == 2 and res["rows"] == 32
+    rows = _rows(out / "metrics.jsonl")
+    assert "rewards/r_accuracy/mean" in rows[0] and "rewards/r_fmt/mean" in rows[0]
+    ev = _rows(out / "evals.jsonl")
+    assert ev[0]["cases"] == 16 and 0 <= ev[0]["accuracy_pct"] <= 100
+
+
+class LengthReward:
+    """A reward that always varies within a group, so one step must move the adapter."""
+
+    __name__ = "r_length"
+
+    def __call__(self, prompts, completions, **_):
+        return [float(len(c[-1]["content"])) for c in completions]
+
+
+def test_a_grpo_step_changes_the_adapter(tiny_dir, tmp_path):
+    import torch
+
+    from robotxr1_cli.train.data import mpc_prompt_rows
+    from robotxr1_cli.train.grpo import _fit
+    from robotxr1_cli.train.runtime import check_hardware
+
+    cfg = build_config(GRPOMPCConfig, model=str(tiny_dir), out=str(tmp_path / "g"), max_steps=1, save_steps=5,
+                       eval_steps=0, num_generations=4, max_completion_length=16, rag_k=0, warmup_ratio=0.0,
+                       learning_rate=1e-2)
+    rows = mpc_prompt_rows(2, rag_k=0)
+    _, trainer, _ = _fit(cfg, rows, [LengthReward()], check_hardware(cfg), None, None, lambda b: {}, {})
+    lora_b = [p for n, p in trainer.model.named_parameters() if "lora_B" in n]
+    assert lora_b and any(torch.count_nonzero(p) > 0 for p in lora_b)  # LoRA B starts at zero; the step moved it
+
+
+def test_kill_9_then_resume_continues_to_max_steps(tiny_dir, tmp_path, rxr_home):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "robotxr1_cli", "grpo-mpc", "--model", str(tiny_dir), "--out", str(out),
+           "--track", "oval", "--max-steps", "4", "--save-steps", "1", "--eval-steps", "0", "--num-generations", "2",
+           "--max-completion-length", "16", "--rag-k", "0", "--workers", "2"]
+    env = {**os.environ, "RXR_HOME": str(rxr_home)}
+    p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (out / "checkpoints" / "checkpoint-2" / "trainer_state.json").is_file():
+        time.sleep(0.5)
+    assert (out / "checkpoints" / "checkpoint-2").is_dir(), "no checkpoint-2 within 300 s"
+    time.sleep(1.0)  # let the checkpoint's files land
+    os.kill(p.pid, signal.SIGKILL)  # the main process only: its rollout workers must follow it
+    p.wait()
+    # without --resume the run refuses to train over the checkpoints
+    refused = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert refused.returncode == 1 and "--resume" in refused.stderr
+    done = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = _rows(out / "metrics.jsonl")
+    steps = [r["step"] for r in rows]
+    assert steps == [1, 2, 3, 4][-len(steps):] and steps[-1] == 4 and len(steps) == len(set(steps))
+    lr = {r["step"]: r["learning_rate"] for r in rows}
+    assert 0 < lr[4] < lr[3]  # the cosine schedule carried on; a restart would warm up from 0 again
+    info = json.loads((out / "rxr_train.json").read_text())
+    assert info["steps"] == 4 and info["resumed_from"].endswith(("checkpoint-2", "checkpoint-3"))
+
+
+def test_config_file_flags_and_unknown_keys(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("max_steps: 7\nlearning_rate: 0.001\ntrack: oval\n")
+    cfg = build_config(GRPOMPCConfig, f, max_steps=9)
+    assert (cfg.max_steps, cfg.learning_rate, cfg.track, cfg.num_generations) == (9, 0.001, "oval", 4)
+    assert (cfg.lora_r, cfg.lora_alpha, cfg.max_grad_norm, cfg.lr_scheduler) == (64, 64, 0.1, "cosine")  # the paper's
+    f.write_text("max_stpes: 7\n")
+    with pytest.raises(BadConfig, match="unknown keys \\['max_stpes'\\]"):
+        build_config(GRPOMPCConfig, f)
+    with pytest.raises(BadConfig, match="at least 2 generations"):
+        build_config(GRPODecisionConfig, num_generations=1)
+    with pytest.raises(BadConfig, match="--dataset"):
+        build_config(SFTRunConfig)
+
+
+def test_tiny_defaults_apply_only_where_nothing_was_given(tiny_dir):
+    cfg = build_config(SFTRunConfig, model=str(tiny_dir), datasets=("x.jsonl",), max_steps=5)
+    assert cfg.max_steps == 5 and cfg.learning_rate == 1e-3  # the flag wins; the tiny default fills the rest
+    paper = build_config(SFTRunConfig, model="qwen2.5-3b", datasets=("x.jsonl",))
+    assert (paper.max_steps, paper.learning_rate, paper.batch_size, paper.grad_accum) == (150, 2e-4, 2, 4)
+
+
+@pytest.mark.parametrize("flags, match", [
+    ({"load_in_4bit": True}, "--load-in-4bit needs a CUDA GPU"),
+    ({"use_vllm": True}, "--use-vllm needs a CUDA GPU"),
+    ({"device": "cuda"}, "no CUDA device"),
+])
+def test_what_this_machine_lacks_is_a_clear_error(flags, match):
+    import torch
+
+    from robotxr1_cli.train.runtime import check_hardware
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    with pytest.raises(BadConfig, match=match):
+        check_hardware(build_config(GRPOMPCConfig, **flags))
+
+
+def test_hub_model_offline_is_a_clear_error(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "grpo-decision", "--model", "qwen2.5-3b", "--out",
+                        str(tmp_path / "x"), "--max-steps", "1"], env={**os.environ, "HF_HUB_OFFLINE": "1"},
+                       capture_output=True, text=True)
+    err = " ".join(r.stderr.split())
+    assert r.returncode == 1 and "could not load 'Qwen/Qwen2.5-3B-Instruct'" in err and "rxr init-tiny" in err
+    assert "Traceback" not in r.stderr
