@@ -202,3 +202,40 @@ def test_every_upstream_gpt4o_answer_yields_known_parameters():
     assert len(parsed) == 150 and all(p.params for p in parsed)  # at least one known, in-range parameter each
     with_inflation = [p for a, p in zip(answers, parsed) if "boundary_inflation" in a]
     assert with_inflation and all("track_safety_margin" in p.params for p in with_inflation)
+
+
+@pytest.mark.slow
+def test_shipped_oracle_reproduces_from_its_recorded_command():
+    """Rerun the oval's shipped oracle with the budget, seed and grid it records: the same parameters."""
+    import json
+
+    from robotxr1_cli.datagen.oracle import OracleConfig, optimise
+    from robotxr1_cli.sources import shipped_oracle
+
+    shipped = json.loads(shipped_oracle("oval").read_text())
+    assert shipped["command"] == f"rxr oracle --track oval --budget {shipped['budget']} --seed {shipped['seed']}"
+    res = optimise(OracleConfig(track="oval", budget=shipped["budget"], seed=shipped["seed"],
+                                speeds=tuple(shipped["speeds"]), workers=2))
+    for b, v in shipped["behaviours"].items():
+        if b == "speed":
+            assert [g["params"] for g in res["behaviours"]["speed"]["grid"]] == [g["params"] for g in v["grid"]]
+        else:
+            assert res["behaviours"][b]["params"] == v["params"], b
+
+
+def test_oracle_falls_back_to_the_shipped_results_and_says_so(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    from robotxr1_cli.sources import OracleParams, oracle_cache, shipped_oracle
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path / "empty_home"))
+    o = OracleParams(track="grand_tour")
+    assert o.path == shipped_oracle("grand_tour") and o.shipped and not oracle_cache("grand_tour").exists()
+    p = o.params_for_behaviour("reverse")
+    assert p["v_max"] < 0
+    r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "eval-control", "--model", "oracle", "--track",
+                        "grand_tour", "--prompts", "B'", "--workers", "2"], capture_output=True, text=True,
+                       env={**__import__("os").environ, "RXR_HOME": str(tmp_path / "empty_home")}, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "shipped with rxr" in r.stdout and "overall improvement" in r.stdout

@@ -11,7 +11,7 @@ import sys
 
 import typer
 
-from robotxr1_cli.cli import bench_cmd, data_cmd, eval_cmd, llm_cmd, tracks_cmd, train_cmd
+from robotxr1_cli.cli import bench_cmd, data_cmd, deploy_cmd, eval_cmd, llm_cmd, tracks_cmd, train_cmd
 from robotxr1_cli.cli.console import console, err_console
 
 app = typer.Typer(
@@ -36,6 +36,7 @@ app.command("eval-control")(eval_cmd.eval_control)
 app.command("eval-decision")(eval_cmd.eval_decision)
 app.command("quantize")(llm_cmd.quantize)
 app.command("serve")(llm_cmd.serve)
+app.command("deploy-chat")(deploy_cmd.deploy_chat)
 app.add_typer(bench_cmd.app, name="bench")
 
 @app.callback()

@@ -85,3 +85,20 @@ def plot_eval(report: dict, track, out_dir) -> list[Path]:
         plot_behaviour(track, b, v["prompts"], p)
         paths.append(p)
     return paths
+
+
+def plot_xy(track, xy, path, title: str = "") -> Path:
+    """The track with a driven trajectory (x, y rows) on it."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 7))
+    _draw_track(ax, track)
+    if len(xy):
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="tab:blue", lw=1.2, label="driven")
+        ax.plot(xy[-1, 0], xy[-1, 1], "o", color="tab:blue")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    path = Path(path)
+    with atomic_path(path, suffix=path.suffix or ".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path

@@ -1,0 +1,415 @@
+"""A chat with the car while it drives: the session logic of ``rxr deploy-chat``, without any UI.
+
+The simulator and MPC drive continuously; an instruction goes to the MPC
+role in a background thread and its parsed parameters are applied to the
+running MPC when the answer arrives, so driving never waits for the model.
+A slow, hanging or failing backend leaves the car on its last parameters.
+With a judge (the decision role), every ``decision_every_s`` simulated
+seconds the latest window of states is checked against the last
+instruction; when the car does not follow it, the MPC role is asked again
+with the judge's explanation (upstream's main loop).
+
+This is also the loop a real robot integration would reuse: replace the
+simulator step with the car's odometry and the command with its drive.
+Every event is kept with the simulated time ``t`` and, with a log path,
+written to JSONL as it happens.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robotxr1_cli.env.behaviours import BehaviourPrompt, guess_behaviour
+from robotxr1_cli.env.metrics import rmse
+from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
+from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
+from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.errors import BadConfig, RxrError
+from robotxr1_cli.files import write_json
+from robotxr1_cli.llm.roles import DecisionJudge, MPCTuner
+from robotxr1_cli.params import DEFAULTS, clamp
+from robotxr1_cli.sources import DefaultParams, OracleParams, ParamsFile
+
+PERTURB = {"qalpha": 0.0, "track_safety_margin": 1.0}  # the paper's oscillating start
+STATE_HZ = 10.0
+MAX_INSTRUCTION = 2000  # characters an instruction keeps (the rest is cut, and the session says so)
+_NORMAL = re.compile(r"\b(normal|default|as before|usual|regular)\b", re.I)
+_SMOOTH = re.compile(r"smooth|jerk|fluid|gentl|comfort", re.I)
+
+
+@dataclass
+class Answer:
+    params: dict | None  # None: nothing usable came back
+    changes: list[str] = field(default_factory=list)
+    completion: str = ""
+    latency_s: float = 0.0
+    tokens: int = 0
+    error: str | None = None
+    kind: str = "model"  # "model": changes are parser repairs; "table": notes on how the words were read
+
+    @property
+    def tok_s(self) -> float | None:
+        return self.tokens / self.latency_s if self.tokens and self.latency_s > 0 else None
+
+
+class ModelAnswerer:
+    """A language model in the MPC role (any backend)."""
+
+    def __init__(self, tuner: MPCTuner):
+        self.tuner, self.name = tuner, tuner.name
+
+    def answer(self, instruction: str) -> Answer:
+        t = time.perf_counter()
+        rec = self.tuner.ask(instruction)
+        return Answer(rec["params"], rec["changes"], rec["completion"], time.perf_counter() - t,
+                      rec["completion_tokens"], rec["error"])
+
+
+class TableAnswerer:
+    """``default``, ``params:FILE`` or ``oracle``: the instruction's behaviour read from its words.
+
+    "normal", "default" or "as before" ask for the defaults; a request with a speed gets that speed
+    whatever else it asks (the oracle: its smooth parameters with the speed bounds at that speed when
+    it also asks for smoothness).
+    """
+
+    def __init__(self, source):
+        self.source = source
+        self.name = f"oracle ({source.path.name})" if isinstance(source, OracleParams) else source.name
+
+    def answer(self, instruction: str) -> Answer:
+        t = time.perf_counter()
+        if isinstance(self.source, DefaultParams) or _NORMAL.search(instruction):
+            return Answer({}, ["the default parameters"], "", time.perf_counter() - t, kind="table")
+        try:
+            behaviour, ref = guess_behaviour(instruction)
+        except BadConfig as e:
+            return Answer(None, error=str(e).split(";")[0], latency_s=time.perf_counter() - t, kind="table")
+        ref = ref if ref is not None else (-1.0 if behaviour == "reverse" else 0.0)
+        params = self._params(behaviour, ref)
+        if behaviour == "speed" and _SMOOTH.search(instruction):
+            bounds = {k: v for k, v in params.items() if k in ("v_min", "v_max")}
+            params = (self._params("smooth", 0.0) or {}) | bounds
+        if params is None:
+            return Answer(None, error=f"{self.name} has no answer for '{behaviour}'", latency_s=time.perf_counter() - t,
+                          kind="table")
+        return Answer(params, [f"read as '{behaviour}'" + (f" at {ref:g} m/s" if behaviour == "speed" else "")],
+                      "", time.perf_counter() - t, kind="table")
+
+    def _params(self, behaviour: str, ref: float) -> dict | None:
+        if isinstance(self.source, OracleParams):
+            return self.source.params_for_behaviour(behaviour, ref)
+        return self.source.params_for(BehaviourPrompt(behaviour, "", ref, ""))
+
+
+def answerer_for(source):
+    """The chat answerer for a parameter source (``sources.resolve_source``)."""
+    if isinstance(source, MPCTuner):
+        return ModelAnswerer(source)
+    if isinstance(source, (DefaultParams, ParamsFile, OracleParams)):
+        return TableAnswerer(source)
+    raise BadConfig(f"deploy-chat cannot ask {type(source).__name__}")
+
+
+@dataclass
+class ChatConfig:
+    track: str = "grand_tour"
+    decision_every_s: float = 3.0  # with a judge: simulated seconds between checks
+    window_s: float = 1.2  # the state window a check reads (12 samples at 10 Hz, the longest the judge saw in training)
+    answer_timeout_s: float = 120.0  # wall seconds before a pending answer is given up
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.decision_every_s <= 0 or self.window_s <= 0:
+            raise BadConfig("--decision-every and the window must be positive")
+
+
+class ChatSession:
+    """The running car, the pending answer, the applied parameters and the event log."""
+
+    def __init__(self, answerer, cfg: ChatConfig | None = None, judge: DecisionJudge | None = None,
+                 log: str | Path | None = None):
+        self.cfg = cfg or ChatConfig()
+        self.answerer, self.judge = answerer, judge
+        self.track = load_track(self.cfg.track)
+        self.sim = Simulator(self.track, SimConfig(seed=self.cfg.seed))
+        self.mpc = make_mpc(self.track, self.sim.vp)
+        self.events: list[dict] = []
+        self.talk: list[dict] = []  # the events a person reads: instructions, answers, decisions, messages
+        self.states: list[dict] = []  # 10 Hz
+        self.history: list[np.ndarray] = []  # x, y at 10 Hz, for /plot
+        self._log = open(log, "a") if log else None
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="rxr-chat-model")
+        self._pending: tuple[Future, str, float, str] | None = None  # (future, instruction, wall start, kind)
+        self._lock = threading.Lock()
+        self.instruction: str | None = None
+        self.requested_speed: float | None = None
+        self.last_answer: Answer | None = None
+        self._next_check = None
+        self._queued: tuple | None = None
+        self.closed = False
+        self.reset()
+
+    # ----- events ---------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.sim.time
+
+    def emit(self, kind: str, **data) -> dict:
+        ev = {"type": kind, "t": round(self.t, 3), **data}
+        with self._lock:
+            self.events.append(ev)
+            if kind in ("instruction", "answer", "decision", "message"):
+                self.talk.append(ev)
+            if self._log:
+                self._log.write(json.dumps(ev) + "\n")
+                self._log.flush()
+        return ev
+
+    def message(self, text: str, level: str = "info") -> dict:
+        return self.emit("message", text=text, level=level)
+
+    # ----- driving --------------------------------------------------------
+    def reset(self) -> None:
+        """Defaults, the car back on the raceline at its start."""
+        s0 = self.track.straight_start()
+        self.sim.reset(s=s0, v=float(np.clip(self.track.vref_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"])))
+        self.mpc.reset()
+        self.params = start_mpc(self.mpc, self.sim.frenet_state(), {})
+        self.requested_speed = None
+        self._state_every = int(round(self.sim.cfg.control_hz / STATE_HZ)) or 1
+        self._k = 0
+        self.emit("params", params=self.params, why="reset")
+
+    def apply(self, params: dict, why: str) -> None:
+        """Run the MPC with these parameters (over the defaults) from the next step on."""
+        full = dict(DEFAULTS) | {k: clamp(k, v) for k, v in params.items() if k in DEFAULTS}
+        self.mpc.set_params(full)
+        self.params = full
+        self.emit("params", params=full, why=why)
+
+    def step(self) -> None:
+        """One control period (50 ms), then whatever the background answers brought."""
+        if self.sim.collided:  # the race stack's simulator stops the car at a wall; the session puts it back
+            self.message("the car hit a wall: back on the raceline with the current parameters", "warning")
+            params = dict(self.params)
+            self.reset()
+            self.apply(params, "after the crash")
+        drive(self.sim, self.mpc, 1)
+        self.sim.samples = self.sim.samples[-10:]  # a session runs for hours: keep only the newest samples
+        self._k += 1
+        if self._k % self._state_every == 0:
+            self._record_state()
+        self._collect()
+        if self.judge and self.instruction and self._pending is None and self._next_check is not None \
+                and self.t >= self._next_check:
+            self._next_check = self.t + self.cfg.decision_every_s
+            self._ask("decision", self.instruction)
+
+    def _record_state(self) -> None:
+        row = self.sim.samples[-1] if self.sim.samples else None
+        if row is None:
+            return
+        st = {"s": round(float(row[COL["s"]]), 3), "d": round(float(row[COL["d"]]), 3),
+              "s_speed": round(float(row[COL["s_speed"]]), 3), "d_speed": round(float(row[COL["d_speed"]]), 3),
+              "ax": round(float(row[COL["ax"]]), 3), "ay": round(float(row[COL["ay"]]), 3),
+              "lap": int(self.sim.laps), "crashed": bool(row[COL["collision"]] > 0)}
+        dl, dr = self.track.wall_distances(st["s"], st["d"])
+        st["d_left"], st["d_right"] = round(float(dl), 3), round(float(dr), 3)
+        st["center_offset"] = round(st["d"] - float(self.track.center_offset_at(st["s"])), 3)
+        self.states.append(st)
+        self.history.append(np.array([row[COL["x"]], row[COL["y"]]]))
+        self.emit("state", **{k: st[k] for k in ("s", "d", "s_speed", "d_speed", "ax", "ay", "lap", "crashed")})
+
+    def wait(self, seconds: float, realtime: float = 0.0, on_step=None) -> None:
+        """Let ``seconds`` of simulated time pass; ``realtime`` x real time (0: as fast as the machine allows)."""
+        steps = int(round(seconds * self.sim.cfg.control_hz))
+        t0, sim0 = time.perf_counter(), self.t
+        for _ in range(steps):
+            self.step()
+            if on_step:
+                on_step()
+            if realtime > 0:
+                ahead = (self.t - sim0) / realtime - (time.perf_counter() - t0)
+                if ahead > 0:
+                    time.sleep(ahead)
+
+    # ----- the models -----------------------------------------------------
+    def say(self, text: str) -> None:
+        """A human instruction: answered in the background; the car drives on meanwhile."""
+        text = "".join(c for c in text if c.isprintable() or c == " ").strip()
+        if not text:
+            return
+        if len(text) > MAX_INSTRUCTION:
+            self.message(f"instruction cut to its first {MAX_INSTRUCTION} characters", "warning")
+            text = text[:MAX_INSTRUCTION]
+        self.emit("instruction", text=text)
+        self.instruction = text
+        m = re.search(r"(-?\d+(?:\.\d+)?)\s*(m/s|meters? per second|metres? per second|mps)", text.lower())
+        self.requested_speed = float(m.group(1)) if m else None
+        self._next_check = self.t + self.cfg.decision_every_s
+        if self._pending is not None:
+            self.message("a previous answer is still pending; this instruction waits for it", "warning")
+        self._ask("mpc", text)
+
+    def _ask(self, kind: str, text: str, feedback: str | None = None) -> None:
+        if self._pending is not None:
+            self._queued = (kind, text, feedback)
+            return
+        if kind == "mpc":
+            prompt = text if not feedback else f"{text}\n(The car did not follow this yet: {feedback})"
+            fut = self._pool.submit(self.answerer.answer, prompt)
+        else:
+            fut = self._pool.submit(self._judge, text)
+        self._pending = (fut, text, time.perf_counter(), kind)
+
+    def _judge(self, text: str) -> dict:
+        n = max(3, int(round(self.cfg.window_s * STATE_HZ)))
+        samples = [{k: s[k] for k in ("s", "d", "s_speed", "d_speed", "d_left", "d_right")} for s in self.states[-n:]]
+        sv = np.array([s["s_speed"] for s in samples]) if samples else np.zeros(1)
+        window = {"samples": samples, "rate_hz": STATE_HZ, "reversing": bool(sv.mean() < -0.05),
+                  "crashed": any(s["crashed"] for s in self.states[-n:])}
+        verdict = self.judge.judge_many([(text, window)])[0]
+        rec = self.judge.records[-1]
+        m = re.search(r"<explanation>(.*?)</explanation>", rec["completion"], re.S)
+        return {"answer": verdict, "explanation": (m.group(1).strip() if m else rec["completion"][:300]),
+                "latency_s": rec["seconds"]}
+
+    def _collect(self) -> None:
+        if self._pending is None:
+            return
+        fut, text, started, kind = self._pending
+        if not fut.done():
+            if time.perf_counter() - started > self.cfg.answer_timeout_s:
+                self.message(f"no answer after {self.cfg.answer_timeout_s:.0f} s; the car keeps its parameters", "error")
+                fut.cancel()
+                self._pending = None  # a hung backend keeps its thread; the session goes on without it
+                self._pool = ThreadPoolExecutor(1, thread_name_prefix="rxr-chat-model")
+            return
+        self._pending = None
+        try:
+            res = fut.result()
+        except (RxrError, Exception) as e:  # a backend that dies must not end the drive
+            self.message(f"the model failed ({type(e).__name__}: {str(e)[:200]}); the car keeps its parameters", "error")
+            return
+        if kind == "mpc":
+            self.last_answer = res
+            self.emit("answer", instruction=text, completion=res.completion, params=res.params, changes=res.changes,
+                      error=res.error, latency_s=round(res.latency_s, 3), tokens=res.tokens,
+                      tok_s=round(res.tok_s, 1) if res.tok_s else None)
+            if res.params is None:
+                self.message(f"no usable parameters ({res.error}); the car keeps its parameters", "warning")
+            else:
+                self.apply(res.params, f"answer to '{text[:60]}'")
+        else:
+            self.emit("decision", instruction=text, **res)
+            if res["answer"] is False:
+                self._ask("mpc", text, feedback=res["explanation"])
+        if self._queued and self._pending is None:
+            queued, self._queued = self._queued, None
+            self._ask(*queued)
+
+    def settle_answers(self, realtime: float = 0.0, on_step=None) -> None:
+        """Scripts: drive on until the pending answers are in.
+
+        The car cannot outrun the model: while it thinks, simulated time passes at ``realtime`` x real
+        time, and at real time when the session runs as fast as it can (``realtime`` 0).
+        """
+        pace = realtime if realtime > 0 else 1.0
+        period = 1.0 / self.sim.cfg.control_hz / pace
+        while self._pending is not None:
+            t = time.perf_counter()
+            self.step()
+            if on_step:
+                on_step()
+            if self._pending is not None and not self._pending[0].done():
+                time.sleep(max(0.0, period - (time.perf_counter() - t)))
+
+    # ----- commands -------------------------------------------------------
+    def perturb(self) -> None:
+        self.apply(PERTURB, "perturb: the paper's oscillating start")
+
+    def plot(self, path: str | Path) -> Path:
+        from robotxr1_cli.eval.plots import plot_xy
+
+        xy = np.array(self.history) if self.history else np.zeros((0, 2))
+        return plot_xy(self.track, xy, path, title=f"deploy-chat on {self.track.name}: {self.t:.0f} s")
+
+    def save(self, path: str | Path) -> Path:
+        write_json(path, {"track": self.track.name, "t": self.t, "params": self.params, "events": self.events})
+        return Path(path)
+
+    def summary(self) -> dict:
+        sv = [s["s_speed"] for s in self.states[-50:]]
+        return {"t": self.t, "states": len(self.states), "mean_s_speed_5s": float(np.mean(sv)) if sv else None,
+                "speed_rmse_5s": rmse(np.array(sv) - self.requested_speed) if sv and self.requested_speed else None}
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._log:
+            self._log.close()
+
+
+def run_script(session: ChatSession, lines, on_event=None, realtime: float = 0.0) -> None:
+    """Feed lines (instructions and /commands) to a session, as deploy-chat --script does."""
+    for line in lines:
+        if not handle(session, line, on_event, realtime):
+            break
+
+
+def handle(session: ChatSession, line: str, on_event=None, realtime: float = 0.0) -> bool:
+    """One line of input; False on /quit."""
+    line = line.strip()
+    if not line:
+        return True
+    if not line.startswith("/"):
+        session.say(line)
+        session.settle_answers(realtime, on_event)
+        return True
+    cmd, _, arg = line.partition(" ")
+    arg = arg.strip()
+    if cmd == "/quit":
+        return False
+    if cmd == "/params":
+        session.emit("params", params=session.params, why="/params")
+    elif cmd == "/reset":
+        session.reset()
+    elif cmd == "/perturb":
+        session.perturb()
+    elif cmd == "/wait":
+        try:
+            seconds = float(arg)
+        except ValueError:
+            session.message("/wait takes seconds, e.g. /wait 10", "error")
+            return True
+        if not 0 < seconds <= 3600:
+            session.message("/wait takes 0 to 3600 seconds", "error")
+            return True
+        session.wait(seconds, realtime, on_event)
+    elif cmd in ("/plot", "/save"):
+        if not arg:
+            session.message(f"{cmd} takes a file name, e.g. {cmd} {'drive.png' if cmd == '/plot' else 'session.json'}",
+                            "error")
+            return True
+        try:
+            p = session.plot(arg) if cmd == "/plot" else session.save(arg)
+            session.message(f"wrote {p}")
+        except OSError as e:
+            session.message(f"cannot write {arg}: {e.strerror}", "error")
+    else:
+        session.message(f"unknown command {cmd[:30]}; use /params /reset /perturb /wait S /plot FILE /save FILE /quit",
+                        "error")
+    return True
+
+

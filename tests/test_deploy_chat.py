@@ -1,0 +1,151 @@
+"""deploy-chat's session: the paper's appendix chat, bad input, slow and failing backends, the event log."""
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from robotxr1_cli.deploy.chat import ChatConfig, ChatSession, ModelAnswerer, answerer_for, handle, run_script
+from robotxr1_cli.llm.backends.fake import FakeBackend
+from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
+from robotxr1_cli.params import DEFAULTS
+from robotxr1_cli.sources import resolve_source
+
+APPENDIX = ["/perturb", "/wait 10", "Drive smoothly at 2m/s", "/wait 30", "Reverse the car", "/wait 30",
+            "Drive normal again", "/wait 30"]
+
+
+def _segments(session):
+    """Mean s_speed after each instruction, from 10 s after it to the next one."""
+    ins = [e for e in session.events if e["type"] == "instruction"]
+    st = [e for e in session.events if e["type"] == "state"]
+    out = []
+    for i, e in enumerate(ins):
+        end = ins[i + 1]["t"] if i + 1 < len(ins) else session.t
+        v = [x["s_speed"] for x in st if e["t"] + 10 <= x["t"] < end]
+        out.append(float(np.mean(v)))
+    return out
+
+
+def test_the_papers_appendix_session_with_the_oracle(tmp_path):
+    log = tmp_path / "chat.jsonl"
+    s = ChatSession(answerer_for(resolve_source("oracle", track="grand_tour")), ChatConfig(track="grand_tour"), log=log)
+    try:
+        run_script(s, APPENDIX)
+    finally:
+        s.close()
+    smooth_2, reverse, normal = _segments(s)
+    assert smooth_2 == pytest.approx(2.0, abs=0.3)
+    assert reverse < -0.5
+    assert normal > 3.0
+    events = [json.loads(x) for x in log.read_text().splitlines()]
+    kinds = {e["type"] for e in events}
+    assert {"instruction", "answer", "params", "state"} <= kinds
+    ts = [e["t"] for e in events]
+    assert ts == sorted(ts) and ts[-1] == pytest.approx(100.0, abs=0.5)
+    states = [e for e in events if e["type"] == "state"]
+    assert len(states) == pytest.approx(1000, abs=5)  # 10 Hz over 100 s
+    assert set(states[0]) == {"type", "t", "s", "d", "s_speed", "d_speed", "ax", "ay", "lap", "crashed"}
+    answers = [e for e in events if e["type"] == "answer"]
+    assert answers[-1]["params"] == {}  # "normal again": the defaults
+
+
+def _tuner(script):
+    return ModelAnswerer(MPCTuner(FakeBackend(script), LLMOptions(rag_k=0)))
+
+
+def test_bad_input_leaves_the_car_driving_on_safe_parameters():
+    garbage = _tuner(["<answer>new_mpc_params = {'v_max': 'very fast', 'qn': nan}</answer>"])
+    s = ChatSession(garbage, ChatConfig(track="oval"))
+    try:
+        before = dict(s.params)
+        for line in ["", "   ", "\x00\x1b[2J\x07", "x" * 10_000]:
+            assert handle(s, line)
+        handle(s, "/wait 2")
+        handle(s, "/wait forever")
+        handle(s, "/wait -3")
+        handle(s, "/teleport")
+        handle(s, "/plot")
+        assert s.params == before  # nothing usable came back: the car keeps its parameters
+        msgs = [e["text"] for e in s.events if e["type"] == "message"]
+        assert any("cut to its first" in m for m in msgs)
+        assert any("no usable parameters" in m for m in msgs)
+        assert any("/wait takes seconds" in m for m in msgs) and any("unknown command" in m for m in msgs)
+        assert not s.sim.collided and s.states[-1]["s_speed"] > 1.0  # still driving
+        ins = [e["text"] for e in s.events if e["type"] == "instruction"]
+        assert all(t.isprintable() for t in ins) and max(map(len, ins)) == 2000
+    finally:
+        s.close()
+
+
+def test_a_hanging_backend_times_out_and_driving_goes_on():
+    def slow(_messages):
+        time.sleep(2.0)
+        return "<answer>new_mpc_params = {'v_max': -1, 'v_min': -2}</answer>"
+
+    s = ChatSession(_tuner(slow), ChatConfig(track="oval", answer_timeout_s=0.3))
+    try:
+        t0 = s.t
+        handle(s, "Reverse the car")
+        assert s.t > t0  # the car drove while the model thought
+        assert s.params == DEFAULTS
+        assert any("no answer after" in e["text"] for e in s.events if e["type"] == "message")
+        handle(s, "/wait 1")
+        assert s.states[-1]["s_speed"] > 1.0
+    finally:
+        s.close()
+
+
+def test_a_dying_backend_is_a_message_not_a_crash():
+    def dies(_messages):
+        raise RuntimeError("backend process exited")
+
+    s = ChatSession(_tuner(dies), ChatConfig(track="oval"))
+    try:
+        handle(s, "Reverse the car")
+        handle(s, "/wait 1")
+        assert any("the model failed (RuntimeError" in e["text"] for e in s.events if e["type"] == "message")
+        assert s.params == DEFAULTS and s.states[-1]["s_speed"] > 1.0
+        handle(s, "/reset")
+        assert s.t == pytest.approx(0.0)
+    finally:
+        s.close()
+
+
+def test_decision_role_asks_again_when_the_car_does_not_follow():
+    from robotxr1_cli.llm.roles import DecisionJudge
+
+    judge = DecisionJudge(FakeBackend(["<explanation>it is driving forward</explanation>"
+                                       "<answer>Adhering to Human: False</answer>"]), LLMOptions(rag_k=0))
+    tuner = _tuner(["<answer>new_mpc_params = {'v_min': -2, 'v_max': -1}</answer>"])
+    s = ChatSession(tuner, ChatConfig(track="oval", decision_every_s=1.0), judge=judge)
+    try:
+        handle(s, "Reverse the car")
+        handle(s, "/wait 3")
+        s.settle_answers()
+        decisions = [e for e in s.events if e["type"] == "decision"]
+        assert decisions and decisions[0]["answer"] is False and "forward" in decisions[0]["explanation"]
+        answers = [e for e in s.events if e["type"] == "answer"]
+        assert len(answers) >= 2 and "did not follow this yet" in tuner.tuner.records[-1]["instruction"]
+    finally:
+        s.close()
+
+
+def test_cli_script_and_plot(tmp_path, rxr_home):
+    script = tmp_path / "s.txt"
+    png = tmp_path / "drive.png"
+    script.write_text(f"Reverse the car\n/wait 5\n/params\n/plot {png}\n/save {tmp_path / 's.json'}\n/quit\nnever read\n")
+    r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "deploy-chat", "--model", "default", "--track", "oval",
+                        "--speed", "0", "--script", str(script)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "you: Reverse the car" in r.stdout and "the defaults" in r.stdout and "never read" not in r.stdout
+    assert png.stat().st_size > 10_000 and json.loads((tmp_path / "s.json").read_text())["t"] == pytest.approx(5.0, abs=0.2)
+
+
+def test_decision_without_a_language_model_says_what_to_pass():
+    r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "deploy-chat", "--model", "oracle", "--decision",
+                        "--script", "/dev/null"], capture_output=True, text=True)
+    assert r.returncode == 1 and "--judge-model" in r.stderr
