@@ -1,6 +1,10 @@
 import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # tests never reach a hub; loaders must say so clearly
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # two workers on two cores: one thread each, or torch's and llama.cpp's spinning pools thrash each other
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("RXR_THREADS", "1")
 
 import pytest
 

@@ -44,6 +44,14 @@ def use_extra_bufts() -> bool:
     return not cpu_has_amx()
 
 
+def _threads() -> int:
+    """llama.cpp's threads: ``$RXR_THREADS`` when set (tests running side by side), else every core."""
+    try:
+        return max(1, int(os.environ.get("RXR_THREADS", "0"))) if os.environ.get("RXR_THREADS") else max(1, os.cpu_count() or 1)
+    except ValueError:
+        return max(1, os.cpu_count() or 1)
+
+
 def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None, seed: int = 0):
     """A ``llama_cpp.Llama`` with the AMX work-around applied to its model params."""
     try:
@@ -65,7 +73,7 @@ def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None
 
         lc.llama_model_default_params = params
         try:
-            return llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads or max(1, os.cpu_count() or 1),
+            return llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads or _threads(),
                                    seed=seed, verbose=False)
         except ValueError as e:
             raise BackendError(f"llama.cpp could not load {path}: {e}") from None
