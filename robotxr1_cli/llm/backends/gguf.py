@@ -46,10 +46,8 @@ def use_extra_bufts() -> bool:
 
 def _threads() -> int:
     """llama.cpp's threads: ``$RXR_THREADS`` when set (tests running side by side), else every core."""
-    try:
-        return max(1, int(os.environ.get("RXR_THREADS", "0"))) if os.environ.get("RXR_THREADS") else max(1, os.cpu_count() or 1)
-    except ValueError:
-        return max(1, os.cpu_count() or 1)
+    env = os.environ.get("RXR_THREADS", "")
+    return int(env) if env.isdigit() and int(env) > 0 else max(1, os.cpu_count() or 1)
 
 
 def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None, seed: int = 0):
