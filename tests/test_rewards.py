@@ -73,7 +73,7 @@ def test_drive_reward_well_formed_malformed_and_crash(pool):
     assert st.rollouts == 3 and st.crashes == 1 and st.unparsed == 1  # baseline + GOOD + CRASH, the duplicate once
     assert [x["crashed"] for x in st.records] == [False, None, True, False]
     assert st.records[2]["error"] == 69.0 and st.records[0]["r_fmt"] == 1.0 and st.records[1]["r_param"] == 0.0
-    # the baseline is cached: a second call rolls out only the new parameter set
+    # the defaults' drive is kept: a second call rolls out only the new parameter set
     r([None], [conv("<answer>new_mpc_params = {'v_min': -1.5, 'v_max': -1}</answer>")], behaviour=["reverse"],
       reference=[-1.0])
     assert r.stats.rollouts == 1
@@ -84,7 +84,9 @@ def test_drive_reward_speed_prompt_uses_its_requested_speed(pool):
     slow = conv("<answer>new_mpc_params = {'v_min': 1.9, 'v_max': 2.0}</answer>")
     out = r([None, None], [slow, slow], behaviour=["speed", "speed"], reference=[2.0, 4.0])
     assert out[0] > 0.8 and out[1] < out[0]  # the same answer is right for 2 m/s, wrong for 4 m/s
-    assert set(r.baselines) == {("speed", 2.0), ("speed", 4.0)}
+    assert r.stats.rollouts == 2  # one drive of the defaults and one of the answer serve both references
+    again = r([None], [slow], behaviour=["speed"], reference=[3.0])
+    assert r.stats.rollouts == 0 and out[1] < again[0] < out[0]  # the run's cache: deterministic drives are reused
 
 
 def test_drive_reward_abstains_on_infrastructure_failure():

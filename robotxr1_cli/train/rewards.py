@@ -8,7 +8,8 @@ that each is logged on its own.
 - ``R_param``: upstream's name score when a parameter dict was extracted
   (1 per real name, 0.5 per near-miss such as ``q_alpha``, 0 per unknown
   name, averaged), else 0.
-- ``R_drive``: the parameters rolled out under the paper's protocol;
+- ``R_drive``: the parameters rolled out under the paper's protocol
+  (each distinct set once per run: the simulator is deterministic);
   max((E_MPC - E_LLM) / E_MPC, floor) against the default parameters' error
   for the same prompt. A wall collision is a real outcome (the metric's
   penalty 69); an answer with no parameters scores the floor. An
@@ -24,10 +25,15 @@ Each reward is a class (picklable; ``__name__`` is the logged metric).
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from robotxr1_cli.env.behaviours import METRIC_OF
+from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import RolloutPool
+from robotxr1_cli.env.sim.simulator import COL
 from robotxr1_cli.llm.parsing import format_score, parse_decision, parse_mpc
 
 MPC_TAGS = ("reasoning", "answer")
@@ -76,84 +82,111 @@ class DriveStats:
     """What the last call cost and found (read by the trainer's step log)."""
 
     seconds: float = 0.0
-    rollouts: int = 0  # distinct parameter sets (and baselines) rolled out
+    rollouts: int = 0  # parameter sets rolled out in this call (the others came from the run's cache)
     crashes: int = 0
     unparsed: int = 0
     infra_failures: int = 0
     records: list[dict] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class Drive:
+    """What one parameter set did under the protocol: its metrics and its s-speed trace (for any E_V)."""
+
+    metrics: dict
+    crashed: bool
+    s_speed: np.ndarray
+
+    def error(self, behaviour: str, reference: float) -> float:
+        if self.crashed or behaviour != "speed":
+            return float(self.metrics[METRIC_OF[behaviour]])
+        return rmse(self.s_speed - reference)
+
+
 class DriveReward:
     """R_drive on a RolloutPool that lives as long as the trainer.
 
-    Identical parameter sets in a batch are rolled out once; the default
-    parameters' error per (behaviour, reference) is computed once and cached.
-    Every call leaves one record per completion in ``stats.records``.
+    A rollout does not depend on the requested speed (only E_V's reference
+    does), and the simulator is deterministic: each distinct parameter set
+    is rolled out once per run and kept (``cache`` entries, least recently
+    used out first), the default parameters' drive serves every prompt's
+    baseline. Every call leaves one record per completion in ``stats.records``.
     """
 
     __name__ = "r_drive"
 
-    def __init__(self, pool: RolloutPool, floor: float = -4.0, timeout: float | None = 120.0):
+    def __init__(self, pool: RolloutPool, floor: float = -4.0, timeout: float | None = 120.0, cache: int = 4096):
         self.pool = pool
         self.floor = floor
         self.timeout = timeout
-        self.baselines: dict[tuple[str, float], float] = {}
+        self.cache_size = cache
+        self.drives: OrderedDict[str, Drive] = OrderedDict()
         self.stats = DriveStats()
         self._fmt, self._param = FormatReward(MPC_TAGS), ParamReward()
 
     @staticmethod
-    def _job_key(params: dict, v_request: float | None) -> str:
-        return repr((sorted(params.items()), v_request))
+    def _key(params: dict) -> str:
+        return repr(sorted(params.items()))
+
+    def _drive_all(self, param_sets: list[dict]) -> int:
+        """Roll out the sets not seen yet (in parallel); returns how many ran."""
+        todo: dict[str, dict] = {}
+        for p in param_sets:
+            k = self._key(p)
+            if k in self.drives:
+                self.drives.move_to_end(k)
+            else:
+                todo.setdefault(k, p)
+        if not todo:
+            return 0
+        results = self.pool.map_safe([(p, None) for p in todo.values()], keep_trace=True, timeout=self.timeout)
+        for k, res in zip(todo, results):
+            if res is None:
+                continue  # an infrastructure failure: not cached, so a later batch tries again
+            s_speed = res.trace[:, COL["s_speed"]].copy() if res.trace is not None and len(res.trace) else np.zeros(0)
+            self.drives[k] = Drive(dict(res.metrics), bool(res.crashed), s_speed)
+        while len(self.drives) > self.cache_size:
+            self.drives.popitem(last=False)
+        return len(todo)
+
+    def baseline(self, behaviour: str, reference: float) -> float | None:
+        d = self.drives.get(self._key({}))
+        return d.error(behaviour, reference) if d else None
 
     def __call__(self, prompts, completions, behaviour, reference, **kw) -> list[float | None]:
         t0 = time.perf_counter()
         texts = [completion_text(c) for c in completions]
         parses = [parse_mpc(t) for t in texts]
-        v_req = [float(r) if b == "speed" else None for b, r in zip(behaviour, reference)]
-        # baselines first (cached), then each distinct parameter set once
-        need = sorted({(b, v) for b, v in zip(behaviour, v_req) if (b, v or 0.0) not in self.baselines},
-                      key=lambda x: (x[0], x[1] or 0.0))
-        jobs: list[tuple[dict, float | None]] = []
-        index: dict[str, int] = {}
-        wanted = [({}, v) for _, v in need] + [(p.params, v) for p, v in zip(parses, v_req) if p.ok]
-        for params, v in wanted:
-            k = self._job_key(params, v)
-            if k not in index:
-                index[k] = len(jobs)
-                jobs.append((params, v))
-        results = self.pool.map_safe(jobs, timeout=self.timeout) if jobs else []
-        for b, v in need:
-            r = results[index[self._job_key({}, v)]]
-            if r is not None:
-                self.baselines[(b, v or 0.0)] = float(r.metrics[METRIC_OF[b]])
+        base_key = self._key({})
+        ran = self._drive_all([{}] + [p.params for p in parses if p.ok])
+        if base_key in self.drives:  # the baseline is never evicted
+            self.drives.move_to_end(base_key, last=False)
         out: list[float | None] = []
         records = []
         crashes = unparsed = infra = 0
-        for i, (text, p, b, v) in enumerate(zip(texts, parses, behaviour, v_req)):
-            base = self.baselines.get((b, v or 0.0))
-            rec = {"behaviour": b, "reference": float(reference[i]), "completion": text, "params": p.params,
-                   "changes": p.changes, "parse_error": p.error, "rollout_error": None, "crashed": None,
-                   "error": None, "baseline": base}
+        for text, p, b, ref in zip(texts, parses, behaviour, reference):
+            ref = float(ref)
+            base = self.baseline(b, ref)
+            rec = {"behaviour": b, "reference": ref, "completion": text, "params": p.params, "changes": p.changes,
+                   "parse_error": p.error, "rollout_error": None, "crashed": None, "error": None, "baseline": base}
             if not p.ok:
                 unparsed += 1
                 r_drive: float | None = self.floor
             else:
-                res = results[index[self._job_key(p.params, v)]]
-                if res is None or base is None:
+                d = self.drives.get(self._key(p.params))
+                if d is None or base is None:
                     infra += 1
                     rec["rollout_error"] = "infrastructure failure (worker died or timed out)"
                     r_drive = None
                 else:
-                    err = float(res.metrics[METRIC_OF[b]])
-                    crashes += int(res.crashed)
-                    rec.update(crashed=res.crashed, error=err)
+                    err = d.error(b, ref)
+                    crashes += int(d.crashed)
+                    rec.update(crashed=d.crashed, error=err)
                     r_drive = max((base - err) / base, self.floor) if base > 0 else 0.0
             rec["r_drive"] = r_drive
             out.append(r_drive)
             records.append(rec)
-        fmt = self._fmt(prompts, completions)
-        par = self._param(prompts, completions)
-        for rec, f, q in zip(records, fmt, par):
+        for rec, f, q in zip(records, self._fmt(prompts, completions), self._param(prompts, completions)):
             rec["r_fmt"], rec["r_param"] = f, q
-        self.stats = DriveStats(time.perf_counter() - t0, len(jobs), crashes, unparsed, infra, records)
+        self.stats = DriveStats(time.perf_counter() - t0, ran, crashes, unparsed, infra, records)
         return out
