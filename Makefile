@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 SHARED_TRACKS := ../shared/data/tracks
 
-.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny data oracle clean
+.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train chat-demo data oracle clean
 
 install:
 	$(PY) -m venv $(VENV)
@@ -27,7 +27,7 @@ demo:
 	$(BIN)/rxr eval-control --model params:datasets/params/hand_tuned.json --track oval \
 		--json runs/demo/eval.json --csv runs/demo/eval.csv --plot runs/demo/plots
 
-# The paper's baseline on the Grand Tour (needs the race-stack tracks, e.g. ../shared/data/tracks).
+# The paper's baseline on the Grand Tour (the race stack's track ships in tracks/grand_tour).
 baseline:
 	$(BIN)/rxr eval-control --model default --track grand_tour --show-prompts --json runs/baseline_grand_tour.json
 	$(BIN)/rxr eval-control --model params:datasets/params/hand_tuned.json --track grand_tour --json runs/hand_tuned_grand_tour.json --plot runs/plots_grand_tour
@@ -45,20 +45,38 @@ models/tiny-q5_k_m.gguf: models/tiny-f16.gguf
 demo-llm: tiny
 	$(BIN)/rxr eval-control --model models/tiny-q5_k_m.gguf --track oval --json runs/demo/llm_eval.json
 
+# The trainers on the tiny model, on a CPU (about 4 minutes on 2 cores): SFT on the oracle's answers, then GRPO
+# with closed-loop driving rewards on Circle, then the curves.
+tiny-train: models/tiny/config.json
+	$(BIN)/rxr generate-sft-dataset --role mpc --teacher oracle --track circle --per-behaviour 50 --rag-k 0 \
+		--answers-only --out runs/sft/short.jsonl
+	$(BIN)/rxr sft --model models/tiny --dataset runs/sft/short.jsonl --out runs/sft_tiny --full --max-steps 120 \
+		--learning-rate 2e-3
+	$(BIN)/rxr grpo-mpc --model runs/sft_tiny --out runs/grpo_tiny --max-steps 30 --eval-steps 0 --rag-k 0 \
+		--max-completion-length 64
+	$(BIN)/rxr plot-training runs/grpo_tiny
+
+# The paper's appendix chat with the oracle, scripted, as fast as the machine allows.
+chat-demo:
+	mkdir -p runs && printf '/perturb\n/wait 10\nDrive smoothly at 2m/s\n/wait 30\nReverse the car\n/wait 30\nDrive normal again\n/wait 30\n' > runs/appendix.txt
+	$(BIN)/rxr deploy-chat --model oracle --speed 0 --script runs/appendix.txt --log runs/chat.jsonl
+
 bench-llm: tiny
 	$(BIN)/rxr bench inference --model models/tiny --model models/tiny-f16.gguf --model models/tiny-q5_k_m.gguf \
 		--json runs/bench_inference.json
 
 # Data: decision windows (the shipped datasets/decision is this target's output, seed 0) and SFT sets.
-# The MPC set needs the oracle cache of the Grand Tour (make oracle).
+# The MPC set reads the oracle's results (yours from `make oracle`, else the shipped datasets/oracle).
 data:
 	$(BIN)/rxr generate-decision-dataset --out datasets/decision --seed 0
 	$(BIN)/rxr generate-sft-dataset --role decision --out runs/sft/decision_rules.jsonl
 	$(BIN)/rxr generate-sft-dataset --role mpc --teacher oracle --track grand_tour --out runs/sft/mpc_oracle.jsonl
 
-# The simulation-grounded teacher and ceiling (about 10-15 minutes per track on 2 cores).
+# The simulation-grounded teacher and ceiling, remade (about 9-12 minutes per track on 2 cores);
+# datasets/oracle holds the shipped results of these same commands.
 oracle:
-	$(BIN)/rxr oracle --track grand_tour --budget 1200
+	$(BIN)/rxr oracle --track grand_tour --budget 1200 --seed 0
+	$(BIN)/rxr oracle --track circle --budget 1600 --seed 0
 	$(BIN)/rxr eval-control --model oracle --track grand_tour --json runs/oracle_grand_tour_eval.json
 
 clean:

@@ -239,3 +239,15 @@ def test_oracle_falls_back_to_the_shipped_results_and_says_so(tmp_path, monkeypa
                        env={**__import__("os").environ, "RXR_HOME": str(tmp_path / "empty_home")}, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "shipped with rxr" in r.stdout and "overall improvement" in r.stdout
+
+
+def test_answers_only_sets_hold_just_the_answer(rxr_home):
+    from robotxr1_cli.datagen.sft import build_mpc
+    from robotxr1_cli.llm.parsing import parse_mpc
+    from robotxr1_cli.sources import OracleParams, shipped_oracle
+
+    rows, card = build_mpc(OracleParams(shipped_oracle("circle")), per_behaviour=3, rag_k=0, reasoning=False)
+    answers = [r["messages"][-1]["content"] for r in rows]
+    assert card["reasoning"] is False and len(rows) == 12
+    assert all(a.startswith("<answer>new_mpc_params = {") and a.endswith("</answer>") for a in answers)
+    assert all(parse_mpc(a).params == r["params"] for a, r in zip(answers, rows))

@@ -119,6 +119,7 @@ def generate_sft_dataset(
     teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: fake:SCRIPT.json (default: oracle / rules)."),
     out: Path = typer.Option(..., "--out", help="Output chat JSONL; a dataset card (.card.json, .card.md) is written beside it."),
     per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
+    answers_only: bool = typer.Option(False, "--answers-only", help="mpc, oracle teacher: the <answer> alone, no reasoning (the first stage for a model trained from scratch)."),
     track: str = typer.Option("grand_tour", "--track", help="mpc: whose oracle cache to use, and the track for --verify."),
     windows: Path = typer.Option(Path("datasets/decision/train.jsonl"), "--windows", help="decision: labelled windows (generate-decision-dataset)."),
     limit: int = typer.Option(None, "--limit", help="decision: use N windows spread over the file."),
@@ -139,7 +140,8 @@ def generate_sft_dataset(
     if role == "mpc":
         with progress_bar("writing answers", total=per_behaviour * 4) as bar:
             rows, card = build_mpc(t, per_behaviour, seed, rag_k, rag_dir, progress=bar.advance_to,
-                                   verify_track=track if verify and teacher.startswith(DISTIL_PREFIXES) else None)
+                                   verify_track=track if verify and teacher.startswith(DISTIL_PREFIXES) else None,
+                                   reasoning=not answers_only)
     else:
         ws = read_jsonl(windows)
         if not ws or "labels" not in ws[0]:

@@ -136,7 +136,10 @@ def _title(memory: str) -> str:
     return memory.split(":", 1)[0].strip()
 
 
-def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[str]) -> str:
+def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[str], reasoning: bool = True) -> str:
+    body = ", ".join(f"'{k}': {v:g}" for k, v in params.items())
+    if not reasoning:  # the answer alone: a small model trained from scratch learns the format first
+        return f"<answer>new_mpc_params = {{{body}}}</answer>"
     goal = GOALS[behaviour].format(ref=ref or 0)
     names = list(params)
     cited = [m for m in memories if any(re.search(rf"\b{re.escape(n)}\b", m) for n in names)][:3]
@@ -149,7 +152,6 @@ def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[s
         d = DEFAULTS[k]
         moves.append(f"{k} {'stays at' if abs(v - d) < 1e-9 else ('up to' if v > d else 'down to')} {v:g}")
     parts.append("So I set " + "; ".join(moves) + ", and keep the other parameters at their defaults.")
-    body = ", ".join(f"'{k}': {v:g}" for k, v in params.items())
     return f"<reasoning>{' '.join(parts)}</reasoning>\n<answer>new_mpc_params = {{{body}}}</answer>"
 
 
@@ -191,7 +193,8 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
 
 
 def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5,
-              rag_dir=None, progress=None, verify_track: str | None = None) -> tuple[list[dict], dict]:
+              rag_dir=None, progress=None, verify_track: str | None = None,
+              reasoning: bool = True) -> tuple[list[dict], dict]:
     """Rows of chat SFT data and a card.
 
     An MPCTuner teacher (a distilled model) answers with its own words; answers that do not parse are
@@ -213,7 +216,7 @@ def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: 
             answer, params = rec["completion"], rec["params"]
         else:
             params = answer_params(teacher.params_for_behaviour(b, ref))
-            answer = mpc_answer(b, ref, params, mem)
+            answer = mpc_answer(b, ref, params, mem, reasoning)
         rows.append({"messages": m + [{"role": "assistant", "content": answer}], "role": "mpc", "behaviour": b,
                      "reference": ref if b == "speed" else (-1.0 if b == "reverse" else None), "params": params})
         kept_phr[b] += 1
@@ -222,7 +225,7 @@ def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: 
     if verify_track and rows:
         rows, dropped["not_better"] = _verify(rows, verify_track)
         kept_phr = {b: sum(r["behaviour"] == b for r in rows) for b in BEHAVIOURS}
-    card = {"role": "mpc", "rows": len(rows), "seed": seed, "rag_k": rag_k, "per_behaviour": kept_phr,
+    card = {"role": "mpc", "rows": len(rows), "seed": seed, "rag_k": rag_k, "reasoning": reasoning, "per_behaviour": kept_phr,
             "distinct_instructions": len({r["messages"][1]["content"].rsplit("Human instruction: ", 1)[-1] for r in rows}),
             "dropped": dropped, "verified_on": verify_track,
             "held_out": "the 20 B' phrasings (checked after normalising case and punctuation)"}
