@@ -129,10 +129,13 @@ def serve(
     port: int = typer.Option(8000, "--port"),
     name: str = typer.Option(None, "--name", help="Model name the server answers to (default: the model's)."),
     role: str = typer.Option(None, "--role", help="GGUF: constrain every answer with the mpc or decision grammar (0 extraction failures for clients)."),
+    api_key: str = typer.Option(None, "--api-key", envvar="RXR_SERVE_API_KEY", show_envvar=True,
+                                help="Require 'Authorization: Bearer KEY' (never logged)."),
+    max_queue: int = typer.Option(16, "--max-queue", help="Requests admitted at once (running and waiting); beyond it 503 with Retry-After."),
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
-    from robotxr1_cli.deploy.serve import make_server
+    from robotxr1_cli.deploy.serve import is_loopback, make_server
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import LLMOptions
@@ -142,10 +145,16 @@ def serve(
         raise BadConfig("rxr serve serves a GGUF file or a Hugging Face model")
     if role not in (None, "mpc", "decision"):
         raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
+    if max_queue < 1:
+        raise BadConfig(f"--max-queue must be at least 1, got {max_queue}")
+    if not api_key and not is_loopback(host):
+        err_console.print(f"[yellow]warning:[/] serving on {host} without --api-key: anyone who reaches this address "
+                          "can use the model")
     backend = load_backend(model, LLMOptions(adapter=adapter, device=device, dtype=dtype, rag_k=0))
-    srv = make_server(backend, host, port, served_name=name, role=role)
+    srv = make_server(backend, host, port, served_name=name, role=role, api_key=api_key, max_queue=max_queue)
     console.print(f"serving {name or backend.name} on http://{host}:{srv.server_address[1]}/v1"
-                  + (f", answers constrained to the {role} grammar" if role else "") + "  (Ctrl-C stops)")
+                  + (f", answers constrained to the {role} grammar" if role else "")
+                  + (", API key required" if api_key else "") + "  (Ctrl-C stops)")
     try:
         srv.serve_forever()
     except KeyboardInterrupt:

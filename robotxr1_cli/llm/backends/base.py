@@ -9,7 +9,7 @@ grammar); others ignore it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, Sequence
+from typing import Callable, Protocol, Sequence
 
 from robotxr1_cli.errors import BadConfig
 
@@ -33,6 +33,36 @@ class GenConfig:
     seed: int = 0
     role: str | None = None  # 'mpc' | 'decision' | None: what answer grammar applies
     grammar: bool = True  # GGUF only: constrain the answer
+    # streaming (one conversation): called with each new piece of text as it is decoded; return False to stop
+    # (a client that went away). The pieces add up to the Generation's text.
+    on_text: Callable[[str], bool] | None = None
+
+
+class TextStream:
+    """Turns "the text so far" into new pieces for ``GenConfig.on_text``, holding back what may still change.
+
+    ``hold`` characters at the end stay back while a stop string could be forming; a trailing U+FFFD
+    (an incomplete UTF-8 sequence) stays back until it completes. ``stopped`` turns True once the
+    receiver asked to stop.
+    """
+
+    def __init__(self, on_text: Callable[[str], bool] | None, prefix: str = ""):
+        self.on_text, self.prefix, self.sent, self.stopped = on_text, prefix, 0, False
+
+    def push(self, text: str, hold: int = 0, final: bool = False) -> bool:
+        """Send what is new in ``prefix + text``; False when the receiver asked to stop."""
+        if self.on_text is None or self.stopped:
+            return not self.stopped
+        full = self.prefix + text
+        upto = len(full) if final else max(self.sent, len(full) - hold)
+        if not final:
+            while upto > self.sent and full[upto - 1] == "\ufffd":
+                upto -= 1
+        if upto > self.sent:
+            piece, self.sent = full[self.sent:upto], upto
+            if self.on_text(piece) is False:
+                self.stopped = True
+        return not self.stopped
 
 
 class Backend(Protocol):

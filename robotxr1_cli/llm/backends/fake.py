@@ -20,12 +20,13 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from robotxr1_cli.errors import BackendError, BadConfig
-from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages
+from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
 
 
 class FakeBackend:
-    def __init__(self, script: list[str] | dict | Callable[[Messages], str], name: str = "fake"):
+    def __init__(self, script: list[str] | dict | Callable[[Messages], str], name: str = "fake", delay_s: float = 0.0):
         self.name = name
+        self.delay_s = delay_s  # per streamed word: a slow model, for server tests
         self.calls: list[Messages] = []
         self._i = 0
         if callable(script):
@@ -82,6 +83,14 @@ class FakeBackend:
             words = self._fn(messages).split(" ")
             finish = "length" if len(words) > cfg.max_new_tokens else "stop"
             text = " ".join(words[: cfg.max_new_tokens])
+            if cfg.on_text is not None:  # streamed word by word, as a model decodes token by token
+                stream = TextStream(cfg.on_text)
+                for i in range(1, min(len(words), cfg.max_new_tokens) + 1):
+                    if not stream.push(" ".join(words[:i])):
+                        finish, text = "cancelled", " ".join(words[:i])
+                        break
+                    time.sleep(self.delay_s)
+                stream.push(text, final=True)
             prompt_tokens = sum(len(str(m.get("content", "")).split()) for m in messages)
             out.append(Generation(text, prompt_tokens, min(len(words), cfg.max_new_tokens),
                                   time.perf_counter() - t0, finish))

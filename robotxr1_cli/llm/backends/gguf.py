@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Sequence
 
 from robotxr1_cli.errors import BackendError
-from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages
+from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
 
 ANSWER_BUDGET = 256  # tokens reserved for the constrained answer
 _PATCH_LOCK = threading.Lock()
@@ -125,7 +125,7 @@ class GGUFBackend:
         return render_chat(self.template, messages)
 
     def _run(self, ids: list[int], max_tokens: int, cfg: GenConfig, stop: bytes | None = None, grammar=None,
-             ignore_eos: bool = False) -> tuple[str, int, str]:
+             ignore_eos: bool = False, stream: TextStream | None = None) -> tuple[str, int, str]:
         """Decode up to ``max_tokens``; (text, tokens generated, finish reason).
 
         Our own loop over ``Llama.generate`` so that the token budget always holds (the library's completion
@@ -150,6 +150,9 @@ class GGUFBackend:
                 buf = buf[:buf.index(stop)]
                 finish = "stop"
                 break
+            if stream is not None and not stream.push(buf.decode("utf-8", errors="replace"), hold=len(stop or b"")):
+                finish = "cancelled"
+                break
             if out >= max_tokens:
                 break
         return buf.decode("utf-8", errors="replace"), out, finish
@@ -162,15 +165,26 @@ class GGUFBackend:
         max_new = min(cfg.max_new_tokens, room)
         t = time.perf_counter()
         constrained = self.grammar and cfg.grammar and cfg.role in ("mpc", "decision")
+        stream = TextStream(cfg.on_text) if cfg.on_text else None
         if not constrained:
-            text, n, finish = self._run(ids, max_new, cfg, ignore_eos=ignore_eos)
+            text, n, finish = self._run(ids, max_new, cfg, ignore_eos=ignore_eos, stream=stream)
+            if stream:
+                stream.push(text, final=True)
             return Generation(text, len(ids), n, time.perf_counter() - t, finish)
         budget = max(1, max_new - ANSWER_BUDGET)
-        text1, n1, _ = self._run(ids, budget, cfg, stop=b"<answer>")
+        text1, n1, finish = self._run(ids, budget, cfg, stop=b"<answer>", stream=stream)
         head = text1 if text1.endswith("\n") or not text1 else text1 + "\n"
+        if finish == "cancelled":
+            return Generation(text1, len(ids), n1, time.perf_counter() - t, finish)
+        if stream:
+            stream.push(head + "<answer>", final=True)
+            stream = TextStream(cfg.on_text, prefix=head + "<answer>")
+            stream.sent = len(stream.prefix)
         ids2 = ids + self.tokenize(head + "<answer>")
         text2, n2, finish = self._run(ids2, min(ANSWER_BUDGET, self.llm.n_ctx() - len(ids2)), cfg,
-                                      grammar=self._grammar(cfg.role))
+                                      grammar=self._grammar(cfg.role), stream=stream)
+        if stream:
+            stream.push(text2, final=True)
         return Generation(head + "<answer>" + text2, len(ids), n1 + n2, time.perf_counter() - t, finish)
 
     def bench_generate(self, messages: Messages, n: int) -> Generation:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Sequence
 
 from robotxr1_cli.errors import BackendError
-from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages
+from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
 
 HUB_ALIASES = {
     "qwen2.5-0.5b": "Qwen/Qwen2.5-0.5B-Instruct",
@@ -185,6 +185,11 @@ class HFBackend:
             kw.update(do_sample=True, temperature=cfg.temperature, top_p=cfg.top_p)
         else:
             kw.update(do_sample=False, temperature=None, top_p=None, top_k=None)
+        stream = None
+        if cfg.on_text is not None and len(texts) == 1:
+            stream = _stream_criteria(self.tok, enc["input_ids"].shape[1], set(self._eos_ids()) | {self.tok.pad_token_id},
+                                      cfg.on_text)
+            kw["stopping_criteria"] = [stream]
         t = time.perf_counter()
         with torch.no_grad():
             seq = self.model.generate(**enc, **kw)
@@ -199,8 +204,11 @@ class HFBackend:
                     n = j
                     break
             finish = "stop" if n < len(row) else "length"
-            res.append(Generation(self.tok.decode(row[:n], skip_special_tokens=True), int(sum(mask)), n,
-                                  dt / len(texts), finish))
+            text = self.tok.decode(row[:n], skip_special_tokens=True)
+            if stream is not None:
+                finish = "cancelled" if stream.stream.stopped else finish
+                stream.stream.push(text, final=True)
+            res.append(Generation(text, int(sum(mask)), n, dt / len(texts), finish))
         return res
 
     def bench_generate(self, messages: Messages, n: int) -> Generation:
@@ -212,3 +220,21 @@ class HFBackend:
 
     def close(self) -> None:
         self.model = None
+
+
+def _stream_criteria(tok, prompt_len: int, eos: set, on_text):
+    """A stopping criterion that streams the text decoded so far, and stops when the receiver asks to."""
+    import torch
+    from transformers import StoppingCriteria
+
+    class StreamCriteria(StoppingCriteria):
+        def __init__(self):
+            self.stream = TextStream(on_text)
+
+        def __call__(self, input_ids, scores, **kw):
+            row = input_ids[0, prompt_len:].tolist()
+            row = row[:next((j for j, x in enumerate(row) if x in eos), len(row))]
+            self.stream.push(tok.decode(row, skip_special_tokens=True))
+            return torch.full((input_ids.shape[0],), self.stream.stopped, dtype=torch.bool, device=input_ids.device)
+
+    return StreamCriteria()
