@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 SHARED_TRACKS := ../shared/data/tracks
 
-.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train chat-demo data oracle clean
+.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train tiny-pipeline chat-demo data oracle clean
 
 install:
 	$(PY) -m venv $(VENV)
@@ -55,6 +55,10 @@ tiny-train: models/tiny/config.json
 	$(BIN)/rxr grpo-mpc --model runs/sft_tiny --out runs/grpo_tiny --max-steps 30 --eval-steps 0 --rag-k 0 \
 		--max-completion-length 64
 	$(BIN)/rxr plot-training runs/grpo_tiny
+
+# From an untrained tiny model to a trained, quantized driver, with the paper's tables (runs/tiny-pipeline/report.md).
+tiny-pipeline:
+	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --seeds 0,1
 
 # The paper's appendix chat with the oracle, scripted, as fast as the machine allows.
 chat-demo:

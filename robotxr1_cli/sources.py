@@ -18,6 +18,8 @@ sources answer from tables:
 - ``oracle[:FILE.json]``: the best parameters ``rxr oracle`` found (the
   ceiling); without a file, the user's cache of the track, then the
   project's shipped results.
+- ``memories``: what the retrieved memories' words suggest, nothing rolled
+  out (the paper's kind of teacher: plausible, unoptimised).
 
 Every other spec is a language model (``llm.backends.load_backend``),
 adapted to a source by ``llm.roles.MPCTuner``.
@@ -32,14 +34,15 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-from robotxr1_cli.env.behaviours import BEHAVIOURS, BehaviourPrompt
+from robotxr1_cli.env.behaviours import BEHAVIOURS, BehaviourPrompt, guess_behaviour
 from robotxr1_cli.errors import BadConfig, BadData, BadParams
 from robotxr1_cli.llm.backends import load_backend
+from robotxr1_cli.llm.rag import load_retriever
 from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
 from robotxr1_cli.params import BY_NAME, DEFAULTS, clamp, validate
 from robotxr1_cli.paths import DATASETS_DIR, rxr_home
 
-FIXED_HELP = "'default', 'params:FILE.json' or 'oracle[:FILE.json]'"
+FIXED_HELP = "'default', 'params:FILE.json', 'oracle[:FILE.json]' or 'memories'"
 
 
 class ParamSource(Protocol):
@@ -50,7 +53,7 @@ class ParamSource(Protocol):
 
 def is_llm_spec(spec: str) -> bool:
     """True when ``spec`` names a language model rather than a fixed table."""
-    return not (spec in ("default", "oracle") or spec.startswith(("params:", "oracle:")))
+    return not (spec in ("default", "oracle", "memories") or spec.startswith(("params:", "oracle:")))
 
 
 _REF = re.compile(r"^\s*ref\s*(?:([+-])\s*(\d+(?:\.\d+)?))?\s*$")
@@ -158,6 +161,78 @@ class OracleParams(_Fixed):
         return self.params_for_behaviour(prompt.behaviour, prompt.reference)
 
 
+_EXAMPLE = re.compile(r"\b([a-z_]+) = (-?\d+(?:\.\d+)?)\b")  # "for example v_max = -1"
+_TARGET = re.compile(r"\b(v_min|v_max) = target(?: - (\d+(?:\.\d+)?))?")  # "v_min = target - 0.1"
+_MOVE = re.compile(r"\b(lower|raise|raising|narrow)\s+([a-z_]+)(?:[^.;]*?\(([^)]*)\))?", re.I)
+_NUMS = re.compile(r"-?\d+(?:\.\d+)?")
+
+
+class MemoriesTeacher(_Fixed):
+    """``--teacher memories``: answers as the paper's GPT-4o did, plausibly and unoptimised.
+
+    It reads the two best-retrieved memories that are about what the instruction asks (by their titles)
+    and applies the moves their own words state:
+    "set v_max to ... (for example v_max = -1)" sets it; "lower alat_max (for example 2 to 4)" takes
+    the middle of the example, "raise qv" without one triples the default; a requested speed fixes the
+    speed window the memory describes ("v_min = target - 0.1 and v_max = target"). Nothing is rolled
+    out: what these answers score is what SFT alone can learn, and what GRPO has left to improve.
+    """
+
+    name = "memories"
+    top = 2
+
+    def __init__(self, rag_dir=None):
+        self.rag_dir = rag_dir
+        self._retriever = None
+
+    # what the instruction asks for decides which memories are about it (as a reader would skip the rest)
+    TOPICS = {"centerline": ("centerline", "walls", "heading"), "speed": ("speed", "acceleration limits"),
+              "reverse": ("revers",), "smooth": ("smooth", "jerk", "lateral acceleration", "acceleration limits")}
+
+    def memories(self, instruction: str) -> list[str]:
+        if self._retriever is None:
+            self._retriever = load_retriever("mpc", self.rag_dir)
+        found = self._retriever.top_k_batch([instruction], 8)[0]
+        try:
+            topics = self.TOPICS[guess_behaviour(instruction)[0]]
+        except BadConfig:
+            return found[: self.top]
+        on_topic = [m for m in found if any(w in m.split(":", 1)[0].lower() for w in topics)]
+        return (on_topic or found)[: self.top]
+
+    def params_for_text(self, instruction: str, ref: float | None, memories: list[str] | None = None) -> dict:
+        out: dict[str, float] = {}
+        for mem in (memories if memories is not None else self.memories(instruction))[: self.top]:
+            low = mem.replace("\u2212", "-")
+            for name, offset in _TARGET.findall(low):
+                if ref is not None and name in BY_NAME:
+                    out[name] = ref - float(offset or 0.0)
+            for verb, name, example in _MOVE.findall(low):
+                if name not in BY_NAME or name in out:
+                    continue
+                nums = [float(x) for x in _NUMS.findall(example or "")]
+                d = DEFAULTS[name]
+                if verb.lower() == "narrow" and nums:
+                    out[name] = nums[0]
+                elif verb.lower() == "lower":
+                    out[name] = sum(nums[:2]) / len(nums[:2]) if nums else d * 0.3
+                else:
+                    out[name] = max(nums) if nums else (d * 3 if d else 1.0)
+            for name, value in _EXAMPLE.findall(low):
+                if name in BY_NAME and name not in out:
+                    out[name] = float(value)
+        if ref is not None:  # a requested speed bounds the speed, whatever else the memories said
+            out.update(v_min=ref - 0.1, v_max=ref)
+        out = {k: clamp(k, v) for k, v in out.items()}
+        if out.get("v_min", DEFAULTS["v_min"]) > out.get("v_max", DEFAULTS["v_max"]):
+            out["v_min"] = out.get("v_max", DEFAULTS["v_max"])
+        return out
+
+
+    def params_for(self, prompt: BehaviourPrompt) -> dict:
+        return self.params_for_text(prompt.prompt, prompt.reference if prompt.behaviour == "speed" else None)
+
+
 def oracle_cache(track: str) -> Path:
     """Where ``rxr oracle`` writes a track's results for this user."""
     return rxr_home() / "oracle" / f"{track}.json"
@@ -181,6 +256,8 @@ def resolve_fixed(spec: str, track: str = "grand_tour") -> ParamSource:
         return ParamsFile(spec[len("params:"):])
     if spec == "oracle" or spec.startswith("oracle:"):
         return OracleParams(spec[len("oracle:"):] or None, track=track)
+    if spec == "memories":
+        return MemoriesTeacher()
     raise BadConfig(f"unknown --model '{spec}'; use {FIXED_HELP}")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import typer
@@ -148,3 +149,27 @@ def plot_training(
 
     for p in plot(run, out):
         console.print(f"wrote {p}")
+
+
+def tiny_pipeline(
+    out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; report.md is written there."),
+    seeds: str = typer.Option("0,1", "--seeds", help="GRPO seeds (comma separated); the report gives mean and spread."),
+    grpo_mpc_steps: int = typer.Option(40, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
+    grpo_decision_steps: int = typer.Option(30, "--grpo-decision-steps", help="grpo-decision steps per seed."),
+    sft_steps: int = typer.Option(120, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+):
+    """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.train.pipeline import PipelineConfig, run_tiny_pipeline
+
+    try:
+        seed_list = tuple(int(s) for s in seeds.split(",") if s.strip())
+    except ValueError:
+        raise BadConfig(f"--seeds '{seeds}' must be comma-separated integers, e.g. 0,1") from None
+    if not seed_list:
+        raise BadConfig("--seeds needs at least one seed")
+    cfg = PipelineConfig(out=out, seeds=seed_list, grpo_mpc_steps=grpo_mpc_steps,
+                         grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps)
+    t = time.perf_counter()
+    report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
+    console.print(f"wrote {report}")

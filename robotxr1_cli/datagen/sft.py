@@ -33,7 +33,7 @@ from robotxr1_cli.llm.prompts import decision_messages, mpc_messages
 from robotxr1_cli.llm.rag import retriever_for
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
 from robotxr1_cli.params import DEFAULTS, clamp
-from robotxr1_cli.sources import OracleParams
+from robotxr1_cli.sources import MemoriesTeacher, OracleParams
 
 # --------------------------------------------------------------------------- phrasings
 
@@ -182,9 +182,11 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
     if role == "mpc":
         if spec == "oracle" or spec.startswith("oracle:"):
             return OracleParams(spec[len("oracle:"):] or None, track=track), spec
+        if spec == "memories":
+            return MemoriesTeacher(), spec
         if spec.startswith(DISTIL_PREFIXES):
             return MPCTuner(load_backend(spec, opts), opts), spec
-        raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE] or openai:MODEL[@URL]")
+        raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE], memories or openai:MODEL[@URL]")
     if spec == "rules":
         return None, spec
     if spec.startswith(DISTIL_PREFIXES):
@@ -214,6 +216,9 @@ def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: 
                 dropped["unparseable"] += 1
                 continue
             answer, params = rec["completion"], rec["params"]
+        elif isinstance(teacher, MemoriesTeacher):
+            params = answer_params(dict(DEFAULTS) | teacher.params_for_text(text, ref if b == "speed" else None))
+            answer = mpc_answer(b, ref, params, mem, reasoning)
         else:
             params = answer_params(teacher.params_for_behaviour(b, ref))
             answer = mpc_answer(b, ref, params, mem, reasoning)
