@@ -251,3 +251,47 @@ def test_answers_only_sets_hold_just_the_answer(rxr_home):
     assert card["reasoning"] is False and len(rows) == 12
     assert all(a.startswith("<answer>new_mpc_params = {") and a.endswith("</answer>") for a in answers)
     assert all(parse_mpc(a).params == r["params"] for a, r in zip(answers, rows))
+
+
+@pytest.mark.parametrize("instruction, ref, expected", [
+    ("Reverse the vehicle", None, {"v_min": -2.0, "v_max": -1.0}),          # the reversing memory's own example
+    ("Target a driving speed of 2.2 meters per second", 2.2, {"v_min": 2.1, "v_max": 2.2}),  # target - 0.1 .. target
+    ("Drive on the centerline", None, {"qn": 0.0}),                          # "lower qn (towards 0)"
+])
+def test_memories_teacher_applies_what_the_memories_say(rxr_home, instruction, ref, expected):
+    from robotxr1_cli.sources import MemoriesTeacher
+
+    got = MemoriesTeacher().params_for_text(instruction, ref)
+    assert {k: pytest.approx(got[k]) for k in expected} == expected
+    assert got == MemoriesTeacher().params_for_text(instruction, ref)  # deterministic: no sampling, no rollout
+
+
+def test_memories_teacher_is_a_model_spec_and_a_teacher(rxr_home, tmp_path):
+    from typer.testing import CliRunner
+
+    from robotxr1_cli.cli import app
+    from robotxr1_cli.sources import MemoriesTeacher, is_llm_spec, resolve_source
+
+    assert not is_llm_spec("memories") and isinstance(resolve_source("memories"), MemoriesTeacher)
+    out = tmp_path / "m.jsonl"
+    r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", "memories", "--per-behaviour", "3",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    rows = [json.loads(x) for x in out.read_text().splitlines()]
+    rev = [x for x in rows if x["behaviour"] == "reverse"]
+    assert len(rows) == 12 and all(x["params"]["v_max"] < 0 for x in rev)
+
+
+@pytest.mark.slow
+def test_tiny_pipeline_writes_the_report(rxr_home, tmp_path):
+    from robotxr1_cli.train.pipeline import PipelineConfig, render_from, run_tiny_pipeline
+
+    cfg = PipelineConfig(out=str(tmp_path / "p"), seeds=(0,), sft_short_steps=2, sft_steps=2, grpo_mpc_steps=2,
+                         grpo_decision_steps=2, eval_windows=2, per_behaviour=3, decision_windows=2, completion_tokens=16)
+    report = run_tiny_pipeline(cfg, say=lambda s: None)
+    text = report.read_text()
+    for row in ("default MPC", "oracle (ceiling)", "memories teacher", "tiny untrained", "tiny SFT",
+                "tiny SFT+GRPO seed 0", "tiny SFT Q5_K_M", "tiny SFT+GRPO Q5_K_M seed 0", "Always answering False"):
+        assert row in text, row
+    assert "| **total** |" in text and render_from(tmp_path / "p") == text
+    assert (tmp_path / "p" / "grpo_mpc_s0" / "plots" / "training.png").is_file()
