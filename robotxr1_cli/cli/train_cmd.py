@@ -154,9 +154,9 @@ def plot_training(
 def tiny_pipeline(
     out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; report.md is written there."),
     seeds: str = typer.Option("0,1", "--seeds", help="GRPO seeds (comma separated); the report gives mean and spread."),
-    grpo_mpc_steps: int = typer.Option(40, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
-    grpo_decision_steps: int = typer.Option(30, "--grpo-decision-steps", help="grpo-decision steps per seed."),
-    sft_steps: int = typer.Option(120, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+    grpo_mpc_steps: int = typer.Option(80, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
+    grpo_decision_steps: int = typer.Option(60, "--grpo-decision-steps", help="grpo-decision steps per seed."),
+    sft_steps: int = typer.Option(500, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
 ):
     """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
     from robotxr1_cli.errors import BadConfig

@@ -41,14 +41,14 @@ class PipelineConfig:
     out: str = "runs/tiny-pipeline"
     seeds: tuple[int, ...] = (0, 1)
     rag_k: int = 2  # memories in the real prompt (the paper's 5 cost the CPU budget prompt length)
-    per_behaviour: int = 60  # MPC SFT instructions per behaviour
-    decision_windows: int = 40  # decision SFT windows (x 8 instructions)
-    sft_short_steps: int = 150
-    sft_steps: int = 120
-    grpo_mpc_steps: int = 40
-    grpo_decision_steps: int = 30
+    per_behaviour: int = 100  # MPC SFT instructions per behaviour
+    decision_windows: int = 60  # decision SFT windows (x 8 instructions)
+    sft_short_steps: int = 300
+    sft_steps: int = 500
+    grpo_mpc_steps: int = 80
+    grpo_decision_steps: int = 60
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
-    completion_tokens: int = 96
+    completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens
 
 
 def _timed(times: dict, name: str, fn, *a, **kw):
