@@ -238,7 +238,8 @@ def test_oracle_falls_back_to_the_shipped_results_and_says_so(tmp_path, monkeypa
                         "grand_tour", "--prompts", "B'", "--workers", "2"], capture_output=True, text=True,
                        env={**__import__("os").environ, "RXR_HOME": str(tmp_path / "empty_home")}, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "shipped with rxr" in r.stdout and "overall improvement" in r.stdout
+    out = " ".join(r.stdout.split())  # rich wraps lines at the terminal's width
+    assert "shipped with rxr" in out and "overall improvement" in out
 
 
 def test_answers_only_sets_hold_just_the_answer(rxr_home):
