@@ -77,22 +77,14 @@ def _alive(pid: int) -> bool:
         return True
 
 
-@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
-def test_workers_exit_when_their_parent_is_killed(tmp_path):
+def _kill_owner_and_check_workers(script: str) -> None:
+    """Run ``script`` (it prints its pool's worker pids), kill -9 it, and expect the workers gone within 10 s."""
     import os
     import signal
     import subprocess
     import sys
     import time
 
-    script = (
-        "import sys, time\n"
-        "from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool\n"
-        "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
-        "pool.map([({}, None), ({}, None)])\n"
-        "print(' '.join(map(str, pool.pids())), flush=True)\n"
-        "time.sleep(120)\n"
-    )
     p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     pids = [int(x) for x in p.stdout.readline().split()]
     assert len(pids) == 2 and all(_alive(x) for x in pids)
@@ -102,6 +94,20 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
     while time.time() < deadline and any(_alive(x) for x in pids):
         time.sleep(0.2)
     assert not any(_alive(x) for x in pids), "rollout workers outlived their killed parent"
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_workers_exit_when_their_parent_is_killed(tmp_path):
+
+    script = (
+        "import sys, time\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool\n"
+        "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
+        "pool.map([({}, None), ({}, None)])\n"
+        "print(' '.join(map(str, pool.pids())), flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    _kill_owner_and_check_workers(script)
 
 
 def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
@@ -124,11 +130,6 @@ def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
 
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
 def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_parent():
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
 
     script = (
         "import sys, time, torch\n"  # torch's thread pools are up: the pool must not fork this process
@@ -141,12 +142,4 @@ def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_paren
         "print(' '.join(map(str, pool.pids())), flush=True)\n"
         "time.sleep(120)\n"
     )
-    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    pids = [int(x) for x in p.stdout.readline().split()]
-    assert len(pids) == 2 and all(_alive(x) for x in pids)
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    deadline = time.time() + 10
-    while time.time() < deadline and any(_alive(x) for x in pids):
-        time.sleep(0.2)
-    assert not any(_alive(x) for x in pids)
+    _kill_owner_and_check_workers(script)
