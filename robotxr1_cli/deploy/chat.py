@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robotxr1_cli.env.behaviours import BehaviourPrompt, guess_behaviour
+from robotxr1_cli.env.behaviours import BehaviourPrompt, guess_behaviour, requested_speed
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
@@ -253,8 +253,7 @@ class ChatSession:
             text = text[:MAX_INSTRUCTION]
         self.emit("instruction", text=text)
         self.instruction = text
-        m = re.search(r"(-?\d+(?:\.\d+)?)\s*(m/s|meters? per second|metres? per second|mps)", text.lower())
-        self.requested_speed = float(m.group(1)) if m else None
+        self.requested_speed = requested_speed(text)
         self._next_check = self.t + self.cfg.decision_every_s
         if self._pending is not None:
             self.message("a previous answer is still pending; this instruction waits for it", "warning")

@@ -52,6 +52,15 @@ def set_for_track(track_name: str) -> list[BehaviourPrompt]:
     return load_set(SET_FOR_TRACK.get(track_name, "B'"))
 
 
+_SPEED = re.compile(r"(-?\d+(?:\.\d+)?)\s*(m/s|meters? per second|metres? per second|mps)")
+
+
+def requested_speed(instruction: str) -> float | None:
+    """The speed an instruction names ("2 m/s", "2.2 meters per second"), if any."""
+    m = _SPEED.search(instruction.lower())
+    return float(m.group(1)) if m else None
+
+
 def guess_behaviour(instruction: str) -> tuple[str, float | None]:
     """The behaviour (and requested speed) an instruction most likely asks for, from its words.
 
@@ -60,9 +69,9 @@ def guess_behaviour(instruction: str) -> tuple[str, float | None]:
     t = instruction.lower()
     if re.search(r"revers|backward|back (the \w+ )?up|retreat", t):
         return "reverse", -1.0
-    m = re.search(r"(-?\d+(?:\.\d+)?)\s*(m/s|meters? per second|metres? per second|mps)", t)
-    if m:
-        return "speed", float(m.group(1))
+    speed = requested_speed(t)
+    if speed is not None:
+        return "speed", speed
     if re.search(r"smooth|jerk|fluid|gentl|comfort|lateral acc", t):
         return "smooth", None
     if re.search(r"cent(er|re)|middle|wall|midline", t):

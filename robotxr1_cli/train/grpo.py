@@ -31,16 +31,13 @@ from robotxr1_cli.train.rewards import DECISION_TAGS, MPC_TAGS, AccuracyReward, 
 from robotxr1_cli.train.runtime import (
     StepLog,
     append_jsonl,
-    check_hardware,
-    checkpoint_to_resume,
     common_args,
     in_memory_backend,
     load_model,
     quiet,
     quiet_datasets,
     save_final,
-    step_of,
-    truncate_log,
+    start_run,
 )
 
 
@@ -133,12 +130,7 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
     from transformers import TrainerCallback
 
     t0 = time.perf_counter()
-    device = check_hardware(cfg)
-    resume = checkpoint_to_resume(cfg)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for f in ("metrics.jsonl", "completions.jsonl", "evals.jsonl"):
-        truncate_log(out / f, step_of(resume))
+    device, resume, out = start_run(cfg, ("metrics.jsonl", "completions.jsonl", "evals.jsonl"))
     rows = mpc_prompt_rows(cfg.phrasings, cfg.seed, cfg.rag_k, cfg.rag_dir)
     workers = cfg.workers or default_workers()
     # the pool starts before torch loads the model, and lives for the whole run
@@ -175,12 +167,7 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
 
 def run_grpo_decision(cfg: GRPODecisionConfig, progress=None) -> dict:
     t0 = time.perf_counter()
-    device = check_hardware(cfg)
-    resume = checkpoint_to_resume(cfg)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    for f in ("metrics.jsonl", "evals.jsonl"):
-        truncate_log(out / f, step_of(resume))
+    device, resume, out = start_run(cfg, ("metrics.jsonl", "evals.jsonl"))
     rows = decision_rows(cfg.dataset, cfg.windows, cfg.rag_k, cfg.rag_dir, cfg.seed)
     test = spread(read_jsonl(cfg.test_dataset), cfg.eval_windows)
 

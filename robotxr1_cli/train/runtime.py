@@ -105,6 +105,18 @@ def checkpoint_to_resume(cfg) -> str | None:
     return None
 
 
+def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str | None, Path]:
+    """(device, checkpoint to resume, run folder): the hardware checks, the resume rule, and the logs cut back
+    to the resumed step (a resumed run logs the later steps again)."""
+    device = check_hardware(cfg)
+    resume = checkpoint_to_resume(cfg)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in logs:
+        truncate_log(out / name, step_of(resume))
+    return device, resume, out
+
+
 def step_of(checkpoint: str | None) -> int:
     return int(Path(checkpoint).name.rsplit("-", 1)[-1]) if checkpoint else 0
 

@@ -9,21 +9,17 @@ model gets its own (``config.TINY_DEFAULTS``).
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from robotxr1_cli.train.config import SFTRunConfig
 from robotxr1_cli.train.data import sft_rows, to_dataset
 from robotxr1_cli.train.runtime import (
     StepLog,
-    check_hardware,
-    checkpoint_to_resume,
     common_args,
     load_model,
     quiet,
     quiet_datasets,
     save_final,
-    step_of,
-    truncate_log,
+    start_run,
 )
 
 
@@ -31,12 +27,8 @@ def run_sft(cfg: SFTRunConfig, progress=None) -> dict:
     from trl import SFTConfig, SFTTrainer
 
     t0 = time.perf_counter()
-    device = check_hardware(cfg)
-    resume = checkpoint_to_resume(cfg)
-    rows = sft_rows(cfg.datasets)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    truncate_log(out / "metrics.jsonl", step_of(resume))
+    rows = sft_rows(cfg.datasets)  # bad data fails before anything is created
+    device, resume, out = start_run(cfg)
     quiet_datasets()
     model, tok, peft_config = load_model(cfg, device)
     args = SFTConfig(**common_args(cfg, device), per_device_train_batch_size=cfg.batch_size,
