@@ -195,6 +195,41 @@ def test_grammar_sampled_answers_always_parse_in_range(gguf16):
     assert len(seen) >= 4  # sampling explores many names, all valid
 
 
+@pytest.mark.parametrize("budget", [60, 160, 1200])
+def test_grammar_leaves_the_reasoning_its_share_of_the_budget(gguf16, budget):
+    # a budget under the answer's cap once left the reasoning a single token, so a trained model's
+    # answers under the grammar bore no relation to its answers without it
+    from robotxr1_cli.llm.backends.gguf import ANSWER_BUDGET, answer_reserve
+    from robotxr1_cli.llm.prompts import mpc_messages
+
+    reserve = answer_reserve(budget)
+    assert reserve == min(ANSWER_BUDGET, budget // 4)
+    g = gguf16.generate([mpc_messages("Drive fast")], GenConfig(max_new_tokens=budget, role="mpc"))[0]
+    head = g.text[:g.text.index("<answer>")]
+    # the untrained model never writes <answer> itself: it reasons until only the reserve is left
+    assert len(gguf16.tokenize(head)) >= budget - reserve - 2
+    assert g.completion_tokens <= budget
+
+
+def test_answer_resumes_from_the_models_own_token_boundary(gguf16):
+    # the tiny tokenizer joins the tag's '>' with what follows ('>new'); the answer must go on from the
+    # model's own tokens and the grammar must start with the part of the tag they have not written yet
+    from robotxr1_cli.llm.grammar import literal
+
+    text = "So I set qn down to 0.</reasoning>\n<answer>new_mpc_params = {"
+    toks = gguf16.tokenize(text)
+    head = text[:text.index("<answer>") + len("<answer>")].encode()
+    keep, upto = gguf16._tokens_within(toks, len(head))
+    assert head.startswith(upto) and gguf16.llm.detokenize(keep, special=False) == upto
+    assert len(keep) < len(toks) and len(head) - len(upto) < len(b"<answer>")
+    lead = head[len(upto):].decode()
+    for seed in range(4):
+        out, _, _ = gguf16._run(gguf16.tokenize("x") + keep, 120, GenConfig(temperature=1.0, seed=seed, role="mpc"),
+                                grammar=gguf16._grammar("mpc", lead))
+        assert out.startswith(lead) and parse_mpc(upto.decode() + out).ok, out
+    assert literal('a"b\\c\n') == '"a\\"b\\\\c\\n"'
+
+
 def test_decision_grammar(gguf16):
     from robotxr1_cli.llm.parsing import parse_decision
     from robotxr1_cli.llm.prompts import decision_messages

@@ -41,10 +41,24 @@ def number_rule(low: float, high: float) -> str:
     return " | ".join(alts)
 
 
-def mpc_answer_grammar() -> str:
-    """Grammar of what follows ``<answer>``: the dict, then ``</answer>``."""
+def literal(text: str) -> str:
+    """``text`` as a GBNF string literal."""
+    esc = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n").replace("\r", "\\r").replace("\t", "\\t")
+    return f'"{esc}"'
+
+
+def _lead(lead: str) -> str:
+    return f"{literal(lead)} " if lead else ""
+
+
+def mpc_answer_grammar(lead: str = "") -> str:
+    """Grammar of what follows ``<answer>``: the dict, then ``</answer>``.
+
+    ``lead``: text the answer must start with (the rest of a ``<answer>`` tag that the model's
+    tokens have not finished).
+    """
     lines = [
-        'root ::= ws "new_mpc_params = {" entry more-1 "}" ws "</answer>"',
+        f'root ::= {_lead(lead)}ws "new_mpc_params = {{" entry more-1 "}}" ws "</answer>"',
         'ws ::= [ \\n]?',
         "entry ::= " + " | ".join(f"e-{i}" for i in range(len(SCHEMA))),
     ]
@@ -58,5 +72,5 @@ def mpc_answer_grammar() -> str:
     return "\n".join(lines) + "\n"
 
 
-def decision_answer_grammar() -> str:
-    return 'root ::= ws "Adhering to Human: " ("True" | "False") ws "</answer>"\nws ::= [ \\n]?\n'
+def decision_answer_grammar(lead: str = "") -> str:
+    return f'root ::= {_lead(lead)}ws "Adhering to Human: " ("True" | "False") ws "</answer>"\nws ::= [ \\n]?\n'

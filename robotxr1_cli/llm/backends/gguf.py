@@ -25,7 +25,8 @@ from typing import Sequence
 from robotxr1_cli.errors import BackendError
 from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
 
-ANSWER_BUDGET = 256  # tokens reserved for the constrained answer
+ANSWER_BUDGET = 256  # most tokens the constrained answer may take
+ANSWER_SHARE = 4  # ...and at least 1/4 of the whole budget stays for it, however long the reasoning runs
 _PATCH_LOCK = threading.Lock()
 
 
@@ -96,6 +97,11 @@ def render_chat(template: str, messages: Messages, bos: str = "", eos: str = "")
     return env.from_string(template).render(messages=messages, add_generation_prompt=True, bos_token=bos, eos_token=eos)
 
 
+
+def answer_reserve(max_new: int) -> int:
+    """Tokens the free reasoning phase leaves for the constrained answer, out of a budget of ``max_new``."""
+    return max(1, min(ANSWER_BUDGET, max_new // ANSWER_SHARE))
+
 class GGUFBackend:
     def __init__(self, path: str | Path, n_ctx: int = 4096, n_threads: int | None = None, grammar: bool = True):
         self.path = Path(path)
@@ -106,17 +112,18 @@ class GGUFBackend:
         self.template = meta.get("tokenizer.chat_template")
         if not self.template:
             raise BackendError(f"{self.path} has no tokenizer.chat_template; convert it with `rxr quantize`")
-        self._grammars: dict[str, object] = {}
+        self._grammars: dict[tuple[str, str], object] = {}
 
-    def _grammar(self, role: str):
+    def _grammar(self, role: str, lead: str = ""):
+        """The answer grammar of ``role``, after ``lead`` (the end of ``<answer>`` not yet in the tokens)."""
         from llama_cpp import LlamaGrammar
 
         from robotxr1_cli.llm.grammar import decision_answer_grammar, mpc_answer_grammar
 
-        if role not in self._grammars:
-            text = mpc_answer_grammar() if role == "mpc" else decision_answer_grammar()
-            self._grammars[role] = LlamaGrammar.from_string(text, verbose=False)
-        return self._grammars[role]
+        if (role, lead) not in self._grammars:
+            text = mpc_answer_grammar(lead) if role == "mpc" else decision_answer_grammar(lead)
+            self._grammars[role, lead] = LlamaGrammar.from_string(text, verbose=False)
+        return self._grammars[role, lead]
 
     def tokenize(self, text: str) -> list[int]:
         return self.llm.tokenize(text.encode("utf-8"), add_bos=False, special=True)
@@ -125,8 +132,8 @@ class GGUFBackend:
         return render_chat(self.template, messages)
 
     def _run(self, ids: list[int], max_tokens: int, cfg: GenConfig, stop: bytes | None = None, grammar=None,
-             ignore_eos: bool = False, stream: TextStream | None = None) -> tuple[str, int, str]:
-        """Decode up to ``max_tokens``; (text, tokens generated, finish reason).
+             ignore_eos: bool = False, stream: TextStream | None = None) -> tuple[str, list[int], str]:
+        """Decode up to ``max_tokens``; (text, the tokens generated, finish reason).
 
         Our own loop over ``Llama.generate`` so that the token budget always holds (the library's completion
         call keeps going while the text ends in an incomplete UTF-8 sequence, which an untrained model can emit
@@ -138,13 +145,13 @@ class GGUFBackend:
         llm.set_seed(cfg.seed)
         vocab = llm._model.vocab
         greedy = cfg.temperature <= 0
-        out, buf, finish = 0, b"", "length"
+        toks, buf, finish = [], b"", "length"
         for tok in llm.generate(ids, top_k=1 if greedy else 0, top_p=cfg.top_p, min_p=0.0, temp=cfg.temperature,
                                 repeat_penalty=1.0, reset=True, grammar=grammar):
             if not ignore_eos and lc.llama_vocab_is_eog(vocab, tok):
                 finish = "stop"
                 break
-            out += 1
+            toks.append(tok)
             buf += llm.detokenize([tok], special=False)
             if stop and stop in buf[-(len(stop) + 64):]:
                 buf = buf[:buf.index(stop)]
@@ -153,9 +160,9 @@ class GGUFBackend:
             if stream is not None and not stream.push(buf.decode("utf-8", errors="replace"), hold=len(stop or b"")):
                 finish = "cancelled"
                 break
-            if out >= max_tokens:
+            if len(toks) >= max_tokens:
                 break
-        return buf.decode("utf-8", errors="replace"), out, finish
+        return buf.decode("utf-8", errors="replace"), toks, finish
 
     def generate_text(self, prompt: str, cfg: GenConfig, ignore_eos: bool = False) -> Generation:
         ids = self.tokenize(prompt)
@@ -167,25 +174,48 @@ class GGUFBackend:
         constrained = self.grammar and cfg.grammar and cfg.role in ("mpc", "decision")
         stream = TextStream(cfg.on_text) if cfg.on_text else None
         if not constrained:
-            text, n, finish = self._run(ids, max_new, cfg, ignore_eos=ignore_eos, stream=stream)
+            text, toks, finish = self._run(ids, max_new, cfg, ignore_eos=ignore_eos, stream=stream)
             if stream:
                 stream.push(text, final=True)
-            return Generation(text, len(ids), n, time.perf_counter() - t, finish)
-        budget = max(1, max_new - ANSWER_BUDGET)
-        text1, n1, finish = self._run(ids, budget, cfg, stop=b"<answer>", stream=stream)
-        head = text1 if text1.endswith("\n") or not text1 else text1 + "\n"
+            return Generation(text, len(ids), len(toks), time.perf_counter() - t, finish)
+        reserve = answer_reserve(max_new)
+        text1, toks1, finish = self._run(ids, max(1, max_new - reserve), cfg, stop=b"<answer>", stream=stream)
+        n1 = len(toks1)
         if finish == "cancelled":
             return Generation(text1, len(ids), n1, time.perf_counter() - t, finish)
+        raw = self.llm.detokenize(toks1, special=False)
+        if finish == "stop" and b"<answer>" in raw:
+            # The model wrote <answer> itself. Go on from its own tokens up to the last boundary inside the
+            # tag (its tokenizer may join the tag's '>' with what follows, e.g. '>new'): a re-tokenized copy
+            # splits differently, and a model this small then answers off its training distribution.
+            head = raw[:raw.index(b"<answer>") + len(b"<answer>")]
+            keep, upto = self._tokens_within(toks1, len(head))
+            done, lead = upto.decode("utf-8", errors="replace"), head[len(upto):].decode("utf-8", errors="replace")
+            ids2, n1 = ids + keep, len(keep)
+        else:  # the reasoning ran out of budget (or ended): close it for the model
+            text1 = text1 if text1.endswith("\n") or not text1 else text1 + "\n"
+            done, lead = text1 + "<answer>", ""
+            ids2 = ids + self.tokenize(done)
         if stream:
-            stream.push(head + "<answer>", final=True)
-            stream = TextStream(cfg.on_text, prefix=head + "<answer>")
-            stream.sent = len(stream.prefix)
-        ids2 = ids + self.tokenize(head + "<answer>")
-        text2, n2, finish = self._run(ids2, min(ANSWER_BUDGET, self.llm.n_ctx() - len(ids2)), cfg,
-                                      grammar=self._grammar(cfg.role), stream=stream)
+            stream.push(done, final=True)
+            stream = TextStream(cfg.on_text, prefix=done)
+            stream.sent = len(done)
+        # the answer gets what the reasoning left of the budget (never less than the reserve)
+        room2 = min(max(max_new - n1, reserve), ANSWER_BUDGET, self.llm.n_ctx() - len(ids2))
+        text2, toks2, finish = self._run(ids2, room2, cfg, grammar=self._grammar(cfg.role, lead), stream=stream)
         if stream:
             stream.push(text2, final=True)
-        return Generation(head + "<answer>" + text2, len(ids), n1 + n2, time.perf_counter() - t, finish)
+        return Generation(done + text2, len(ids), n1 + len(toks2), time.perf_counter() - t, finish)
+
+    def _tokens_within(self, toks: list[int], limit: int) -> tuple[list[int], bytes]:
+        """The longest prefix of ``toks`` whose text is at most ``limit`` bytes, and that text."""
+        text = b""
+        for i, tok in enumerate(toks):
+            piece = self.llm.detokenize([tok], special=False)
+            if len(text) + len(piece) > limit:
+                return toks[:i], text
+            text += piece
+        return list(toks), text
 
     def bench_generate(self, messages: Messages, n: int) -> Generation:
         """Exactly ``n`` greedy tokens (EOS ignored), for benchmarks; no KV reuse from an earlier call."""
