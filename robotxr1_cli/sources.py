@@ -19,7 +19,9 @@ sources answer from tables:
   ceiling); without a file, the user's cache of the track, then the
   project's shipped results.
 - ``memories``: what the retrieved memories' words suggest, nothing rolled
-  out (the paper's kind of teacher: plausible, unoptimised).
+  out (the paper's kind of teacher: plausible, unoptimised);
+  ``memories:varied`` draws each value from the range the words allow
+  instead of taking its middle (one draw per instruction, reproducible).
 
 Every other spec is a language model (``llm.backends.load_backend``),
 adapted to a source by ``llm.roles.MPCTuner``.
@@ -28,6 +30,7 @@ adapted to a source by ``llm.roles.MPCTuner``.
 from __future__ import annotations
 
 import json
+import random
 import re
 from pathlib import Path
 from typing import Protocol, Sequence
@@ -53,7 +56,7 @@ class ParamSource(Protocol):
 
 def is_llm_spec(spec: str) -> bool:
     """True when ``spec`` names a language model rather than a fixed table."""
-    return not (spec in ("default", "oracle", "memories") or spec.startswith(("params:", "oracle:")))
+    return not (spec in ("default", "oracle", "memories", "memories:varied") or spec.startswith(("params:", "oracle:")))
 
 
 _REF = re.compile(r"^\s*ref\s*(?:([+-])\s*(\d+(?:\.\d+)?))?\s*$")
@@ -178,11 +181,13 @@ class MemoriesTeacher(_Fixed):
     out: what these answers score is what SFT alone can learn, and what GRPO has left to improve.
     """
 
-    name = "memories"
     top = 2
 
-    def __init__(self, rag_dir=None):
+    def __init__(self, rag_dir=None, varied: bool = False, seed: int = 0):
         self.rag_dir = rag_dir
+        self.varied = varied
+        self.seed = seed
+        self.name = "memories:varied" if varied else "memories"
         self._retriever = None
 
     # what the instruction asks for decides which memories are about it (as a reader would skip the rest)
@@ -201,33 +206,49 @@ class MemoriesTeacher(_Fixed):
         return (on_topic or found)[: self.top]
 
     def params_for_text(self, instruction: str, ref: float | None, memories: list[str] | None = None) -> dict:
+        # varied: one reproducible draw per instruction; otherwise every range gives its middle
+        rng = random.Random(f"{self.seed}:{instruction}:{ref}") if self.varied else None
+
+        def pick(lo: float, hi: float) -> float:
+            lo, hi = min(lo, hi), max(lo, hi)
+            return round(rng.uniform(lo, hi), 1) if rng else (lo + hi) / 2
+
         out: dict[str, float] = {}
         for mem in (memories if memories is not None else self.memories(instruction))[: self.top]:
             low = mem.replace("\u2212", "-")
             for name, offset in _TARGET.findall(low):
                 if ref is not None and name in BY_NAME:
-                    out[name] = ref - float(offset or 0.0)
+                    off = float(offset or 0.0)
+                    out[name] = round(ref - (pick(off, 5 * off) if rng and off else off), 2)
             for verb, name, example in _MOVE.findall(low):
                 if name not in BY_NAME or name in out:
                     continue
                 nums = [float(x) for x in _NUMS.findall(example or "")]
                 d = DEFAULTS[name]
                 if verb.lower() == "narrow" and nums:
-                    out[name] = nums[0]
+                    out[name] = pick(nums[0] * 0.5, nums[0] * 1.5) if rng else nums[0]
                 elif verb.lower() == "lower":
-                    out[name] = sum(nums[:2]) / len(nums[:2]) if nums else d * 0.3
+                    if len(nums) >= 2:
+                        out[name] = pick(nums[0], nums[1])
+                    elif nums:  # "towards 0"
+                        out[name] = pick(nums[0], nums[0] + 0.3 * (d - nums[0])) if rng else nums[0]
+                    else:
+                        out[name] = pick(d * 0.1, d * 0.5) if rng else d * 0.3
+                elif nums:  # "raise X (up to N)" or "(A to B)"
+                    out[name] = pick(min(nums) if len(nums) > 1 else max(d, max(nums) / 4), max(nums)) if rng else max(nums)
                 else:
-                    out[name] = max(nums) if nums else (d * 3 if d else 1.0)
+                    out[name] = pick(d * 2, d * 4) if rng and d else (d * 3 if d else 1.0)
             for name, value in _EXAMPLE.findall(low):
                 if name in BY_NAME and name not in out:
-                    out[name] = float(value)
+                    v = float(value)
+                    out[name] = pick(v * 0.5, v * 1.5) if rng else v
         if ref is not None:  # a requested speed bounds the speed, whatever else the memories said
-            out.update(v_min=ref - 0.1, v_max=ref)
+            out["v_max"] = ref
+            out["v_min"] = out.get("v_min", ref - 0.1) if rng else ref - 0.1
         out = {k: clamp(k, v) for k, v in out.items()}
         if out.get("v_min", DEFAULTS["v_min"]) > out.get("v_max", DEFAULTS["v_max"]):
             out["v_min"] = out.get("v_max", DEFAULTS["v_max"])
         return out
-
 
     def params_for(self, prompt: BehaviourPrompt) -> dict:
         return self.params_for_text(prompt.prompt, prompt.reference if prompt.behaviour == "speed" else None)
@@ -256,8 +277,8 @@ def resolve_fixed(spec: str, track: str = "grand_tour") -> ParamSource:
         return ParamsFile(spec[len("params:"):])
     if spec == "oracle" or spec.startswith("oracle:"):
         return OracleParams(spec[len("oracle:"):] or None, track=track)
-    if spec == "memories":
-        return MemoriesTeacher()
+    if spec in ("memories", "memories:varied"):
+        return MemoriesTeacher(varied=spec.endswith(":varied"))
     raise BadConfig(f"unknown --model '{spec}'; use {FIXED_HELP}")
 
 

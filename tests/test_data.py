@@ -1,6 +1,7 @@
 """Oracle, SFT datasets (both roles and teachers), and the chat-data reader."""
 
 import json
+import random
 import threading
 from pathlib import Path
 
@@ -267,6 +268,30 @@ def test_memories_teacher_applies_what_the_memories_say(rxr_home, instruction, r
     assert got == MemoriesTeacher().params_for_text(instruction, ref)  # deterministic: no sampling, no rollout
 
 
+def test_varied_memories_teacher_draws_inside_the_ranges_the_memories_give(rxr_home):
+    from robotxr1_cli.datagen.sft import phrasings
+    from robotxr1_cli.sources import MemoriesTeacher, resolve_source
+
+    plain, varied = MemoriesTeacher(), resolve_source("memories:varied")
+    assert varied.varied and varied.name == "memories:varied"
+    rng = random.Random(3)
+    seen: dict[str, set] = {}
+    for b in ("centerline", "speed", "reverse", "smooth"):
+        for text, ref in phrasings(b, rng, 12):
+            got = varied.params_for_text(text, ref)
+            assert got == MemoriesTeacher(varied=True).params_for_text(text, ref)  # one reproducible draw
+            assert set(got) == set(plain.params_for_text(text, ref))  # the same moves, other magnitudes
+            for k, v in got.items():
+                seen.setdefault(f"{b}:{k}", set()).add(v)
+            if b == "speed":
+                assert got["v_max"] == ref and ref - 0.5 - 1e-9 <= got["v_min"] <= ref - 0.1 + 1e-9
+            if b == "reverse":
+                assert got["v_max"] < 0 and got["v_min"] <= got["v_max"]
+            if b == "smooth":
+                assert 2.0 <= got.get("alat_max", 3.0) <= 4.0
+    assert len(seen["smooth:alat_max"]) > 3 and len(seen["centerline:track_safety_margin"]) > 1
+
+
 def test_memories_teacher_is_a_model_spec_and_a_teacher(rxr_home, tmp_path):
     from typer.testing import CliRunner
 
@@ -288,11 +313,13 @@ def test_tiny_pipeline_writes_the_report(rxr_home, tmp_path):
     from robotxr1_cli.train.pipeline import PipelineConfig, render_from, run_tiny_pipeline
 
     cfg = PipelineConfig(out=str(tmp_path / "p"), seeds=(0,), sft_short_steps=2, sft_steps=2, grpo_mpc_steps=2,
-                         grpo_decision_steps=2, eval_windows=2, per_behaviour=3, decision_windows=2, completion_tokens=16)
+                         grpo_decision_steps=2, eval_windows=2, per_behaviour=3, decision_windows=2, completion_tokens=16,
+                         grpo_prompts_per_step=1, check_per_behaviour=1)
     report = run_tiny_pipeline(cfg, say=lambda s: None)
     text = report.read_text()
-    for row in ("default MPC", "oracle (ceiling)", "memories teacher", "tiny untrained", "tiny SFT",
+    for row in ("default MPC", "oracle (ceiling)", "memories:varied teacher", "tiny untrained", "tiny SFT",
                 "tiny SFT+GRPO seed 0", "tiny SFT Q5_K_M", "tiny SFT+GRPO Q5_K_M seed 0", "Always answering False"):
         assert row in text, row
+    assert "What GRPO optimises: Circle" in text and len(json.loads((tmp_path / "p" / "circle_check.json").read_text())["prompts"]) == 4
     assert "| **total** |" in text and render_from(tmp_path / "p") == text
     assert (tmp_path / "p" / "grpo_mpc_s0" / "plots" / "training.png").is_file()

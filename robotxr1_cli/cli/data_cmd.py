@@ -116,7 +116,7 @@ def oracle(
 
 def generate_sft_dataset(
     role: str = typer.Option("mpc", "--role", help="mpc (instruction -> parameters) or decision (state window -> True/False)."),
-    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: fake:SCRIPT.json (default: oracle / rules)."),
+    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE], memories[:varied] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: fake:SCRIPT.json (default: oracle / rules)."),
     out: Path = typer.Option(..., "--out", help="Output chat JSONL; a dataset card (.card.json, .card.md) is written beside it."),
     per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
     answers_only: bool = typer.Option(False, "--answers-only", help="mpc, oracle teacher: the <answer> alone, no reasoning (the first stage for a model trained from scratch)."),

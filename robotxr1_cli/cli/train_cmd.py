@@ -154,9 +154,10 @@ def plot_training(
 def tiny_pipeline(
     out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; report.md is written there."),
     seeds: str = typer.Option("0,1", "--seeds", help="GRPO seeds (comma separated); the report gives mean and spread."),
-    grpo_mpc_steps: int = typer.Option(80, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
+    grpo_mpc_steps: int = typer.Option(100, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
     grpo_decision_steps: int = typer.Option(60, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(500, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+    teacher: str = typer.Option("memories:varied", "--teacher", help="MPC SFT teacher: memories:varied (each value drawn from the range the memories allow), memories (the ranges' middles) or oracle."),
 ):
     """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
     from robotxr1_cli.errors import BadConfig
@@ -169,7 +170,7 @@ def tiny_pipeline(
     if not seed_list:
         raise BadConfig("--seeds needs at least one seed")
     cfg = PipelineConfig(out=out, seeds=seed_list, grpo_mpc_steps=grpo_mpc_steps,
-                         grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps)
+                         grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher)
     t = time.perf_counter()
     report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
     console.print(f"wrote {report}")

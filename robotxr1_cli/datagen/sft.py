@@ -182,11 +182,11 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
     if role == "mpc":
         if spec == "oracle" or spec.startswith("oracle:"):
             return OracleParams(spec[len("oracle:"):] or None, track=track), spec
-        if spec == "memories":
-            return MemoriesTeacher(), spec
+        if spec in ("memories", "memories:varied"):
+            return MemoriesTeacher(rag_dir=rag_dir, varied=spec.endswith(":varied")), spec
         if spec.startswith(DISTIL_PREFIXES):
             return MPCTuner(load_backend(spec, opts), opts), spec
-        raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE], memories or openai:MODEL[@URL]")
+        raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE], memories[:varied] or openai:MODEL[@URL]")
     if spec == "rules":
         return None, spec
     if spec.startswith(DISTIL_PREFIXES):

@@ -14,14 +14,16 @@ layout of its Table 3, the training curves and the wall time of each stage.
 from __future__ import annotations
 
 import json
+import random
 import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import INSTRUCTIONS, spread
-from robotxr1_cli.datagen.sft import build_decision, build_mpc
+from robotxr1_cli.datagen.sft import build_decision, build_mpc, phrasings
 from robotxr1_cli.deploy.quantize import run_quantize
+from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF
 from robotxr1_cli.eval.control import EvalControlConfig, public, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
 from robotxr1_cli.files import atomic_path, read_jsonl, write_json, write_jsonl
@@ -29,7 +31,7 @@ from robotxr1_cli.llm.backends import load_backend
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.paths import DATASETS_DIR
-from robotxr1_cli.sources import MemoriesTeacher, resolve_source
+from robotxr1_cli.sources import resolve_source
 from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, build_config
 from robotxr1_cli.train.grpo import run_grpo_decision, run_grpo_mpc
 from robotxr1_cli.train.plots import plot_training
@@ -45,8 +47,13 @@ class PipelineConfig:
     decision_windows: int = 60  # decision SFT windows (x 8 instructions)
     sft_short_steps: int = 300
     sft_steps: int = 500
-    grpo_mpc_steps: int = 80
+    grpo_mpc_steps: int = 100
     grpo_decision_steps: int = 60
+    grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
+    grpo_learning_rate: float = 5e-5  # grpo-mpc: at 2e-4 without a KL term the answers turned to garbage by step 27
+    grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model
+    teacher: str = "memories:varied"  # each value drawn from the range the memories allow: room for GRPO to choose
+    check_per_behaviour: int = 5  # Circle check: generated phrasings per behaviour (greedy; the training objective)
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
     completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens
 
@@ -58,9 +65,19 @@ def _timed(times: dict, name: str, fn, *a, **kw):
     return out
 
 
-def _control(source, name: str) -> dict:
-    rep = run_eval_control(EvalControlConfig(track="grand_tour"), source)
+def _control(source, name: str, track: str = "grand_tour", prompts: str | None = None) -> dict:
+    rep = run_eval_control(EvalControlConfig(track=track, prompts=prompts), source)
     return {"name": name, **public(rep)}
+
+
+def circle_check_set(path: Path, per_behaviour: int, seed: int = 1000) -> Path:
+    """A behaviour set of generated phrasings on Circle (never B'), to score what GRPO optimises, greedily."""
+    rng = random.Random(seed)
+    prompts = [{"behaviour": b, "metric": METRIC_OF[b], "prompt": text,
+                "reference": ref if b == "speed" else (-1.0 if b == "reverse" else 0.0)}
+               for b in BEHAVIOURS for text, ref in phrasings(b, rng, per_behaviour)]
+    write_json(path, {"name": "Circle check", "track": "circle", "prompts": prompts})
+    return path
 
 
 def _decision(spec: str, windows: list[dict], opts: LLMOptions, name: str) -> dict:
@@ -79,7 +96,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     _timed(times, "init-tiny", build_tiny, tiny, force=True)
 
     say("data: the memories teacher (MPC) and the rules (decision)")
-    teacher = MemoriesTeacher()
+    teacher = resolve_source(cfg.teacher)
     t = time.perf_counter()
     short, _ = build_mpc(teacher, cfg.per_behaviour, seed=0, rag_k=0, reasoning=False)
     real, card = build_mpc(teacher, cfg.per_behaviour, seed=1, rag_k=cfg.rag_k)
@@ -103,7 +120,8 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         say(f"grpo-mpc, seed {seed}")
         g = build_config(GRPOMPCConfig, model=sft, out=str(out / f"grpo_mpc_s{seed}"), seed=seed, rag_k=cfg.rag_k,
                          max_steps=cfg.grpo_mpc_steps, eval_steps=0, save_steps=10_000, merge=True,
-                         max_completion_length=cfg.completion_tokens)
+                         max_completion_length=cfg.completion_tokens, prompts_per_step=cfg.grpo_prompts_per_step,
+                         learning_rate=cfg.grpo_learning_rate, beta=cfg.grpo_beta)
         _timed(times, f"grpo-mpc seed {seed}", run_grpo_mpc, g)
         grpo_mpc[seed] = str(out / f"grpo_mpc_s{seed}" / "merged")
         say(f"grpo-decision, seed {seed}")
@@ -127,13 +145,18 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     t = time.perf_counter()
     control = [_control(resolve_source("default", track="grand_tour"), "default MPC"),
                _control(resolve_source("oracle", track="grand_tour"), "oracle (ceiling)"),
-               _control(teacher, "memories teacher"),
+               _control(teacher, f"{teacher.name} teacher"),
                _control(MPCTuner(load_backend(str(tiny), opts), opts), "tiny untrained"),
                _control(MPCTuner(load_backend(sft, opts), opts), "tiny SFT")]
     control += [_control(MPCTuner(load_backend(p, opts), opts), f"tiny SFT+GRPO seed {s}") for s, p in grpo_mpc.items()]
     control.append(_control(MPCTuner(load_backend(str(q_sft), opts), opts), "tiny SFT Q5_K_M"))
     control += [_control(MPCTuner(load_backend(str(p), opts), opts), f"tiny SFT+GRPO Q5_K_M seed {s}")
                 for s, p in q_grpo.items()]
+    check = str(circle_check_set(out / "circle_check.json", cfg.check_per_behaviour))
+    circle = [_control(resolve_source("default", track="circle"), "default MPC", "circle", check),
+              _control(MPCTuner(load_backend(sft, opts), opts), "tiny SFT", "circle", check)]
+    circle += [_control(MPCTuner(load_backend(p, opts), opts), f"tiny SFT+GRPO seed {s}", "circle", check)
+               for s, p in grpo_mpc.items()]
     test = spread(read_jsonl(DATASETS_DIR / "decision" / "test.jsonl"), cfg.eval_windows)
     decision = [_decision(str(tiny), test, opts, "tiny untrained"), _decision(sft, test, opts, "tiny SFT")]
     decision += [_decision(p, test, opts, f"tiny SFT+GRPO seed {s}") for s, p in grpo_dec.items()]
@@ -142,11 +165,11 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     for seed in cfg.seeds:
         plot_training(out / f"grpo_mpc_s{seed}")
         plot_training(out / f"grpo_dec_s{seed}")
-    write_json(out / "results.json", {"control": control, "decision": decision, "times": times,
+    write_json(out / "results.json", {"control": control, "circle_check": circle, "decision": decision, "times": times,
                                       "config": cfg.__dict__ | {"seeds": list(cfg.seeds)}, "teacher_card": card})
     report = out / "report.md"
     with atomic_path(report) as tmp:
-        tmp.write_text(render_report(control, decision, times, cfg, out))
+        tmp.write_text(render_report(control, decision, times, cfg, out, circle))
     return report
 
 
@@ -167,16 +190,34 @@ def _reward_trend(run: Path) -> tuple[float, float] | None:
     return statistics.mean(rd[:k]), statistics.mean(rd[-k:])
 
 
+def _behaviour_trend(run: Path) -> dict[str, tuple[float, float]]:
+    """Mean R_drive per behaviour over the first and the last third of a grpo-mpc run's steps."""
+    path = run / "completions.jsonl"
+    rows = [r for r in read_jsonl(path) if r.get("r_drive") is not None] if path.is_file() else []
+    if not rows:
+        return {}
+    n = max(r["step"] for r in rows)
+    k = max(1, n // 3)
+    out = {}
+    for b in BEHAVIOURS:
+        first = [r["r_drive"] for r in rows if r["behaviour"] == b and r["step"] <= k]
+        last = [r["r_drive"] for r in rows if r["behaviour"] == b and r["step"] > n - k]
+        if first and last:
+            out[b] = (statistics.mean(first), statistics.mean(last))
+    return out
+
+
 def render_from(out: str | Path) -> str:
     """The report again from a run's results.json (after a change to the layout)."""
     out = Path(out)
     res = json.loads((out / "results.json").read_text())
     c = res["config"]
     cfg = PipelineConfig(**{**c, "seeds": tuple(c["seeds"])})
-    return render_report(res["control"], res["decision"], res["times"], cfg, out)
+    return render_report(res["control"], res["decision"], res["times"], cfg, out, res.get("circle_check"))
 
 
-def render_report(control: list[dict], decision: list[dict], times: dict, cfg: PipelineConfig, out: Path) -> str:
+def render_report(control: list[dict], decision: list[dict], times: dict, cfg: PipelineConfig, out: Path,
+                  circle: list[dict] | None = None) -> str:
     L = ["# tiny-pipeline report", "",
          "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",
          "memories teacher, GRPO with closed-loop driving rewards on Circle, and Q5_K_M; evaluated on B' over the",
@@ -203,10 +244,24 @@ def render_report(control: list[dict], decision: list[dict], times: dict, cfg: P
         L.append(f"| {r['name']} | " + " | ".join(
             f"{b[k]['improvement_pct']:+.1f}" if b[k]["improvement_pct"] is not None else "-"
             for k in ("centerline", "speed", "reverse", "smooth")) + " |")
-    L += ["", "Mean driving reward, first against last steps of each grpo-mpc run:", ""]
+    if circle:
+        L += ["", "## What GRPO optimises: Circle, generated phrasings, greedy answers", "",
+              f"{cfg.check_per_behaviour} phrasings per behaviour drawn like the training prompts (B' excluded; some may "
+              "repeat a training phrasing), answered greedily as in evaluation and driven on Circle.", "",
+              "| model | centerline | speed | reverse | smooth | improvement % |", "|---|---|---|---|---|---|"]
+        for r in circle:
+            b = r["behaviours"]
+            L.append(f"| {r['name']} | " + " | ".join(
+                f"{b[k]['improvement_pct']:+.1f}" if b[k]["improvement_pct"] is not None else "-"
+                for k in ("centerline", "speed", "reverse", "smooth"))
+                + f" | {'-' if r['improvement_pct'] is None else format(r['improvement_pct'], '+.1f')} |")
+    L += ["", "Mean driving reward (R_drive of the sampled answers), first against last 20 steps of each grpo-mpc run, "
+          "and per behaviour over the first against the last third of the steps:", ""]
     for seed in cfg.seeds:
         tr = _reward_trend(out / f"grpo_mpc_s{seed}")
-        L.append(f"- seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f}" if tr else "too few steps"))
+        per = _behaviour_trend(out / f"grpo_mpc_s{seed}")
+        L.append(f"- seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f}" if tr else "too few steps") + (
+            "; " + ", ".join(f"{b} {a:+.2f} -> {z:+.2f}" for b, (a, z) in per.items()) if per else ""))
     L += ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", "",
           "| instruction | " + " | ".join(r["name"] for r in decision) + " |", "|---" * (len(decision) + 1) + "|"]
     for k, text in INSTRUCTIONS.items():
