@@ -1,14 +1,17 @@
 """``rxr tiny-pipeline``: from an untrained model to a trained, quantized driver, with the paper's tables.
 
-Stages, each timed: init-tiny -> SFT data (the memories teacher for the MPC
-role, the rules for the decision role) -> SFT in two steps (the answer
-format on short prompts first, then the real prompt with its memories) ->
-grpo-mpc on Circle (B and generated phrasings) and grpo-decision, each with
-several seeds -> Q5_K_M GGUF of the SFT and SFT+GRPO models -> eval-control
-on the Grand Tour (B', never trained on) and eval-decision on the test
-windows after each stage. The report (``report.md``) holds the control
-table in the layout of the paper's Table 2, the decision table in the
-layout of its Table 3, the training curves and the wall time of each stage.
+Stages, each timed: init-tiny -> SFT data (the varied memories teacher for
+the MPC role: plausible answers whose values spread over the ranges the
+memories allow, as a language-model teacher's would; the rules for the
+decision role) -> SFT in two steps (the answer format on short prompts
+first, then the real prompt with its memories) -> grpo-mpc on Circle (B and
+generated phrasings) and grpo-decision, each with several seeds -> Q5_K_M
+GGUF of the SFT and SFT+GRPO models -> eval-control on the Grand Tour (B',
+never trained on), a greedy check on Circle of what grpo-mpc optimises, and
+eval-decision on the test windows. The report (``report.md``) holds the
+control table in the layout of the paper's Table 2, the decision table in
+the layout of its Table 3, the reward trends, the training curves and the
+wall time of each stage.
 """
 
 from __future__ import annotations
@@ -95,7 +98,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     say("init-tiny")
     _timed(times, "init-tiny", build_tiny, tiny, force=True)
 
-    say("data: the memories teacher (MPC) and the rules (decision)")
+    say(f"data: the {cfg.teacher} teacher (MPC) and the rules (decision)")
     teacher = resolve_source(cfg.teacher)
     t = time.perf_counter()
     short, _ = build_mpc(teacher, cfg.per_behaviour, seed=0, rag_k=0, reasoning=False)
@@ -173,6 +176,11 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     return report
 
 
+def _wall_hits(row: dict) -> int:
+    """Prompts whose rollout hit a wall (each scores the penalty 69, which dominates a behaviour's mean)."""
+    return sum(bool(p.get("crashed")) for b in row["behaviours"].values() for p in b.get("prompts", []))
+
+
 def _mean_sd(xs: list[float]) -> str:
     xs = [x for x in xs if x is not None]
     if not xs:
@@ -220,16 +228,16 @@ def render_report(control: list[dict], decision: list[dict], times: dict, cfg: P
                   circle: list[dict] | None = None) -> str:
     L = ["# tiny-pipeline report", "",
          "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",
-         "memories teacher, GRPO with closed-loop driving rewards on Circle, and Q5_K_M; evaluated on B' over the",
+         f"{cfg.teacher} teacher, GRPO with closed-loop driving rewards on Circle, and Q5_K_M; evaluated on B' over the",
          "Grand Tour, which no stage trains on.", "",
          "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
-         "| model | E_C | E_V | E_R | E_S | failures | improvement % |", "|---|---|---|---|---|---|---|"]
+         "| model | E_C | E_V | E_R | E_S | failures | wall hits | improvement % |", "|---|---|---|---|---|---|---|---|"]
     for r in control:
         b = r["behaviours"]
         cells = [f"{b[k]['error']:.3f}" if b[k]["error"] is not None else "-" for k in ("centerline", "speed", "reverse", "smooth")]
         imp = "-" if r["improvement_pct"] is None else f"{r['improvement_pct']:+.1f}"
         fails = f"{r['extraction_failures']}" + (" †" if r["extraction_failures"] else "")
-        L.append(f"| {r['name']} | " + " | ".join(cells) + f" | {fails} | {imp} |")
+        L.append(f"| {r['name']} | " + " | ".join(cells) + f" | {fails} | {_wall_hits(r)} | {imp} |")
     grpo = [r["improvement_pct"] for r in control if r["name"].startswith("tiny SFT+GRPO seed")]
     grpo_q = [r["improvement_pct"] for r in control if r["name"].startswith("tiny SFT+GRPO Q5_K_M")]
     sft = next(r["improvement_pct"] for r in control if r["name"] == "tiny SFT")
