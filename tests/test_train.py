@@ -127,7 +127,7 @@ def test_a_grpo_step_changes_the_adapter(tiny_dir, tmp_path):
 def test_kill_9_then_resume_continues_to_max_steps(tiny_dir, tmp_path, rxr_home):
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "robotxr1_cli", "grpo-mpc", "--model", str(tiny_dir), "--out", str(out),
-           "--track", "oval", "--max-steps", "4", "--save-steps", "1", "--eval-steps", "0", "--num-generations", "2",
+           "--track", "oval", "--max-steps", "12", "--save-steps", "1", "--eval-steps", "0", "--num-generations", "2",
            "--max-completion-length", "16", "--rag-k", "0", "--workers", "2"]
     env = {**os.environ, "RXR_HOME": str(rxr_home)}
     p = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -145,11 +145,15 @@ def test_kill_9_then_resume_continues_to_max_steps(tiny_dir, tmp_path, rxr_home)
     assert done.returncode == 0, done.stderr[-3000:]
     rows = _rows(out / "metrics.jsonl")
     steps = [r["step"] for r in rows]
-    assert steps == [1, 2, 3, 4][-len(steps):] and steps[-1] == 4 and len(steps) == len(set(steps))
+    # 12 steps: the killed run cannot finish in the second it is given (with 4 it sometimes did)
+    assert steps == list(range(1, 13))[-len(steps):] and steps[-1] == 12 and len(steps) == len(set(steps))
+    # resuming a finished run is refused (the trainer would run one step past --max-steps)
+    again = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 1 and "already reached --max-steps 12" in " ".join(again.stderr.split())
     lr = {r["step"]: r["learning_rate"] for r in rows}
     assert 0 < lr[4] < lr[3]  # the cosine schedule carried on; a restart would warm up from 0 again
     info = json.loads((out / "rxr_train.json").read_text())
-    assert info["steps"] == 4 and info["resumed_from"].endswith(("checkpoint-2", "checkpoint-3"))
+    assert info["steps"] == 12 and 2 <= int(info["resumed_from"].rsplit("-", 1)[1]) < 12
 
 
 def test_config_file_flags_and_unknown_keys(tmp_path):

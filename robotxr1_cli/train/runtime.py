@@ -98,6 +98,9 @@ def checkpoint_to_resume(cfg) -> str | None:
     if cfg.resume:
         if last is None:
             raise BadConfig(f"--resume: no checkpoint in {ck}; start without --resume")
+        if step_of(last) >= cfg.max_steps:  # the trainer would run one step past max_steps
+            raise BadConfig(f"--resume: {Path(last).name} already reached --max-steps {cfg.max_steps}, so the run is "
+                            "finished; pass a larger --max-steps to train further")
         return last
     if last is not None:
         raise BadConfig(f"{cfg.out} holds checkpoints of an earlier run ({Path(last).name}); pass --resume to "
