@@ -176,6 +176,13 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     return report
 
 
+def _behaviour_cells(row: dict) -> str:
+    """A row's improvement % per behaviour, as table cells."""
+    b = row["behaviours"]
+    return " | ".join(f"{b[k]['improvement_pct']:+.1f}" if b[k]["improvement_pct"] is not None else "-"
+                      for k in ("centerline", "speed", "reverse", "smooth"))
+
+
 def _wall_hits(row: dict) -> int:
     """Prompts whose rollout hit a wall (each scores the penalty 69, which dominates a behaviour's mean)."""
     return sum(bool(p.get("crashed")) for b in row["behaviours"].values() for p in b.get("prompts", []))
@@ -249,20 +256,15 @@ def render_report(control: list[dict], decision: list[dict], times: dict, cfg: P
           "| model | centerline | speed | reverse | smooth |", "|---|---|---|---|---|"]
     for r in control:
         b = r["behaviours"]
-        L.append(f"| {r['name']} | " + " | ".join(
-            f"{b[k]['improvement_pct']:+.1f}" if b[k]["improvement_pct"] is not None else "-"
-            for k in ("centerline", "speed", "reverse", "smooth")) + " |")
+        L.append(f"| {r['name']} | {_behaviour_cells(r)} |")
     if circle:
         L += ["", "## What GRPO optimises: Circle, generated phrasings, greedy answers", "",
               f"{cfg.check_per_behaviour} phrasings per behaviour drawn like the training prompts (B' excluded; some may "
               "repeat a training phrasing), answered greedily as in evaluation and driven on Circle.", "",
               "| model | centerline | speed | reverse | smooth | improvement % |", "|---|---|---|---|---|---|"]
         for r in circle:
-            b = r["behaviours"]
-            L.append(f"| {r['name']} | " + " | ".join(
-                f"{b[k]['improvement_pct']:+.1f}" if b[k]["improvement_pct"] is not None else "-"
-                for k in ("centerline", "speed", "reverse", "smooth"))
-                + f" | {'-' if r['improvement_pct'] is None else format(r['improvement_pct'], '+.1f')} |")
+            L.append(f"| {r['name']} | {_behaviour_cells(r)} | "
+                     f"{'-' if r['improvement_pct'] is None else format(r['improvement_pct'], '+.1f')} |")
     L += ["", "Mean driving reward (R_drive of the sampled answers), first against last 20 steps of each grpo-mpc run, "
           "and per behaviour over the first against the last third of the steps:", ""]
     for seed in cfg.seeds:
