@@ -157,7 +157,7 @@ def tiny_pipeline(
     grpo_mpc_steps: int = typer.Option(100, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
     grpo_decision_steps: int = typer.Option(60, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(500, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
-    teacher: str = typer.Option("memories:varied", "--teacher", help="MPC SFT teacher: memories:varied (each value drawn from the range the memories allow), memories (the ranges' middles) or oracle."),
+    teacher: str = typer.Option("memories", "--teacher", help="MPC SFT teacher: memories (the middles of the ranges the memories give), memories:varied (each value drawn inside its range) or oracle."),
 ):
     """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
     from robotxr1_cli.errors import BadConfig

@@ -53,9 +53,11 @@ class PipelineConfig:
     grpo_mpc_steps: int = 100
     grpo_decision_steps: int = 60
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
-    grpo_learning_rate: float = 5e-5  # grpo-mpc: at 2e-4 without a KL term the answers turned to garbage by step 27
+    # grpo-mpc, chosen on the greedy Circle check (the training objective), never on B': at 5e-5 the policy hardly
+    # moved (KL 2e-4); at 2e-4 without a KL term the answers turned to garbage by step 27; 2e-4 with the KL term kept them
+    grpo_learning_rate: float = 2e-4
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model
-    teacher: str = "memories:varied"  # each value drawn from the range the memories allow: room for GRPO to choose
+    teacher: str = "memories"  # the ranges' middles; "memories:varied" draws each value inside its range
     check_per_behaviour: int = 5  # Circle check: generated phrasings per behaviour (greedy; the training objective)
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
     completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens
