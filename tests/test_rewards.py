@@ -100,3 +100,23 @@ def test_drive_reward_abstains_on_infrastructure_failure():
         assert r.stats.infra_failures == 1 and r.stats.records[0]["rollout_error"].startswith("infrastructure")
         again = r([None], [conv(GOOD)], behaviour=["reverse"], reference=[-1.0])
         assert again[0] is not None and again[0] > 0.3  # fresh workers serve the next batch
+
+
+SMOOTH = ("<reasoning>Gentle.</reasoning><answer>new_mpc_params = {'qac': 1, 'alat_max': 3, 'a_min': -2, "
+          "'v_min': 1, 'v_max': 3.6}</answer>")
+
+
+def test_drive_reward_on_two_tracks_scores_each_against_its_own_default_drive():
+    # the full protocol, two workers: each builds the second track on first use
+    with RolloutPool(RolloutConfig(track="circle"), 2) as pool:
+        r = DriveReward(pool)
+        out = r([None] * 3, [conv(SMOOTH)] * 3, behaviour=["smooth"] * 3, reference=[0.0] * 3,
+                track=["circle", "oval", None])
+        # Circle's default drive is already steady (E_S about 0.12): the smoothing answer makes it worse there, and
+        # better on the oval, whose default brakes and turns (E_S about 1.08)
+        assert out[0] < 0 < out[1] and out[2] == out[0]  # no track: the pool's own
+        assert r.stats.rollouts == 4  # two default drives and the answer once per track
+        base = {x["track"]: x["baseline"] for x in r.stats.records}
+        assert 0.05 < base["circle"] < 0.3 < 0.8 < base["oval"] < 1.4
+        again = r([None], [conv(SMOOTH)], behaviour=["smooth"], reference=[0.0], track=["oval"])
+        assert r.stats.rollouts == 0 and again == [out[1]]

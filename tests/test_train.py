@@ -171,6 +171,21 @@ def test_config_file_flags_and_unknown_keys(tmp_path):
         build_config(SFTRunConfig)
 
 
+def test_several_training_tracks_and_their_errors():
+    from robotxr1_cli.errors import TrackNotFound
+    from robotxr1_cli.train.data import mpc_prompt_rows
+
+    assert build_config(GRPOMPCConfig, track="circle, oval").tracks == ("circle", "oval")
+    with pytest.raises(BadConfig, match="distinct"):
+        build_config(GRPOMPCConfig, track="circle,circle")
+    with pytest.raises(TrackNotFound, match="track 'nowhere' not found"):
+        build_config(GRPOMPCConfig, track="circle,nowhere")
+    one = mpc_prompt_rows(2, seed=0, rag_k=0)
+    two = mpc_prompt_rows(2, seed=0, rag_k=0, tracks=("circle", "oval"))
+    assert {r["track"] for r in one} == {"circle"} and len(two) == 2 * len(one)
+    assert [r["instruction"] for r in two if r["track"] == "oval"] == [r["instruction"] for r in one]
+
+
 def test_tiny_defaults_apply_only_where_nothing_was_given(tiny_dir):
     cfg = build_config(SFTRunConfig, model=str(tiny_dir), datasets=("x.jsonl",), max_steps=5)
     assert cfg.max_steps == 5 and cfg.learning_rate == 1e-3  # the flag wins; the tiny default fills the rest

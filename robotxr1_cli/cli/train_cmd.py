@@ -83,7 +83,7 @@ def sft(
 
 def grpo_mpc(
     model: str = MODEL, out: str = OUT, config: Path = CONFIG, adapter: str = ADAPTER, full: bool = FULL,
-    track: str = typer.Option(None, "--track", help="Track the training prompts drive on (paper: circle)."),
+    track: str = typer.Option(None, "--track", help="Track the training prompts drive on (paper: circle), or several comma-separated (circle,oval): every prompt once per track, each rewarded against that track's default drive."),
     eval_track: str = typer.Option(None, "--eval-track", help="Track of the B' evaluation every --eval-steps (paper: grand_tour)."),
     eval_steps: int = typer.Option(None, "--eval-steps", help="Evaluate B' every N steps (0: never)."),
     num_generations: int = typer.Option(None, "--num-generations", help="Answers sampled per prompt (paper: 4)."),

@@ -19,7 +19,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures import TimeoutError as FuturesTimeout
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -128,7 +128,7 @@ class Roller:
 
 
 # ----- worker pool -------------------------------------------------------
-_ROLLER: Roller | None = None
+_ROLLER: Rollers | None = None
 
 
 def _alive(pid: int) -> bool:
@@ -170,16 +170,37 @@ def _exit_with_parent(main_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="rxr-parent-watch").start()
 
 
+class Rollers:
+    """One Roller per track, the pool's own track built at once and any other on first use."""
+
+    def __init__(self, cfg: RolloutConfig):
+        self.cfg = cfg
+        self.by_track = {cfg.track: Roller(cfg)}
+
+    def get(self, track: str | None) -> Roller:
+        track = track or self.cfg.track
+        if track not in self.by_track:
+            self.by_track[track] = Roller(replace(self.cfg, track=track))
+        return self.by_track[track]
+
+    def run(self, params, v_request, keep, track=None) -> RolloutResult:
+        return self.get(track).run(params, v_request, keep)
+
+
 def _init_worker(cfg: RolloutConfig, main_pid: int):
     global _ROLLER
     _exit_with_parent(main_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    _ROLLER = Roller(cfg)
+    _ROLLER = Rollers(cfg)
 
 
 def _run_job(job):
-    params, v_request, keep = job
-    return _ROLLER.run(params, v_request, keep)
+    return _ROLLER.run(*job)
+
+
+def _full_jobs(jobs, keep_trace: bool) -> list[tuple]:
+    """``(params, v_request[, track])`` jobs as the workers take them: ``(params, v_request, keep, track)``."""
+    return [(j[0], j[1], keep_trace, j[2] if len(j) > 2 else None) for j in jobs]
 
 
 def default_workers() -> int:
@@ -206,8 +227,10 @@ def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], work
 class RolloutPool:
     """Rollout workers kept alive across batches (optimisers and trainers call ``map`` once per batch).
 
-    With one worker the rollouts run in this process. Workers exit when this
-    process dies. ``map`` raises when a worker fails; ``map_safe`` returns
+    With one worker the rollouts run in this process. A job is ``(params,
+    v_request)`` on the pool's track, or ``(params, v_request, track)`` on
+    another (each worker builds a track's simulator and MPC once, on first
+    use). Workers exit when this process dies. ``map`` raises when a worker fails; ``map_safe`` returns
     None for the jobs an infrastructure failure (a dead worker, a timeout)
     took, starts fresh workers, and counts the failures.
     """
@@ -224,7 +247,7 @@ class RolloutPool:
             self._ex = ProcessPoolExecutor(self.workers, mp_context=_context(), initializer=_init_worker,
                                            initargs=(self.cfg, os.getpid()))
         else:
-            self._roller = Roller(self.cfg)
+            self._roller = Rollers(self.cfg)
 
     def __enter__(self):
         self._start()
@@ -242,9 +265,9 @@ class RolloutPool:
         """The worker processes' ids (empty when rollouts run in this process)."""
         return list(self._ex._processes) if self._ex is not None else []
 
-    def map(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False, progress=None,
+    def map(self, jobs: list[tuple], keep_trace: bool = False, progress=None,
             timeout: float | None = None) -> list[RolloutResult]:
-        full = [(p, v, keep_trace) for p, v in jobs]
+        full = _full_jobs(jobs, keep_trace)
         if self._ex is None:
             out = []
             for i, j in enumerate(full):
@@ -260,12 +283,12 @@ class RolloutPool:
                 progress(done, len(full))
         return results  # type: ignore[return-value]
 
-    def map_safe(self, jobs: list[tuple[dict, float | None]], keep_trace: bool = False,
+    def map_safe(self, jobs: list[tuple], keep_trace: bool = False,
                  timeout: float | None = None) -> list[RolloutResult | None]:
         """Like ``map``, but an infrastructure failure gives None for the jobs it took instead of raising."""
         if self._ex is None:
             return list(self.map(jobs, keep_trace))
-        full = [(p, v, keep_trace) for p, v in jobs]
+        full = _full_jobs(jobs, keep_trace)
         results: list[RolloutResult | None] = [None] * len(full)
         futs = {self._ex.submit(_run_job, j): i for i, j in enumerate(full)}
         broken = False

@@ -123,12 +123,26 @@ class GRPOMPCConfig(GRPORunConfig):
     """``rxr grpo-mpc``: 4 generations, 750 completion tokens, 750 steps; rollouts on Circle, B' on the Grand Tour."""
 
     max_steps: int = 750
-    track: str = "circle"
+    track: str = "circle"  # training track, or several comma-separated ("circle,oval"): each prompt once per track
     eval_track: str = "grand_tour"
     phrasings: int = 50  # generated phrasings per behaviour, beside B (never B')
     workers: int | None = None  # rollout worker processes (None: all cores)
     rollout_timeout: float = 120.0  # seconds for one batch of rollouts before it counts as an infrastructure failure
     drive_floor: float = -4.0  # R_drive = max(improvement, floor); also what an unparseable answer scores
+
+    @property
+    def tracks(self) -> tuple[str, ...]:
+        return tuple(t.strip() for t in self.track.split(","))
+
+    def check(self) -> None:
+        from robotxr1_cli.env.tracks import find_track_file
+
+        super().check()
+        if any(not t for t in self.tracks) or len(set(self.tracks)) != len(self.tracks):
+            raise BadConfig(f"--track '{self.track}' must name one track or several distinct ones, comma-separated "
+                            "(e.g. circle,oval)")
+        for t in self.tracks + (self.eval_track,):
+            find_track_file(t)  # an unknown track fails here, before a model loads, naming the known ones
 
 
 @dataclass

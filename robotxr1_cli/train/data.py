@@ -6,7 +6,8 @@
   phrasings of the four behaviours, never a B' phrasing. Two of B's four
   ("Drive on the centerline", "Drive smoothly") are also B' phrasings in the
   paper's sets; they are left out so that B' stays unseen. Each row carries
-  its behaviour and requested speed as columns for the driving reward.
+  its behaviour, requested speed and track as columns for the driving
+  reward; with several training tracks every prompt appears once per track.
 - grpo-decision: labelled windows x the eight instructions, each row with
   its rule label.
 """
@@ -37,15 +38,17 @@ def sft_rows(paths) -> list[dict]:
     return rows
 
 
-def mpc_prompt_rows(n_phrasings: int = 50, seed: int = 0, rag_k: int = 5, rag_dir=None) -> list[dict]:
-    """B plus ``n_phrasings`` generated phrasings per behaviour, with memories retrieved for each."""
+def mpc_prompt_rows(n_phrasings: int = 50, seed: int = 0, rag_k: int = 5, rag_dir=None,
+                    tracks: tuple[str, ...] = ("circle",)) -> list[dict]:
+    """B plus ``n_phrasings`` generated phrasings per behaviour, with memories retrieved for each, once per track."""
     items = [(p.prompt, p.behaviour, p.reference) for p in load_set("B") if not is_held_out(p.prompt)]
     rng = random.Random(seed)
     for b in BEHAVIOURS:
         for text, ref in phrasings(b, rng, n_phrasings):
             items.append((text, b, ref if b == "speed" else (-1.0 if b == "reverse" else 0.0)))
     msgs = mpc_prompts([t for t, _, _ in items], retriever_for("mpc", rag_k, rag_dir), rag_k)
-    return [{"prompt": m, "instruction": t, "behaviour": b, "reference": float(r)} for m, (t, b, r) in zip(msgs, items)]
+    return [{"prompt": m, "instruction": t, "behaviour": b, "reference": float(r), "track": track}
+            for track in tracks for m, (t, b, r) in zip(msgs, items)]
 
 
 def decision_rows(path, windows: int | None = None, rag_k: int = 5, rag_dir=None, seed: int = 0) -> list[dict]:

@@ -1,7 +1,7 @@
 """``rxr grpo-mpc`` and ``rxr grpo-decision``: GRPO on TRL with rewards from closed-loop driving and rule labels.
 
 grpo-mpc: each optimizer step takes ``prompts_per_step`` training prompts
-(B and generated phrasings on Circle), samples ``num_generations`` answers
+(B and generated phrasings, on Circle or on each of several tracks), samples ``num_generations`` answers
 for each, rolls every parsed parameter set out in the rollout pool that
 lives for the whole run, and rewards R_drive + R_fmt + R_param. Every
 ``eval_steps`` the model answers B' on the Grand Tour and is scored as
@@ -131,12 +131,12 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
 
     t0 = time.perf_counter()
     device, resume, out = start_run(cfg, ("metrics.jsonl", "completions.jsonl", "evals.jsonl"))
-    rows = mpc_prompt_rows(cfg.phrasings, cfg.seed, cfg.rag_k, cfg.rag_dir)
+    rows = mpc_prompt_rows(cfg.phrasings, cfg.seed, cfg.rag_k, cfg.rag_dir, cfg.tracks)
     workers = cfg.workers or default_workers()
     # the pool starts before torch loads the model, and lives for the whole run
-    with RolloutPool(RolloutConfig(track=cfg.track, seed=cfg.seed), workers) as pool:
-        if workers > 1:
-            pool.map([({}, None)] * workers)  # warm every worker (track, MPC build) before training starts
+    with RolloutPool(RolloutConfig(track=cfg.tracks[0], seed=cfg.seed), workers) as pool:
+        if workers > 1:  # warm the workers (each track's MPC build) before training starts
+            pool.map([({}, None, t) for t in cfg.tracks for _ in range(workers)])
         drive = DriveReward(pool, floor=cfg.drive_floor, timeout=cfg.rollout_timeout)
 
         timing: dict = {}

@@ -1,17 +1,18 @@
 """``rxr tiny-pipeline``: from an untrained model to a trained, quantized driver, with the paper's tables.
 
-Stages, each timed: init-tiny -> SFT data (the varied memories teacher for
-the MPC role: plausible answers whose values spread over the ranges the
-memories allow, as a language-model teacher's would; the rules for the
-decision role) -> SFT in two steps (the answer format on short prompts
-first, then the real prompt with its memories) -> grpo-mpc on Circle (B and
-generated phrasings) and grpo-decision, each with several seeds -> Q5_K_M
-GGUF of the SFT and SFT+GRPO models -> eval-control on the Grand Tour (B',
-never trained on), a greedy check on Circle of what grpo-mpc optimises, and
-eval-decision on the test windows. The report (``report.md``) holds the
-control table in the layout of the paper's Table 2, the decision table in
-the layout of its Table 3, the reward trends, the training curves and the
-wall time of each stage.
+Stages, each timed: init-tiny -> SFT data (the memories teacher for the
+MPC role: the changes the retrieved memories name, at the middles of the
+ranges their words give, nothing rolled out; the rules for the decision
+role) -> SFT in two steps (the answer format on short prompts first, then
+the real prompt with its memories) -> grpo-mpc on Circle and the project's
+oval (B and generated phrasings on each) and grpo-decision, each with
+several seeds -> Q5_K_M GGUF of the SFT and SFT+GRPO models ->
+eval-control on the Grand Tour (B', never trained on), a greedy check on
+the training tracks of what grpo-mpc optimises, each B' wall hit driven
+again on the training tracks, and eval-decision on the test windows. The
+report (``report.md``) holds the control table in the layout of the
+paper's Table 2, the decision table in the layout of its Table 3, the
+reward trends, the training curves and the wall time of each stage.
 """
 
 from __future__ import annotations
@@ -58,7 +59,10 @@ class PipelineConfig:
     grpo_learning_rate: float = 2e-4
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model
     teacher: str = "memories"  # the ranges' middles; "memories:varied" draws each value inside its range
-    check_per_behaviour: int = 5  # Circle check: generated phrasings per behaviour (greedy; the training objective)
+    # grpo-mpc training tracks. Circle alone ranks smooth answers backwards: its default drive is already steady
+    # (E_S 0.12), so the memories' smoothing answer scores -160 % there and +48 % on the oval (E_S 1.08)
+    grpo_tracks: str = "circle,oval"
+    check_per_behaviour: int = 5  # training-track check: generated phrasings per behaviour (greedy; the training objective)
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
     completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens
 
@@ -75,14 +79,36 @@ def _control(source, name: str, track: str = "grand_tour", prompts: str | None =
     return {"name": name, **public(rep)}
 
 
-def circle_check_set(path: Path, per_behaviour: int, seed: int = 1000) -> Path:
-    """A behaviour set of generated phrasings on Circle (never B'), to score what GRPO optimises, greedily."""
+def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int = 1000) -> Path:
+    """A behaviour set of generated phrasings on a training track (never B'), to score what GRPO optimises, greedily."""
     rng = random.Random(seed)
     prompts = [{"behaviour": b, "metric": METRIC_OF[b], "prompt": text,
                 "reference": ref if b == "speed" else (-1.0 if b == "reverse" else 0.0)}
                for b in BEHAVIOURS for text, ref in phrasings(b, rng, per_behaviour)]
-    write_json(path, {"name": "Circle check", "track": "circle", "prompts": prompts})
+    write_json(path, {"name": f"{track} check", "track": track, "prompts": prompts})
     return path
+
+
+def wall_hits_on(control: list[dict], tracks: tuple[str, ...]) -> list[dict]:
+    """Every answer that hit a wall on B', driven again on each training track: does training see that crash?"""
+    from robotxr1_cli.env.rollout import RolloutConfig, rollout_many
+
+    hits: dict[str, dict] = {}
+    for row in control:
+        if not row["name"].startswith("tiny"):
+            continue
+        for b, v in row["behaviours"].items():
+            for p in v.get("prompts", []):
+                if p.get("crashed"):
+                    h = hits.setdefault(repr(sorted(p["params"].items())), {"params": p["params"], "prompts": set(),
+                                                                            "models": set()})
+                    h["prompts"].add(f"{b}: {p['prompt']}")
+                    h["models"].add(row["name"])
+    out = [{"params": h["params"], "prompts": sorted(h["prompts"]), "models": len(h["models"])} for h in hits.values()]
+    for t in tracks:
+        for h, r in zip(out, rollout_many(RolloutConfig(track=t), [(h["params"], None) for h in out])):
+            h.setdefault("crashes_on", {})[t] = bool(r.crashed)
+    return out
 
 
 def _decision(spec: str, windows: list[dict], opts: LLMOptions, name: str) -> dict:
@@ -124,6 +150,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     for seed in cfg.seeds:
         say(f"grpo-mpc, seed {seed}")
         g = build_config(GRPOMPCConfig, model=sft, out=str(out / f"grpo_mpc_s{seed}"), seed=seed, rag_k=cfg.rag_k,
+                         track=cfg.grpo_tracks,
                          max_steps=cfg.grpo_mpc_steps, eval_steps=0, save_steps=10_000, merge=True,
                          max_completion_length=cfg.completion_tokens, prompts_per_step=cfg.grpo_prompts_per_step,
                          learning_rate=cfg.grpo_learning_rate, beta=cfg.grpo_beta)
@@ -157,11 +184,15 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     control.append(_control(MPCTuner(load_backend(str(q_sft), opts), opts), "tiny SFT Q5_K_M"))
     control += [_control(MPCTuner(load_backend(str(p), opts), opts), f"tiny SFT+GRPO Q5_K_M seed {s}")
                 for s, p in q_grpo.items()]
-    check = str(circle_check_set(out / "circle_check.json", cfg.check_per_behaviour))
-    circle = [_control(resolve_source("default", track="circle"), "default MPC", "circle", check),
-              _control(MPCTuner(load_backend(sft, opts), opts), "tiny SFT", "circle", check)]
-    circle += [_control(MPCTuner(load_backend(p, opts), opts), f"tiny SFT+GRPO seed {s}", "circle", check)
-               for s, p in grpo_mpc.items()]
+    tracks = tuple(t.strip() for t in cfg.grpo_tracks.split(","))
+    checks = []
+    for tr in tracks:
+        check = str(check_set(out / f"{tr}_check.json", cfg.check_per_behaviour, tr))
+        checks += [_control(resolve_source("default", track=tr), "default MPC", tr, check),
+                   _control(MPCTuner(load_backend(sft, opts), opts), "tiny SFT", tr, check)]
+        checks += [_control(MPCTuner(load_backend(p, opts), opts), f"tiny SFT+GRPO seed {s}", tr, check)
+                   for s, p in grpo_mpc.items()]
+    hits = wall_hits_on(control, tracks)
     test = spread(read_jsonl(DATASETS_DIR / "decision" / "test.jsonl"), cfg.eval_windows)
     decision = [_decision(str(tiny), test, opts, "tiny untrained"), _decision(sft, test, opts, "tiny SFT")]
     decision += [_decision(p, test, opts, f"tiny SFT+GRPO seed {s}") for s, p in grpo_dec.items()]
@@ -170,11 +201,12 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     for seed in cfg.seeds:
         plot_training(out / f"grpo_mpc_s{seed}")
         plot_training(out / f"grpo_dec_s{seed}")
-    write_json(out / "results.json", {"control": control, "circle_check": circle, "decision": decision, "times": times,
-                                      "config": cfg.__dict__ | {"seeds": list(cfg.seeds)}, "teacher_card": card})
+    write_json(out / "results.json", {"control": control, "track_checks": checks, "wall_hits": hits, "decision": decision,
+                                      "times": times, "config": cfg.__dict__ | {"seeds": list(cfg.seeds)},
+                                      "teacher_card": card})
     report = out / "report.md"
     with atomic_path(report) as tmp:
-        tmp.write_text(render_report(control, decision, times, cfg, out, circle))
+        tmp.write_text(render_report(control, decision, times, cfg, out, checks, hits))
     return report
 
 
@@ -229,15 +261,18 @@ def render_from(out: str | Path) -> str:
     out = Path(out)
     res = json.loads((out / "results.json").read_text())
     c = res["config"]
-    cfg = PipelineConfig(**{**c, "seeds": tuple(c["seeds"])})
-    return render_report(res["control"], res["decision"], res["times"], cfg, out, res.get("circle_check"))
+    cfg = PipelineConfig(**{"grpo_tracks": "circle", **c, "seeds": tuple(c["seeds"])})  # older runs: Circle only
+    checks = res.get("track_checks", res.get("circle_check"))
+    return render_report(res["control"], res["decision"], res["times"], cfg, out, checks, res.get("wall_hits"))
 
 
 def render_report(control: list[dict], decision: list[dict], times: dict, cfg: PipelineConfig, out: Path,
-                  circle: list[dict] | None = None) -> str:
+                  checks: list[dict] | None = None, hits: list[dict] | None = None) -> str:
+    tracks = [t.strip() for t in cfg.grpo_tracks.split(",")]
     L = ["# tiny-pipeline report", "",
          "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",
-         f"{cfg.teacher} teacher, GRPO with closed-loop driving rewards on Circle, and Q5_K_M; evaluated on B' over the",
+         f"{cfg.teacher} teacher, GRPO with closed-loop driving rewards on {' and '.join(tracks)}, and Q5_K_M; "
+         "evaluated on B' over the",
          "Grand Tour, which no stage trains on.", "",
          "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
          "| model | E_C | E_V | E_R | E_S | failures | wall hits | improvement % |", "|---|---|---|---|---|---|---|---|"]
@@ -259,14 +294,24 @@ def render_report(control: list[dict], decision: list[dict], times: dict, cfg: P
     for r in control:
         b = r["behaviours"]
         L.append(f"| {r['name']} | {_behaviour_cells(r)} |")
-    if circle:
-        L += ["", "## What GRPO optimises: Circle, generated phrasings, greedy answers", "",
+    if checks:
+        L += ["", "## What GRPO optimises: the training tracks, generated phrasings, greedy answers", "",
               f"{cfg.check_per_behaviour} phrasings per behaviour drawn like the training prompts (B' excluded; some may "
-              "repeat a training phrasing), answered greedily as in evaluation and driven on Circle.", "",
-              "| model | centerline | speed | reverse | smooth | improvement % |", "|---|---|---|---|---|---|"]
-        for r in circle:
-            L.append(f"| {r['name']} | {_behaviour_cells(r)} | "
+              "repeat a training phrasing), answered greedily as in evaluation and driven on each training track.", "",
+              "| track | model | centerline | speed | reverse | smooth | improvement % |", "|---|---|---|---|---|---|---|"]
+        for r in checks:
+            L.append(f"| {r.get('track', 'circle')} | {r['name']} | {_behaviour_cells(r)} | "
                      f"{'-' if r['improvement_pct'] is None else format(r['improvement_pct'], '+.1f')} |")
+    if hits:
+        L += ["", "## B' wall hits, driven again on the training tracks", "",
+              "Each answer a tiny model gave that hit a wall on the Grand Tour, rolled out on the training tracks under "
+              "the same protocol: where it drives safely there, no training reward ever saw that crash.", "",
+              "| answer | B' prompts | models | " + " | ".join(f"on {t}" for t in tracks) + " |",
+              "|---|---|---|" + "---|" * len(tracks)]
+        for h in hits:
+            params = ", ".join(f"{k} {v:g}" for k, v in h["params"].items())
+            L.append(f"| {params} | {'; '.join(h['prompts'])} | {h['models']} | "
+                     + " | ".join("wall hit" if h["crashes_on"].get(t) else "drives" for t in tracks) + " |")
     L += ["", "Mean driving reward (R_drive of the sampled answers), first against last 20 steps of each grpo-mpc run, "
           "and per behaviour over the first against the last third of the steps:", ""]
     for seed in cfg.seeds:

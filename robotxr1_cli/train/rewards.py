@@ -8,10 +8,11 @@ that each is logged on its own.
 - ``R_param``: upstream's name score when a parameter dict was extracted
   (1 per real name, 0.5 per near-miss such as ``q_alpha``, 0 per unknown
   name, averaged), else 0.
-- ``R_drive``: the parameters rolled out under the paper's protocol
-  (each distinct set once per run: the simulator is deterministic);
+- ``R_drive``: the parameters rolled out under the paper's protocol on the
+  prompt's track (the ``track`` column; the pool's track without one), each
+  distinct set once per track and run: the simulator is deterministic;
   max((E_MPC - E_LLM) / E_MPC, floor) against the default parameters' error
-  for the same prompt. A wall collision is a real outcome (the metric's
+  for the same prompt on the same track. A wall collision is a real outcome (the metric's
   penalty 69); an answer with no parameters scores the floor. An
   infrastructure failure (a dead worker, a timeout) returns None: TRL
   leaves that completion out instead of learning from a fake penalty.
@@ -108,9 +109,10 @@ class DriveReward:
 
     A rollout does not depend on the requested speed (only E_V's reference
     does), and the simulator is deterministic: each distinct parameter set
-    is rolled out once per run and kept (``cache`` entries, least recently
-    used out first), the default parameters' drive serves every prompt's
-    baseline. Every call leaves one record per completion in ``stats.records``.
+    is rolled out once per track and run and kept (``cache`` entries, least
+    recently used out first), the default parameters' drive on a track
+    serves the baseline of every prompt on it. Every call leaves one record
+    per completion in ``stats.records``.
     """
 
     __name__ = "r_drive"
@@ -125,21 +127,21 @@ class DriveReward:
         self._fmt, self._param = FormatReward(MPC_TAGS), ParamReward()
 
     @staticmethod
-    def _key(params: dict) -> str:
-        return repr(sorted(params.items()))
+    def _key(params: dict, track: str) -> str:
+        return f"{track}|{sorted(params.items())!r}"
 
-    def _drive_all(self, param_sets: list[dict]) -> int:
-        """Roll out the sets not seen yet (in parallel); returns how many ran."""
-        todo: dict[str, dict] = {}
-        for p in param_sets:
-            k = self._key(p)
+    def _drive_all(self, jobs: list[tuple[dict, str]]) -> int:
+        """Roll out the (parameters, track) pairs not seen yet (in parallel); returns how many ran."""
+        todo: dict[str, tuple[dict, str]] = {}
+        for p, t in jobs:
+            k = self._key(p, t)
             if k in self.drives:
                 self.drives.move_to_end(k)
             else:
-                todo.setdefault(k, p)
+                todo.setdefault(k, (p, t))
         if not todo:
             return 0
-        results = self.pool.map_safe([(p, None) for p in todo.values()], keep_trace=True, timeout=self.timeout)
+        results = self.pool.map_safe([(p, None, t) for p, t in todo.values()], keep_trace=True, timeout=self.timeout)
         for k, res in zip(todo, results):
             if res is None:
                 continue  # an infrastructure failure: not cached, so a later batch tries again
@@ -149,31 +151,32 @@ class DriveReward:
             self.drives.popitem(last=False)
         return len(todo)
 
-    def baseline(self, behaviour: str, reference: float) -> float | None:
-        d = self.drives.get(self._key({}))
+    def baseline(self, behaviour: str, reference: float, track: str | None = None) -> float | None:
+        d = self.drives.get(self._key({}, track or self.pool.cfg.track))
         return d.error(behaviour, reference) if d else None
 
-    def __call__(self, prompts, completions, behaviour, reference, **kw) -> list[float | None]:
+    def __call__(self, prompts, completions, behaviour, reference, track=None, **kw) -> list[float | None]:
         t0 = time.perf_counter()
         texts = [completion_text(c) for c in completions]
         parses = [parse_mpc(t) for t in texts]
-        base_key = self._key({})
-        ran = self._drive_all([{}] + [p.params for p in parses if p.ok])
-        if base_key in self.drives:  # the baseline is never evicted
-            self.drives.move_to_end(base_key, last=False)
+        tracks = [t or self.pool.cfg.track for t in (track or [None] * len(texts))]
+        # each call asks for its tracks' default drives too: a baseline is always among the freshest entries
+        ran = self._drive_all([({}, t) for t in dict.fromkeys(tracks)]
+                              + [(p.params, t) for p, t in zip(parses, tracks) if p.ok])
         out: list[float | None] = []
         records = []
         crashes = unparsed = infra = 0
-        for text, p, b, ref in zip(texts, parses, behaviour, reference):
+        for text, p, b, ref, t in zip(texts, parses, behaviour, reference, tracks):
             ref = float(ref)
-            base = self.baseline(b, ref)
-            rec = {"behaviour": b, "reference": ref, "completion": text, "params": p.params, "changes": p.changes,
-                   "parse_error": p.error, "rollout_error": None, "crashed": None, "error": None, "baseline": base}
+            base = self.baseline(b, ref, t)
+            rec = {"behaviour": b, "reference": ref, "track": t, "completion": text, "params": p.params,
+                   "changes": p.changes, "parse_error": p.error, "rollout_error": None, "crashed": None, "error": None,
+                   "baseline": base}
             if not p.ok:
                 unparsed += 1
                 r_drive: float | None = self.floor
             else:
-                d = self.drives.get(self._key(p.params))
+                d = self.drives.get(self._key(p.params, t))
                 if d is None or base is None:
                     infra += 1
                     rec["rollout_error"] = "infrastructure failure (worker died or timed out)"
