@@ -44,6 +44,12 @@ def test_errors_are_one_red_line_and_exit_1(args, message):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
+def test_tiny_pipeline_refuses_an_unknown_training_track_before_it_trains(tmp_path):
+    p = _rxr("tiny-pipeline", "--out", str(tmp_path / "p"), "--grpo-tracks", "circle,nowhere")
+    assert p.returncode == 1 and "track 'nowhere' not found" in p.stderr and "Traceback" not in p.stderr
+    assert not (tmp_path / "p").exists()  # nothing written, nothing trained
+
+
 def test_bad_params_file(tmp_path):
     f = tmp_path / "p.json"
     f.write_text(json.dumps({"speed": {"v_max": 42}}))

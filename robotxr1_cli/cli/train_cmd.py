@@ -157,6 +157,7 @@ def tiny_pipeline(
     grpo_mpc_steps: int = typer.Option(100, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
     grpo_decision_steps: int = typer.Option(60, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(500, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+    grpo_tracks: str = typer.Option("circle,oval", "--grpo-tracks", help="grpo-mpc training tracks, comma-separated (the paper: circle alone; Circle's steady default drive ranks smoothing answers below doing nothing)."),
     teacher: str = typer.Option("memories", "--teacher", help="MPC SFT teacher: memories (the middles of the ranges the memories give), memories:varied (each value drawn inside its range) or oracle."),
 ):
     """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
@@ -170,7 +171,8 @@ def tiny_pipeline(
     if not seed_list:
         raise BadConfig("--seeds needs at least one seed")
     cfg = PipelineConfig(out=out, seeds=seed_list, grpo_mpc_steps=grpo_mpc_steps,
-                         grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher)
+                         grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
+                         grpo_tracks=grpo_tracks)
     t = time.perf_counter()
     report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
     console.print(f"wrote {report}")

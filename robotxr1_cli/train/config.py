@@ -162,7 +162,8 @@ class GRPODecisionConfig(GRPORunConfig):
 TINY_DEFAULTS: dict[type, dict] = {
     SFTRunConfig: {"learning_rate": 1e-3, "max_steps": 300, "batch_size": 8, "grad_accum": 1, "warmup_steps": 10,
                    "max_length": 1024, "lora_r": 16, "lora_alpha": 32},
-    GRPOMPCConfig: {"learning_rate": 2e-4, "max_steps": 40, "max_completion_length": 96, "phrasings": 20,
+    # beta: without the KL term, lr 2e-4 turned the tiny model's sampled answers to garbage within 30 steps
+    GRPOMPCConfig: {"learning_rate": 2e-4, "beta": 0.04, "max_steps": 40, "max_completion_length": 96, "phrasings": 20,
                     "eval_steps": 20, "save_steps": 10, "lora_r": 16, "lora_alpha": 32, "warmup_ratio": 0.05},
     GRPODecisionConfig: {"learning_rate": 2e-4, "max_steps": 40, "max_completion_length": 64, "num_generations": 4,
                          "eval_steps": 20, "save_steps": 10, "windows": 200, "eval_windows": 10, "lora_r": 16,

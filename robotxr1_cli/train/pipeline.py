@@ -118,6 +118,7 @@ def _decision(spec: str, windows: list[dict], opts: LLMOptions, name: str) -> di
 
 
 def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
+    GRPOMPCConfig(track=cfg.grpo_tracks).check()  # a bad track list fails now, not after SFT
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     times: dict[str, float] = {}
