@@ -214,9 +214,9 @@ def _context():
     return mp.get_context("forkserver" if "torch" in sys.modules else "fork")
 
 
-def rollout_many(cfg: RolloutConfig, jobs: list[tuple[dict, float | None]], workers: int | None = None,
+def rollout_many(cfg: RolloutConfig, jobs: list[tuple], workers: int | None = None,
                  keep_trace: bool = False, progress=None) -> list[RolloutResult]:
-    """Run ``(params, v_request)`` jobs in a one-off pool; results keep the order of ``jobs``.
+    """Run ``(params, v_request[, track])`` jobs in a one-off pool; results keep the order of ``jobs``.
 
     ``progress(done, total)`` is called after each finished job.
     """
@@ -230,9 +230,10 @@ class RolloutPool:
     With one worker the rollouts run in this process. A job is ``(params,
     v_request)`` on the pool's track, or ``(params, v_request, track)`` on
     another (each worker builds a track's simulator and MPC once, on first
-    use). Workers exit when this process dies. ``map`` raises when a worker fails; ``map_safe`` returns
-    None for the jobs an infrastructure failure (a dead worker, a timeout)
-    took, starts fresh workers, and counts the failures.
+    use). Workers exit when this process dies. ``map`` raises when a worker
+    fails; ``map_safe`` returns None for the jobs an infrastructure failure
+    (a dead worker, a timeout) took, starts fresh workers, and counts the
+    failures.
     """
 
     def __init__(self, cfg: RolloutConfig, workers: int | None = None):

@@ -20,6 +20,11 @@ from robotxr1_cli.errors import BadConfig
 GRPO_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
+def track_list(spec: str) -> tuple[str, ...]:
+    """``"circle, oval"`` -> ``("circle", "oval")``: the comma-separated training tracks of grpo-mpc."""
+    return tuple(t.strip() for t in spec.split(","))
+
+
 @dataclass
 class TrainCommon:
     model: str = "qwen2.5-3b"  # alias, hub id or folder
@@ -132,7 +137,7 @@ class GRPOMPCConfig(GRPORunConfig):
 
     @property
     def tracks(self) -> tuple[str, ...]:
-        return tuple(t.strip() for t in self.track.split(","))
+        return track_list(self.track)
 
     def check(self) -> None:
         from robotxr1_cli.env.tracks import find_track_file

@@ -1,9 +1,9 @@
 """``rxr grpo-mpc`` and ``rxr grpo-decision``: GRPO on TRL with rewards from closed-loop driving and rule labels.
 
 grpo-mpc: each optimizer step takes ``prompts_per_step`` training prompts
-(B and generated phrasings, on Circle or on each of several tracks), samples ``num_generations`` answers
-for each, rolls every parsed parameter set out in the rollout pool that
-lives for the whole run, and rewards R_drive + R_fmt + R_param. Every
+(B and generated phrasings, on Circle or on each of several tracks),
+samples ``num_generations`` answers for each, rolls every parsed parameter
+set out in the rollout pool that lives for the whole run, and rewards R_drive + R_fmt + R_param. Every
 ``eval_steps`` the model answers B' on the Grand Tour and is scored as
 eval-control scores any model.
 

@@ -36,7 +36,7 @@ from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.paths import DATASETS_DIR
 from robotxr1_cli.sources import resolve_source
-from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, build_config
+from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, build_config, track_list
 from robotxr1_cli.train.grpo import run_grpo_decision, run_grpo_mpc
 from robotxr1_cli.train.plots import plot_training
 from robotxr1_cli.train.sft import run_sft
@@ -105,9 +105,9 @@ def wall_hits_on(control: list[dict], tracks: tuple[str, ...]) -> list[dict]:
                     h["prompts"].add(f"{b}: {p['prompt']}")
                     h["models"].add(row["name"])
     out = [{"params": h["params"], "prompts": sorted(h["prompts"]), "models": len(h["models"])} for h in hits.values()]
-    for t in tracks:
-        for h, r in zip(out, rollout_many(RolloutConfig(track=t), [(h["params"], None) for h in out])):
-            h.setdefault("crashes_on", {})[t] = bool(r.crashed)
+    pairs = [(h, t) for t in tracks for h in out]
+    for (h, t), r in zip(pairs, rollout_many(RolloutConfig(track=tracks[0]), [(h["params"], None, t) for h, t in pairs])):
+        h.setdefault("crashes_on", {})[t] = bool(r.crashed)
     return out
 
 
@@ -185,7 +185,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     control.append(_control(MPCTuner(load_backend(str(q_sft), opts), opts), "tiny SFT Q5_K_M"))
     control += [_control(MPCTuner(load_backend(str(p), opts), opts), f"tiny SFT+GRPO Q5_K_M seed {s}")
                 for s, p in q_grpo.items()]
-    tracks = tuple(t.strip() for t in cfg.grpo_tracks.split(","))
+    tracks = track_list(cfg.grpo_tracks)
     checks = []
     for tr in tracks:
         check = str(check_set(out / f"{tr}_check.json", cfg.check_per_behaviour, tr))
@@ -269,7 +269,7 @@ def render_from(out: str | Path) -> str:
 
 def render_report(control: list[dict], decision: list[dict], times: dict, cfg: PipelineConfig, out: Path,
                   checks: list[dict] | None = None, hits: list[dict] | None = None) -> str:
-    tracks = [t.strip() for t in cfg.grpo_tracks.split(",")]
+    tracks = track_list(cfg.grpo_tracks)
     L = ["# tiny-pipeline report", "",
          "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",
          f"{cfg.teacher} teacher, GRPO with closed-loop driving rewards on {' and '.join(tracks)}, and Q5_K_M; "
