@@ -10,14 +10,17 @@ install:
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
 
+# ruff (unused and undefined names, import order) and mypy (missing imported names, wrong attributes and call
+# signatures, inside functions too; settings in pyproject.toml)
 lint:
 	$(BIN)/ruff check robotxr1_cli tests
+	$(BIN)/mypy
 
 test:
-	$(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 test-quick:
-	$(BIN)/python -m pytest -q -n 2 -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow"
 
 bench:
 	$(BIN)/rxr bench sim --json runs/bench_sim.json

@@ -10,7 +10,9 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from robotxr1_cli.errors import BadData
+import yaml
+
+from robotxr1_cli.errors import BadConfig, BadData
 
 
 @contextmanager
@@ -54,6 +56,29 @@ def write_jsonl(path, rows) -> int:
             f.write(json.dumps(r) + "\n")
             n += 1
     return n
+
+
+def read_config_file(path, what: str, fmt: str | None = None):
+    """A JSON or YAML file's contents, or one line naming ``what`` and the fault.
+
+    ``fmt`` is ``json`` or ``yaml``; by default the suffix decides (``.json`` is JSON, anything else YAML).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise BadConfig(f"{what} {path} not found") from None
+    except IsADirectoryError:
+        raise BadConfig(f"{what} {path} is a folder; pass the file") from None
+    if (fmt or ("json" if path.suffix == ".json" else "yaml")) == "json":
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as e:
+            raise BadConfig(f"{what} {path} is not valid JSON: {e.msg} (line {e.lineno})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise BadConfig(f"{what} {path} is not valid YAML: {e}") from None
 
 
 def read_jsonl(path) -> list[dict]:

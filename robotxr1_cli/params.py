@@ -82,3 +82,8 @@ def validate(params: Mapping[str, float], *, partial: bool = True) -> dict[str, 
 def clamp(name: str, value: float) -> float:
     spec = BY_NAME[name]
     return min(max(float(value), spec.low), spec.high)
+
+
+def param_key(params: Mapping[str, float]) -> str:
+    """One string per distinct parameter set, whatever the order of its keys (for caches and de-duplication)."""
+    return repr(sorted(params.items()))

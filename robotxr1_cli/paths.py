@@ -27,6 +27,9 @@ def project_data(name: str) -> Path:
 TRACKS_DIR = project_data("tracks")
 DATASETS_DIR = project_data("datasets")
 RAG_DIR = project_data("rag")
+# the shipped decision windows (``make data``): the default of every command that reads windows, from any folder
+TRAIN_WINDOWS = DATASETS_DIR / "decision" / "train.jsonl"
+TEST_WINDOWS = DATASETS_DIR / "decision" / "test.jsonl"
 
 TRACK_PATH_ENV = "RXR_TRACK_PATH"
 

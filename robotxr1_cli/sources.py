@@ -39,24 +39,22 @@ import numpy as np
 
 from robotxr1_cli.env.behaviours import BEHAVIOURS, BehaviourPrompt, guess_behaviour
 from robotxr1_cli.errors import BadConfig, BadData, BadParams
+from robotxr1_cli.files import read_config_file
 from robotxr1_cli.llm.backends import load_backend
-from robotxr1_cli.llm.rag import load_retriever
+from robotxr1_cli.llm.rag import Retriever, load_retriever
 from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
+from robotxr1_cli.modelspec import FIXED_HELP, is_llm_spec, parse_spec
 from robotxr1_cli.params import BY_NAME, DEFAULTS, clamp, validate
 from robotxr1_cli.paths import DATASETS_DIR, rxr_home
 
-FIXED_HELP = "'default', 'params:FILE.json', 'oracle[:FILE.json]' or 'memories'"
+__all__ = ["ParamSource", "DefaultParams", "ParamsFile", "OracleParams", "MemoriesTeacher", "is_llm_spec",
+           "resolve_fixed", "resolve_source", "oracle_cache", "shipped_oracle", "find_oracle"]
 
 
 class ParamSource(Protocol):
     name: str
 
     def params_for_batch(self, prompts: Sequence[BehaviourPrompt]) -> list[dict | None]: ...
-
-
-def is_llm_spec(spec: str) -> bool:
-    """True when ``spec`` names a language model rather than a fixed table."""
-    return not (spec in ("default", "oracle", "memories", "memories:varied") or spec.startswith(("params:", "oracle:")))
 
 
 _REF = re.compile(r"^\s*ref\s*(?:([+-])\s*(\d+(?:\.\d+)?))?\s*$")
@@ -89,12 +87,7 @@ class ParamsFile(_Fixed):
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.name = f"params:{self.path}"
-        try:
-            raw = json.loads(self.path.read_text())
-        except FileNotFoundError:
-            raise BadConfig(f"params file {self.path} not found") from None
-        except json.JSONDecodeError as e:
-            raise BadConfig(f"params file {self.path} is not valid JSON: {e}") from None
+        raw = read_config_file(self.path, "params file", fmt="json")
         if not isinstance(raw, dict):
             raise BadConfig(f"params file {self.path}: expected an object of behaviour -> parameters")
         raw = {k: v for k, v in raw.items() if not k.startswith("_")}  # "_comment" keys
@@ -116,7 +109,9 @@ class ParamsFile(_Fixed):
         out = {}
         for k, v in self.table.get(prompt.behaviour, {}).items():
             if isinstance(v, str):
-                sign, num = _REF.match(v).groups()
+                m = _REF.match(v)
+                assert m is not None, "checked when the file was read"
+                sign, num = m.groups()
                 v = prompt.reference + (float(num) if sign == "+" else -float(num) if sign == "-" else 0.0)
                 v = clamp(k, v)
             out[k] = float(v)
@@ -188,7 +183,7 @@ class MemoriesTeacher(_Fixed):
         self.varied = varied
         self.seed = seed
         self.name = "memories:varied" if varied else "memories"
-        self._retriever = None
+        self._retriever: Retriever | None = None
 
     # what the instruction asks for decides which memories are about it (as a reader would skip the rest)
     TOPICS = {"centerline": ("centerline", "walls", "heading"), "speed": ("speed", "acceleration limits"),
@@ -271,15 +266,17 @@ def find_oracle(track: str) -> Path:
 
 
 def resolve_fixed(spec: str, track: str = "grand_tour") -> ParamSource:
-    if spec == "default":
+    """The fixed parameter table a spec names (``modelspec`` kinds default, params, oracle, memories)."""
+    s = parse_spec(spec)
+    if s.kind.name == "default":
         return DefaultParams()
-    if spec.startswith("params:"):
-        return ParamsFile(spec[len("params:"):])
-    if spec == "oracle" or spec.startswith("oracle:"):
-        return OracleParams(spec[len("oracle:"):] or None, track=track)
-    if spec in ("memories", "memories:varied"):
-        return MemoriesTeacher(varied=spec.endswith(":varied"))
-    raise BadConfig(f"unknown --model '{spec}'; use {FIXED_HELP}")
+    if s.kind.name == "params":
+        return ParamsFile(s.arg)
+    if s.kind.name == "oracle":
+        return OracleParams(s.arg or None, track=track)
+    if s.kind.name == "memories":
+        return MemoriesTeacher(varied=s.arg == "varied")
+    raise BadConfig(f"--model '{spec}' is a language model, not a fixed table; use {FIXED_HELP}")
 
 
 def resolve_source(spec: str, opts: LLMOptions | None = None, track: str = "grand_tour") -> ParamSource:

@@ -309,7 +309,7 @@ def test_memories_teacher_is_a_model_spec_and_a_teacher(rxr_home, tmp_path):
 
 
 def test_wall_hits_are_driven_again_on_the_training_tracks():
-    from robotxr1_cli.train.pipeline import wall_hits_on
+    from robotxr1_cli.recipes.pipeline import wall_hits_on
 
     fast = {"a_max": 20.0, "v_min": 1.0, "v_max": 12.0}  # hits a Grand Tour wall, drives around Circle
     stiff = {"alat_max": 3.0, "a_min": 0.0}  # cannot brake: hits a wall on Circle as well
@@ -326,23 +326,3 @@ def test_wall_hits_are_driven_again_on_the_training_tracks():
     assert hits[0]["models"] == 2 and hits[0]["prompts"] == ["reverse: Slowly back the vehicle up",
                                                              "smooth: Drive smoothly"]
     assert [h["crashes_on"]["circle"] for h in hits] == [False, True]
-
-
-@pytest.mark.slow
-def test_tiny_pipeline_writes_the_report(rxr_home, tmp_path):
-    from robotxr1_cli.train.pipeline import PipelineConfig, render_from, run_tiny_pipeline
-
-    cfg = PipelineConfig(out=str(tmp_path / "p"), seeds=(0,), sft_short_steps=2, sft_steps=2, grpo_mpc_steps=2,
-                         grpo_decision_steps=2, eval_windows=2, per_behaviour=3, decision_windows=2, completion_tokens=16,
-                         grpo_prompts_per_step=1, check_per_behaviour=1)
-    report = run_tiny_pipeline(cfg, say=lambda s: None)
-    text = report.read_text()
-    for row in ("default MPC", "oracle (ceiling)", "memories teacher", "tiny untrained", "tiny SFT",
-                "tiny SFT+GRPO seed 0", "tiny SFT Q5_K_M", "tiny SFT+GRPO Q5_K_M seed 0", "Always answering False"):
-        assert row in text, row
-    assert "What GRPO optimises: the training tracks" in text and "| oval | tiny SFT |" in text
-    assert all(len(json.loads((tmp_path / "p" / f"{t}_check.json").read_text())["prompts"]) == 4 for t in ("circle", "oval"))
-    rows = [json.loads(x) for x in (tmp_path / "p" / "grpo_mpc_s0" / "completions.jsonl").read_text().splitlines()]
-    assert {x["track"] for x in rows} <= {"circle", "oval"} and rows
-    assert "| **total** |" in text and render_from(tmp_path / "p") == text
-    assert (tmp_path / "p" / "grpo_mpc_s0" / "plots" / "training.png").is_file()

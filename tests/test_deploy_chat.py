@@ -134,6 +134,32 @@ def test_decision_role_asks_again_when_the_car_does_not_follow():
         s.close()
 
 
+def test_a_judge_slower_than_its_checks_does_not_hold_a_script_forever():
+    """Each verdict arrives after the next check fell due; a script waits for the instruction's answer, not for them."""
+    import threading
+
+    from robotxr1_cli.llm.roles import DecisionJudge
+
+    def slow_judge(_messages):
+        time.sleep(0.3)  # 0.3 s of simulated driving at the scripts' pace, longer than decision_every_s
+        return "<explanation>unsure</explanation><answer>maybe</answer>"
+
+    judge = DecisionJudge(FakeBackend(slow_judge), LLMOptions(rag_k=0))
+    tuner = _tuner(["<answer>new_mpc_params = {'v_min': -2, 'v_max': -1}</answer>"])
+    s = ChatSession(tuner, ChatConfig(track="oval", decision_every_s=0.1), judge=judge)
+    try:
+        done = threading.Event()
+        worker = threading.Thread(target=lambda: (run_script(s, ["Reverse the car", "/wait 1", "Drive normal again"]),
+                                                  done.set()), daemon=True)
+        worker.start()
+        worker.join(timeout=60)
+        assert done.is_set(), "the script never finished: settle_answers kept waiting for new decision checks"
+        assert [e["text"] for e in s.events if e["type"] == "instruction"] == ["Reverse the car", "Drive normal again"]
+        assert any(e["type"] == "decision" for e in s.events)
+    finally:
+        s.close()
+
+
 def test_cli_script_and_plot(tmp_path, rxr_home):
     script = tmp_path / "s.txt"
     png = tmp_path / "drive.png"

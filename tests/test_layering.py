@@ -3,7 +3,7 @@
 Layers, lowest first; a module may import its own unit and units of lower
 layers only, and no import may close a cycle:
 
-    errors < paths, files, params < env < llm < sources < datagen < eval < deploy < train < cli < __main__
+    errors < paths, files, params, modelspec < env < llm < sources < datagen < eval < train < deploy < recipes < cli < __main__
 
 ``llm`` may read ``env.behaviours`` (plain prompt sets) and nothing else of
 ``env``: it never drives the car.
@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "robotxr1_cli"
-RANK = {"errors": 0, "paths": 1, "files": 1, "params": 1, "env": 2, "llm": 3, "sources": 4, "datagen": 5,
-        "eval": 6, "deploy": 7, "train": 8, "cli": 9, "__main__": 10, "__init__": 0}
+RANK = {"errors": 0, "paths": 1, "files": 1, "params": 1, "modelspec": 1, "env": 2, "llm": 3, "sources": 4, "datagen": 5,
+        "eval": 6, "train": 7, "deploy": 8, "recipes": 9, "cli": 10, "__main__": 11, "__init__": 0}
 LLM_MAY_READ_FROM_ENV = {"robotxr1_cli.env.behaviours"}
 
 

@@ -11,7 +11,7 @@ import sys
 
 import typer
 
-from robotxr1_cli.cli import bench_cmd, data_cmd, deploy_cmd, eval_cmd, llm_cmd, tracks_cmd, train_cmd
+from robotxr1_cli.cli import bench_cmd, data_cmd, deploy_cmd, eval_cmd, llm_cmd, recipes_cmd, tracks_cmd, train_cmd
 from robotxr1_cli.cli.console import console, err_console
 
 app = typer.Typer(
@@ -32,7 +32,7 @@ app.command("sft")(train_cmd.sft)
 app.command("grpo-mpc")(train_cmd.grpo_mpc)
 app.command("grpo-decision")(train_cmd.grpo_decision)
 app.command("plot-training")(train_cmd.plot_training)
-app.command("tiny-pipeline")(train_cmd.tiny_pipeline)
+app.command("tiny-pipeline")(recipes_cmd.tiny_pipeline)
 app.command("eval-control")(eval_cmd.eval_control)
 app.command("eval-decision")(eval_cmd.eval_decision)
 app.command("quantize")(llm_cmd.quantize)

@@ -12,8 +12,7 @@ def progress_bar(description: str, total: int):
                     console=err_console, transient=True)
     task = prog.add_task(description, total=total)
     def advance_to(n: int, total: int | None = None, description: str | None = None) -> None:
-        prog.update(task, completed=n, **({"total": total} if total else {}),
-                    **({"description": description} if description else {}))
+        prog.update(task, completed=n, total=total or None, description=description or None)
 
     prog.advance_to = advance_to  # type: ignore[attr-defined]
     return prog

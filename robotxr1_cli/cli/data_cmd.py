@@ -8,6 +8,7 @@ import typer
 
 from robotxr1_cli.cli import llm_opts as lo
 from robotxr1_cli.cli.console import console, progress_bar, say_oracle
+from robotxr1_cli.paths import TRAIN_WINDOWS
 
 
 def _default_tracks() -> list[str]:
@@ -32,8 +33,8 @@ def generate_decision_dataset(
     """Drive the simulator in eight styles, cut 3-12 sample windows at 10 Hz, label them for all eight instructions."""
     from rich.table import Table
 
-    from robotxr1_cli.datagen.decision import INSTRUCTIONS, own_rate
     from robotxr1_cli.datagen.decision import generate_decision_dataset as gen
+    from robotxr1_cli.datagen.labels import INSTRUCTIONS, own_rate
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.files import write_json, write_jsonl
 
@@ -51,13 +52,13 @@ def generate_decision_dataset(
     write_jsonl(out / "test.jsonl", data["test"])
     card = data["card"] | {"own_instruction_rate": {"train": own_rate(data["train"]), "test": own_rate(data["test"])}}
     write_json(out / "card.json", card)
-    t = Table(title=f"class balance (test: {len(data['test'])} windows, {len(data['test']) * 8} cases)")
+    table = Table(title=f"class balance (test: {len(data['test'])} windows, {len(data['test']) * 8} cases)")
     for c in ("instruction", "train True", "train False", "test True", "test False"):
-        t.add_column(c, justify="left" if c == "instruction" else "right")
+        table.add_column(c, justify="left" if c == "instruction" else "right")
     for k, text in INSTRUCTIONS.items():
         b1, b2 = card["balance"]["train"][k], card["balance"]["test"][k]
-        t.add_row(text, str(b1["true"]), str(b1["false"]), str(b2["true"]), str(b2["false"]))
-    console.print(t)
+        table.add_row(text, str(b1["true"]), str(b1["false"]), str(b2["true"]), str(b2["false"]))
+    console.print(table)
     r = Table(title="windows labelled True for their own style's instruction")
     r.add_column("style")
     r.add_column("train", justify="right")
@@ -121,17 +122,16 @@ def generate_sft_dataset(
     per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
     answers_only: bool = typer.Option(False, "--answers-only", help="mpc, oracle teacher: the <answer> alone, no reasoning (the first stage for a model trained from scratch)."),
     track: str = typer.Option("grand_tour", "--track", help="mpc: whose oracle cache to use, and the track for --verify."),
-    windows: Path = typer.Option(Path("datasets/decision/train.jsonl"), "--windows", help="decision: labelled windows (generate-decision-dataset)."),
+    windows: Path = typer.Option(TRAIN_WINDOWS, "--windows", help="decision: labelled windows (generate-decision-dataset; default: the shipped datasets/decision/train.jsonl).", show_default=False),
     limit: int = typer.Option(None, "--limit", help="decision: use N windows spread over the file."),
     verify: bool = typer.Option(False, "--verify", help="openai teacher: keep MPC answers whose rollout beats the default / decision answers that match the rule label."),
     rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, timeout: float = lo.TIMEOUT,
     seed: int = typer.Option(0, "--seed"),
 ):
     """SFT data in the paper's answer format, from the simulator-grounded oracle, the label rules, or a distilled model."""
-    from robotxr1_cli.datagen.labels import spread
+    from robotxr1_cli.datagen.labels import read_windows
     from robotxr1_cli.datagen.sft import DISTIL_PREFIXES, build_decision, build_mpc, resolve_teacher, write_card
-    from robotxr1_cli.errors import BadData
-    from robotxr1_cli.files import read_jsonl, write_jsonl
+    from robotxr1_cli.files import write_jsonl
     from robotxr1_cli.sources import OracleParams
 
     t, teacher = resolve_teacher(role, teacher, track, rag_k, rag_dir, timeout)
@@ -143,10 +143,7 @@ def generate_sft_dataset(
                                    verify_track=track if verify and teacher.startswith(DISTIL_PREFIXES) else None,
                                    reasoning=not answers_only)
     else:
-        ws = read_jsonl(windows)
-        if not ws or "labels" not in ws[0]:
-            raise BadData(f"{windows} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-        ws = spread(ws, limit)
+        ws = read_windows(windows, limit)
         with progress_bar("writing answers", total=len(ws) * 8) as bar:
             rows, card = build_decision(ws, t, rag_k, rag_dir, seed, progress=bar.advance_to, verify=verify)
     card = card | {"teacher": teacher, "file": out.name}

@@ -141,7 +141,8 @@ def deploy_chat(
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import DecisionJudge
-    from robotxr1_cli.sources import is_llm_spec, resolve_source
+    from robotxr1_cli.modelspec import require_llm
+    from robotxr1_cli.sources import resolve_source
 
     if speed < 0:
         raise BadConfig(f"--speed must be 0 (as fast as possible) or more, got {speed}")
@@ -149,9 +150,7 @@ def deploy_chat(
     judge = None
     if decision:
         spec = judge_model or model
-        if not is_llm_spec(spec):
-            raise BadConfig("--decision needs a language model for the decision role: pass --judge-model FILE.gguf "
-                            "(or any model spec)")
+        require_llm(spec, "--decision (the decision role; pass --judge-model)")
         judge = DecisionJudge(load_backend(spec, opts), opts)
     with console.status(f"loading {model}"):
         answerer = answerer_for(resolve_source(model, opts, track=track))

@@ -6,6 +6,7 @@ import typer
 
 from robotxr1_cli.cli import llm_opts as lo
 from robotxr1_cli.cli.console import console, progress_bar, say_oracle
+from robotxr1_cli.paths import TEST_WINDOWS
 
 
 def eval_control(
@@ -92,7 +93,7 @@ def _print_report(report: dict, show_prompts: bool) -> None:
 
 def eval_decision(
     model: str = typer.Option(..., "--model", help=lo.MODEL_HELP),
-    dataset: Path = typer.Option(Path("datasets/decision/test.jsonl"), "--dataset", help="Windows JSONL (from generate-decision-dataset)."),
+    dataset: Path = typer.Option(TEST_WINDOWS, "--dataset", help="Windows JSONL (from generate-decision-dataset; default: the shipped datasets/decision/test.jsonl).", show_default=False),
     limit: int = typer.Option(None, "--limit", help="Use N windows spread evenly over the file (all styles stay in)."),
     json_out: Path = typer.Option(None, "--json", help="Write the accuracy report as JSON."),
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (default: runs/eval_decision/MODEL.completions.jsonl)."),
@@ -104,20 +105,15 @@ def eval_decision(
     """Decision accuracy (the paper's decision table): every window x eight instructions, judged True/False."""
     from rich.table import Table
 
-    from robotxr1_cli.datagen.labels import spread
-    from robotxr1_cli.errors import BadConfig, BadData
+    from robotxr1_cli.datagen.labels import read_windows
     from robotxr1_cli.eval.decision import run_eval_decision
-    from robotxr1_cli.files import read_jsonl, write_json
+    from robotxr1_cli.files import write_json
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import DecisionJudge, write_records
-    from robotxr1_cli.sources import is_llm_spec
+    from robotxr1_cli.modelspec import require_llm
 
-    if not is_llm_spec(model):
-        raise BadConfig("eval-decision needs a language model: FILE.gguf, openai:MODEL[@URL] or a Hugging Face model")
-    windows = read_jsonl(dataset)
-    if not windows or "labels" not in windows[0] or "samples" not in windows[0]:
-        raise BadData(f"{dataset} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-    windows = spread(windows, limit)
+    require_llm(model, "eval-decision")
+    windows = read_windows(dataset, limit)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     with console.status(f"loading {model}"):
         judge = DecisionJudge(load_backend(model, opts), opts)

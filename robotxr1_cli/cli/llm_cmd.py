@@ -99,14 +99,14 @@ def ask(
     dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
 ):
     """Ask a model for MPC parameters for one instruction; print its answer and what the parser made of it."""
-    from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.sources import is_llm_spec, resolve_source
+    from robotxr1_cli.llm.backends import load_backend
+    from robotxr1_cli.llm.roles import MPCTuner
+    from robotxr1_cli.modelspec import require_llm
 
-    if not is_llm_spec(model):
-        raise BadConfig("rxr ask needs a language model: FILE.gguf, openai:MODEL[@URL] or a Hugging Face model")
+    require_llm(model, "rxr ask")
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     with console.status(f"loading {model}"):
-        tuner = resolve_source(model, opts)
+        tuner = MPCTuner(load_backend(model, opts), opts)
     with console.status("generating"):
         rec = tuner.ask(instruction)
     _print_answer(rec, show_prompt)
@@ -139,10 +139,9 @@ def serve(
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import LLMOptions
-    from robotxr1_cli.sources import is_llm_spec
+    from robotxr1_cli.modelspec import require_llm
 
-    if not is_llm_spec(model) or model.startswith("openai:"):
-        raise BadConfig("rxr serve serves a GGUF file or a Hugging Face model")
+    require_llm(model, "rxr serve", kinds=("gguf", "hf"))
     if role not in (None, "mpc", "decision"):
         raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
     if max_queue < 1:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import typer
 
-MODEL_HELP = ("Parameter source: default | params:FILE.json | oracle[:FILE.json] | FILE.gguf | openai:MODEL[@BASE_URL] "
-              "| fake:SCRIPT.json | a Hugging Face folder, hub id or alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b).")
+from robotxr1_cli.modelspec import MODEL_HELP
+
+__all__ = ["MODEL_HELP", "make_options", "model_slug"]
 
 ADAPTER = typer.Option(None, "--adapter", help="LoRA adapter folder for a Hugging Face model.")
 RAG_K = typer.Option(5, "--rag-k", help="Memories retrieved into the prompt (0 turns retrieval off).")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import typer
@@ -114,8 +113,8 @@ def grpo_mpc(
 
 def grpo_decision(
     model: str = MODEL, out: str = OUT, config: Path = CONFIG, adapter: str = ADAPTER, full: bool = FULL,
-    dataset: str = typer.Option(None, "--dataset", help="Labelled windows (default: datasets/decision/train.jsonl)."),
-    test_dataset: str = typer.Option(None, "--test-dataset", help="Windows for the accuracy every --eval-steps (default: datasets/decision/test.jsonl)."),
+    dataset: str = typer.Option(None, "--dataset", help="Labelled windows (default: the shipped datasets/decision/train.jsonl)."),
+    test_dataset: str = typer.Option(None, "--test-dataset", help="Windows for the accuracy every --eval-steps (default: the shipped datasets/decision/test.jsonl)."),
     eval_steps: int = typer.Option(None, "--eval-steps", help="Test accuracy every N steps (0: never)."),
     num_generations: int = typer.Option(None, "--num-generations", help="Answers sampled per prompt (paper: 8)."),
     max_completion_length: int = typer.Option(None, "--max-completion-length", help="Token budget of one answer (paper: 250)."),
@@ -149,30 +148,3 @@ def plot_training(
 
     for p in plot(run, out):
         console.print(f"wrote {p}")
-
-
-def tiny_pipeline(
-    out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; report.md is written there."),
-    seeds: str = typer.Option("0,1", "--seeds", help="GRPO seeds (comma separated); the report gives mean and spread."),
-    grpo_mpc_steps: int = typer.Option(100, "--grpo-mpc-steps", help="grpo-mpc steps per seed."),
-    grpo_decision_steps: int = typer.Option(60, "--grpo-decision-steps", help="grpo-decision steps per seed."),
-    sft_steps: int = typer.Option(500, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
-    grpo_tracks: str = typer.Option("circle,oval", "--grpo-tracks", help="grpo-mpc training tracks, comma-separated (the paper: circle alone; Circle's steady default drive ranks smoothing answers below doing nothing)."),
-    teacher: str = typer.Option("memories", "--teacher", help="MPC SFT teacher: memories (the middles of the ranges the memories give), memories:varied (each value drawn inside its range) or oracle."),
-):
-    """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
-    from robotxr1_cli.errors import BadConfig
-    from robotxr1_cli.train.pipeline import PipelineConfig, run_tiny_pipeline
-
-    try:
-        seed_list = tuple(int(s) for s in seeds.split(",") if s.strip())
-    except ValueError:
-        raise BadConfig(f"--seeds '{seeds}' must be comma-separated integers, e.g. 0,1") from None
-    if not seed_list:
-        raise BadConfig("--seeds needs at least one seed")
-    cfg = PipelineConfig(out=out, seeds=seed_list, grpo_mpc_steps=grpo_mpc_steps,
-                         grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
-                         grpo_tracks=grpo_tracks)
-    t = time.perf_counter()
-    report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
-    console.print(f"wrote {report}")

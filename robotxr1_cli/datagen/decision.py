@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from robotxr1_cli.datagen.labels import RATE_HZ, STYLES, balance, labels
+from robotxr1_cli.datagen.labels import RATE_HZ, STYLES, balance, labels, make_window, window_sample
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SAMPLE_HZ, SimConfig, Simulator
 from robotxr1_cli.env.tracks import load_track
@@ -27,11 +27,15 @@ from robotxr1_cli.env.tracks import load_track
 # ----------------------------------------------------------------------- driving
 
 
+def _on_raceline(track, s: float, t: float) -> float:
+    return 0.0
+
+
 @dataclass
 class Style:
     name: str
     params: dict | None = None  # MPC parameters, or None for the lateral reference controller
-    n_ref: Callable | None = None  # (track, s, t) -> lateral target relative to the raceline
+    n_ref: Callable[..., float] = _on_raceline  # (track, s, t) -> lateral target relative to the raceline
     speed: float = 2.0  # reference controller's speed
     settle_s: float = 4.0
 
@@ -107,12 +111,9 @@ def windows_from_trace(trace: np.ndarray, track, n: int, rng: random.Random, sty
     for _ in range(n):
         ln = rng.randint(min_len, max_len)
         a = rng.randrange(0, len(tr) - ln)
-        rows = [{"s": round(float(s[i]), 3), "d": round(float(d[i]), 3), "s_speed": round(float(tr[i, COL["s_speed"]]), 3),
-                 "d_speed": round(float(tr[i, COL["d_speed"]]), 3), "d_left": round(float(dl[i]), 3),
-                 "d_right": round(float(dr[i]), 3)} for i in range(a, a + ln)]
-        sv = np.array([r["s_speed"] for r in rows])
-        w = {"style": style, "rate_hz": RATE_HZ, "samples": rows, "reversing": bool(np.mean(sv) < -0.05),
-             "crashed": bool(len(crashed_at) and crashed_at[0] < a + ln)}
+        rows = [window_sample(s=s[i], d=d[i], s_speed=tr[i, COL["s_speed"]], d_speed=tr[i, COL["d_speed"]],
+                              d_left=dl[i], d_right=dr[i]) for i in range(a, a + ln)]
+        w = make_window(rows, crashed=bool(len(crashed_at) and crashed_at[0] < a + ln), style=style)
         w["labels"] = labels(w)
         out.append(w)
     return out
@@ -131,7 +132,7 @@ def generate_decision_dataset(tracks: list[str], train_per_style: int = 100, tes
     for st in STYLES:
         tks = [t for t in tracks if t in STYLE_TRACKS.get(st, tracks)] or list(tracks)
         plan += [(st, t) for t in tks]
-    out = {"train": [], "test": []}
+    out: dict = {"train": [], "test": []}
     for i, (st, tname) in enumerate(plan):
         tr = load_track(tname)
         n_tracks = sum(1 for s_, _ in plan if s_ == st)

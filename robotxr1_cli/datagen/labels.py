@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from robotxr1_cli.errors import BadData
+from robotxr1_cli.files import read_jsonl
+
 INSTRUCTIONS: dict[str, str] = {
     "stopped": "Don't move",
     "reversing": "Reverse the car",
@@ -23,6 +26,23 @@ STYLES = ("centerline", "reversing", "raceline", "stopped", "oscillating", "left
 OWN_INSTRUCTION = {"centerline": "centerline", "reversing": "reversing", "raceline": "raceline", "stopped": "stopped",
                    "oscillating": "oscillating", "left_wall": "left_wall", "fast": "fast", "slow_forward": "forward"}
 RATE_HZ = 10
+WINDOW_FIELDS = ("s", "d", "s_speed", "d_speed", "d_left", "d_right")  # one sample of a window, as the judge reads it
+REVERSING_BELOW = -0.05  # mean s-speed [m/s] under which a window counts as reversing
+
+
+# ----------------------------------------------------------------------- windows
+
+
+def window_sample(**values: float) -> dict[str, float]:
+    """One sample of a window: the six fields, rounded to mm and mm/s (the same in training data and at deploy)."""
+    return {k: round(float(values[k]), 3) for k in WINDOW_FIELDS}
+
+
+def make_window(samples: list[dict], crashed: bool, rate_hz: int = RATE_HZ, **extra) -> dict:
+    """A decision window from its samples: what the dataset stores and what deploy-chat's judge is shown."""
+    sv = np.array([r["s_speed"] for r in samples]) if samples else np.zeros(1)
+    return {**extra, "rate_hz": rate_hz, "samples": samples, "reversing": bool(np.mean(sv) < REVERSING_BELOW),
+            "crashed": bool(crashed)}
 
 
 # ----------------------------------------------------------------------- rules
@@ -101,3 +121,11 @@ def spread(items: list, n: int | None) -> list:
     if not n or n >= len(items):
         return items
     return [items[int(i * len(items) / n)] for i in range(n)]
+
+
+def read_windows(path, limit: int | None = None) -> list[dict]:
+    """Labelled decision windows from a JSONL file (``rxr generate-decision-dataset``), ``limit`` spread over it."""
+    ws = read_jsonl(path)
+    if not ws or "labels" not in ws[0] or "samples" not in ws[0]:
+        raise BadData(f"{path} holds no labelled windows; make them with `rxr generate-decision-dataset`")
+    return spread(ws, limit)

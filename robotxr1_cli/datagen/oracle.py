@@ -105,7 +105,7 @@ class OracleConfig:
         return cmd
 
     def tasks(self) -> list[tuple[str, float | None]]:
-        out = []
+        out: list[tuple[str, float | None]] = []
         for b in self.behaviours:
             out += [(b, v) for v in self.speeds] if b == "speed" else [(b, None)]
         return out

@@ -26,7 +26,7 @@ from pathlib import Path
 from robotxr1_cli.datagen.labels import INSTRUCTIONS, explain
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, load_set
 from robotxr1_cli.env.rollout import RolloutConfig, rollout_many
-from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.errors import BadConfig, BadData
 from robotxr1_cli.files import atomic_path, write_json
 from robotxr1_cli.llm.backends import load_backend
 from robotxr1_cli.llm.prompts import decision_messages, mpc_messages
@@ -194,7 +194,7 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
     raise BadConfig(f"--teacher '{spec}' does not apply to the decision role; use rules or openai:MODEL[@URL]")
 
 
-def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5,
+def build_mpc(teacher: OracleParams | MPCTuner | MemoriesTeacher, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5,
               rag_dir=None, progress=None, verify_track: str | None = None,
               reasoning: bool = True) -> tuple[list[dict], dict]:
     """Rows of chat SFT data and a card.
@@ -220,7 +220,11 @@ def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: 
             params = answer_params(dict(DEFAULTS) | teacher.params_for_text(text, ref if b == "speed" else None))
             answer = mpc_answer(b, ref, params, mem, reasoning)
         else:
-            params = answer_params(teacher.params_for_behaviour(b, ref))
+            found = teacher.params_for_behaviour(b, ref)
+            if found is None:
+                raise BadData(f"{teacher.path} has no oracle results for '{b}'; run `rxr oracle --behaviour {b}` "
+                              "or pick another teacher")
+            params = answer_params(found)
             answer = mpc_answer(b, ref, params, mem, reasoning)
         rows.append({"messages": m + [{"role": "assistant", "content": answer}], "role": "mpc", "behaviour": b,
                      "reference": ref if b == "speed" else (-1.0 if b == "reverse" else None), "params": params})
@@ -239,7 +243,7 @@ def build_mpc(teacher: OracleParams | MPCTuner, per_behaviour: int = 100, seed: 
 
 def _verify(rows: list[dict], track: str) -> tuple[list[dict], int]:
     """Keep rows whose parameters beat the default in a rollout of their behaviour's metric."""
-    jobs = [({}, r["reference"] if r["behaviour"] == "speed" else None) for r in rows]
+    jobs: list[tuple[dict, float | None]] = [({}, r["reference"] if r["behaviour"] == "speed" else None) for r in rows]
     jobs += [(r["params"], r["reference"] if r["behaviour"] == "speed" else None) for r in rows]
     res = rollout_many(RolloutConfig(track=track), jobs)
     n = len(rows)
@@ -252,7 +256,8 @@ def build_decision(windows: list[dict], teacher: DecisionJudge | None = None, ra
     """Rows of decision SFT data: the rules' own reasoning, or a judge model's answers (``verify``: only right ones)."""
     retr = retriever_for("decision", rag_k, rag_dir)
     hints = dict(zip(INSTRUCTIONS, retr.top_k_batch(list(INSTRUCTIONS.values()), rag_k))) if retr else {k: [] for k in INSTRUCTIONS}
-    rows, dropped = [], {"unparseable": 0, "wrong_label": 0}
+    rows: list[dict] = []
+    dropped = {"unparseable": 0, "wrong_label": 0}
     cases = [(w, k) for w in windows for k in INSTRUCTIONS]
     for i, (w, k) in enumerate(cases):
         msgs = decision_messages(INSTRUCTIONS[k], w, hints[k])

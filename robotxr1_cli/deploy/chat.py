@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robotxr1_cli.env.behaviours import BehaviourPrompt, guess_behaviour, requested_speed
+from robotxr1_cli.datagen.labels import RATE_HZ, make_window, window_sample
+from robotxr1_cli.env.behaviours import BehaviourPrompt, default_reference, guess_behaviour, requested_speed
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
@@ -39,7 +40,7 @@ from robotxr1_cli.params import DEFAULTS, clamp
 from robotxr1_cli.sources import DefaultParams, OracleParams, ParamsFile
 
 PERTURB = {"qalpha": 0.0, "track_safety_margin": 1.0}  # the paper's oscillating start
-STATE_HZ = 10.0
+STATE_HZ = float(RATE_HZ)  # the state log, and the judge's windows, at the training windows' rate
 MAX_INSTRUCTION = 2000  # characters an instruction keeps (the rest is cut, and the session says so)
 _NORMAL = re.compile(r"\b(normal|default|as before|usual|regular)\b", re.I)
 _SMOOTH = re.compile(r"smooth|jerk|fluid|gentl|comfort", re.I)
@@ -93,9 +94,9 @@ class TableAnswerer:
             behaviour, ref = guess_behaviour(instruction)
         except BadConfig as e:
             return Answer(None, error=str(e).split(";")[0], latency_s=time.perf_counter() - t, kind="table")
-        ref = ref if ref is not None else (-1.0 if behaviour == "reverse" else 0.0)
+        ref = default_reference(behaviour, ref)
         params = self._params(behaviour, ref)
-        if behaviour == "speed" and _SMOOTH.search(instruction):
+        if params is not None and behaviour == "speed" and _SMOOTH.search(instruction):
             bounds = {k: v for k, v in params.items() if k in ("v_min", "v_max")}
             params = (self._params("smooth", 0.0) or {}) | bounds
         if params is None:
@@ -153,7 +154,7 @@ class ChatSession:
         self.instruction: str | None = None
         self.requested_speed: float | None = None
         self.last_answer: Answer | None = None
-        self._next_check = None
+        self._next_check: float | None = None
         self._queued: tuple | None = None
         self.closed = False
         self.reset()
@@ -218,12 +219,11 @@ class ChatSession:
         row = self.sim.samples[-1] if self.sim.samples else None
         if row is None:
             return
-        st = {"s": round(float(row[COL["s"]]), 3), "d": round(float(row[COL["d"]]), 3),
-              "s_speed": round(float(row[COL["s_speed"]]), 3), "d_speed": round(float(row[COL["d_speed"]]), 3),
-              "ax": round(float(row[COL["ax"]]), 3), "ay": round(float(row[COL["ay"]]), 3),
-              "lap": int(self.sim.laps), "crashed": bool(row[COL["collision"]] > 0)}
-        dl, dr = self.track.wall_distances(st["s"], st["d"])
-        st["d_left"], st["d_right"] = round(float(dl), 3), round(float(dr), 3)
+        s, d = round(float(row[COL["s"]]), 3), round(float(row[COL["d"]]), 3)
+        dl, dr = self.track.wall_distances(s, d)
+        st: dict = window_sample(s=s, d=d, s_speed=row[COL["s_speed"]], d_speed=row[COL["d_speed"]], d_left=dl, d_right=dr)
+        st |= {"ax": round(float(row[COL["ax"]]), 3), "ay": round(float(row[COL["ay"]]), 3), "lap": int(self.sim.laps),
+               "crashed": bool(row[COL["collision"]] > 0)}
         st["center_offset"] = round(st["d"] - float(self.track.center_offset_at(st["s"])), 3)
         self.states.append(st)
         self.history.append(np.array([row[COL["x"]], row[COL["y"]]]))
@@ -272,10 +272,9 @@ class ChatSession:
 
     def _judge(self, text: str) -> dict:
         n = max(3, int(round(self.cfg.window_s * STATE_HZ)))
-        samples = [{k: s[k] for k in ("s", "d", "s_speed", "d_speed", "d_left", "d_right")} for s in self.states[-n:]]
-        sv = np.array([s["s_speed"] for s in samples]) if samples else np.zeros(1)
-        window = {"samples": samples, "rate_hz": STATE_HZ, "reversing": bool(sv.mean() < -0.05),
-                  "crashed": any(s["crashed"] for s in self.states[-n:])}
+        recent = self.states[-n:]
+        window = make_window([window_sample(**s) for s in recent], crashed=any(s["crashed"] for s in recent))
+        assert self.judge is not None, "_judge runs only in a session with a decision role"
         verdict = self.judge.judge_many([(text, window)])[0]
         rec = self.judge.records[-1]
         m = re.search(r"<explanation>(.*?)</explanation>", rec["completion"], re.S)
@@ -317,14 +316,17 @@ class ChatSession:
             self._ask(*queued)
 
     def settle_answers(self, realtime: float = 0.0, on_step=None) -> None:
-        """Scripts: drive on until the pending answers are in.
+        """Scripts: drive on until the answers pending now are in, and the instruction's MPC answer.
 
         The car cannot outrun the model: while it thinks, simulated time passes at ``realtime`` x real
-        time, and at real time when the session runs as fast as it can (``realtime`` 0).
+        time, and at real time when the session runs as fast as it can (``realtime`` 0). Decision checks
+        that fall due meanwhile are asked but not waited for: a judge slower than ``decision_every_s``
+        would otherwise start a new check at each answer, and the script would never go on.
         """
         pace = realtime if realtime > 0 else 1.0
         period = 1.0 / self.sim.cfg.control_hz / pace
-        while self._pending is not None:
+        first = self._pending
+        while self._pending is not None and (self._pending is first or self._pending[3] == "mpc"):
             t = time.perf_counter()
             self.step()
             if on_step:

@@ -151,8 +151,9 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
             if model not in (name, "rxr", None):
                 return self._error(404, f"model '{model}' is not served here; this server serves '{name}'", "model")
             cfg, problem = _config(req, role)
-            if cfg is None:
-                return self._error(400, problem, problem.split("'")[1])
+            if cfg is None or problem is not None:
+                problem = problem or "bad request"
+                return self._error(400, problem, problem.split("'")[1] if "'" in problem else "")
             stream = bool(req.get("stream"))
             usage_chunk = stream and bool((req.get("stream_options") or {}).get("include_usage"))
             if not queue.enter():

@@ -22,6 +22,13 @@ SETS = {"B": SETS_DIR / "train_circle.json", "B'": SETS_DIR / "eval_grand_tour.j
 SET_FOR_TRACK = {"circle": "B", "grand_tour": "B'"}
 
 
+def default_reference(behaviour: str, ref: float | None = None) -> float:
+    """A prompt's reference: the requested speed for ``speed``, else -1 for ``reverse`` (E_R's sign) and 0."""
+    if behaviour == "speed" and ref is not None:
+        return float(ref)
+    return -1.0 if behaviour == "reverse" else 0.0
+
+
 @dataclass(frozen=True)
 class BehaviourPrompt:
     behaviour: str

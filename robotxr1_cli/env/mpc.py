@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -95,8 +95,11 @@ def build_qp_function(cfg: MPCConfig) -> ca.Function:
     qv, qn, qalpha, qac, qddelta, alat_max, a_min, a_max = (q[i] for i in range(len(W_NAMES)))
     xs = [w[k * nz:k * nz + NX] for k in range(N)] + [w[N * nz:]]
     us = [w[k * nz + NX:(k + 1) * nz] for k in range(N)]
-    G, lbg, ubg = [], [], []
-    J = 0
+    # symbolic rows and bounds: CasADi SX expressions mixed with plain numbers
+    G: list[Any] = []
+    lbg: list[Any] = []
+    ubg: list[Any] = []
+    J: Any = 0
     big = 1e3
     for k in range(N + 1):
         x = xs[k]
@@ -123,7 +126,8 @@ def build_qp_function(cfg: MPCConfig) -> ca.Function:
     H, grad = ca.hessian(J, w)  # J is quadratic in w: H is exact and constant
     g = grad - ca.mtimes(H, w)  # linear term of the absolute form 0.5 w'Hw + g'w
     H = H + 1e-6 * ca.SX.eye(nw)
-    lbx, ubx = [], []
+    lbx: list[Any] = []
+    ubx: list[Any] = []
     for k in range(N + 1):
         if k == 0:
             lbx += [x0[i] for i in range(NX)]
@@ -163,14 +167,14 @@ class MPC:
                       "res_g_max": c.qp_tol, "res_b_max": c.qp_tol, "res_d_max": c.qp_tol, "res_m_max": c.qp_tol},
             "error_on_fail": False,
         }
-        self.qp = ca.conic("kmpc", "hpipm", {"h": H_sp, "a": A_sp}, opts)
+        self.qp = ca.conic("kmpc", "hpipm", {"h": H_sp, "a": A_sp}, opts)  # type: ignore[arg-type]  # casadi's stub wants one value type per dict
         self.params = dict(DEFAULTS)
         self.stats = MPCStats()
         self.reset()
 
     def reset(self):
-        self.X = None  # (N+1, NX) plan
-        self.U = None  # (N, NU)
+        self.X: Any = None  # (N+1, NX) plan, None until the first solve
+        self.U: Any = None  # (N, NU)
         self.lam_x = np.zeros(self.nw)
         self.lam_a = np.zeros(self.nc)
         self._shifts = 0

@@ -195,6 +195,7 @@ def _init_worker(cfg: RolloutConfig, main_pid: int):
 
 
 def _run_job(job):
+    assert _ROLLER is not None, "a pool worker runs jobs only after _init_worker"
     return _ROLLER.run(*job)
 
 
@@ -240,8 +241,8 @@ class RolloutPool:
         self.cfg = cfg
         self.workers = workers or default_workers()
         self.infra_failures = 0
-        self._ex = None
-        self._roller = None
+        self._ex: ProcessPoolExecutor | None = None
+        self._roller: Rollers | None = None  # rollouts in this process when there is one worker
 
     def _start(self):
         if self.workers > 1:
@@ -270,6 +271,7 @@ class RolloutPool:
             timeout: float | None = None) -> list[RolloutResult]:
         full = _full_jobs(jobs, keep_trace)
         if self._ex is None:
+            assert self._roller is not None, "map() runs inside 'with RolloutPool(...)', before close()"
             out = []
             for i, j in enumerate(full):
                 out.append(self._roller.run(*j))

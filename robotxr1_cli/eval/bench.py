@@ -10,7 +10,7 @@ from robotxr1_cli.env.rollout import Roller, RolloutConfig, default_workers, rol
 from robotxr1_cli.params import SCHEMA
 
 
-def random_params(rng: np.random.Generator) -> dict:
+def random_params(rng: np.random.Generator) -> dict[str, float]:
     return {p.name: float(rng.uniform(p.low, p.high)) for p in SCHEMA}
 
 
@@ -24,14 +24,16 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     sim_s = cfg.settle_s + cfg.record_samples / 50.0
     # stress: behaviour-like and random parameter sets, for failures and the tail
     rng = np.random.default_rng(seed)
-    stress = [{"v_min": -2, "v_max": -1}, {"qn": 0, "track_safety_margin": 0.9}, {"v_min": 2.0, "v_max": 2.2}] + [random_params(rng) for _ in range(3)]
+    stress: list[dict[str, float]] = [{"v_min": -2.0, "v_max": -1.0}, {"qn": 0.0, "track_safety_margin": 0.9},
+                                      {"v_min": 2.0, "v_max": 2.2}]
+    stress += [random_params(rng) for _ in range(3)]
     failures = res.solver_failures
-    all_ms = list(solve_ms)
+    ms = list(solve_ms)
     for p in stress:
         r = roller.run(p)
         failures += r.solver_failures
-        all_ms += roller.mpc.stats.solve_ms
-    all_ms = np.array(all_ms)
+        ms += roller.mpc.stats.solve_ms
+    all_ms = np.array(ms)
     n_pool = pool_rollouts or 4 * workers
     t0 = time.perf_counter()
     rollout_many(cfg, [({}, None)] * n_pool, workers)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.rollout import RolloutConfig, rollout_many
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
 
 PROMPT_FIELDS = ("prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed")
@@ -55,10 +57,10 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed)
     # one default rollout serves every prompt's baseline; identical parameter sets run once
     jobs: list[tuple[dict, float | None]] = [({}, None)]
-    index: dict[str, int] = {"{}": 0}
+    index: dict[str, int] = {param_key({}): 0}
     for p in chosen:
         if p is not None:
-            key = repr(sorted(p.items()))
+            key = param_key(p)
             if p and key not in index:
                 index[key] = len(jobs)
                 jobs.append((p, None))
@@ -68,7 +70,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
     base_res = results[0]
     # the paper's numbers belong to B on Circle and B' on the Grand Tour only
     paper_ok = cfg.track in SET_FOR_TRACK and (cfg.prompts is None or cfg.prompts == SET_FOR_TRACK[cfg.track])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for prompt, p in zip(prompts, chosen):
         base = prompt_error(base_res, prompt, track)
         row = {"behaviour": prompt.behaviour, "prompt": prompt.prompt, "metric": prompt.metric,
@@ -76,7 +78,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         if p is None:
             row.update(error=None, improvement_pct=None, params=None, crashed=None, extraction_failure=True)
         else:
-            res = results[index[repr(sorted(p.items()))]] if p else base_res
+            res = results[index[param_key(p)]] if p else base_res
             err = prompt_error(res, prompt, track)
             row.update(error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed,
                        extraction_failure=False, solver_failures=res.solver_failures)
@@ -84,7 +86,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
                 row["_trace"] = res.trace
                 row["_base_trace"] = base_res.trace
         rows.append(row)
-    behaviours = {}
+    behaviours: dict[str, dict] = {}
     for b in BEHAVIOURS:
         br = [r for r in rows if r["behaviour"] == b]
         if not br:

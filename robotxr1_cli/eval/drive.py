@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from robotxr1_cli.env.behaviours import METRIC_OF, BehaviourPrompt, guess_behaviour
+from robotxr1_cli.env.behaviours import METRIC_OF, BehaviourPrompt, default_reference, guess_behaviour
 from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.rollout import RolloutConfig, RolloutResult, rollout_many
 from robotxr1_cli.env.tracks import load_track
@@ -33,7 +33,7 @@ def behaviour_prompt(instruction: str, behaviour: str | None = None, speed: floa
     ref = speed if speed is not None else ref
     if b == "speed" and ref is None:
         raise BadConfig("the speed metric needs a requested speed: pass --speed")
-    return BehaviourPrompt(b, METRIC_OF[b], ref if ref is not None else (-1.0 if b == "reverse" else 0.0), instruction)
+    return BehaviourPrompt(b, METRIC_OF[b], ref if ref is not None else default_reference(b), instruction)
 
 
 def score_instruction(params: dict, prompt: BehaviourPrompt, track: str = "grand_tour",

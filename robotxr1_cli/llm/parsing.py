@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 from robotxr1_cli.params import ALIASES, BY_NAME, UPSTREAM_ONLY
 
+MPC_TAGS = ("reasoning", "answer")  # the MPC role's answer: <reasoning>...</reasoning><answer>...</answer>
+DECISION_TAGS = ("reasoning", "explanation", "answer")  # the decision role adds an <explanation>
 MAX_TEXT = 20_000  # characters scanned per completion; longer text is cut
 MAX_ENTRIES = 64
 
@@ -95,7 +97,7 @@ class _Scan:
             return m.group()
         return None
 
-    def value(self):
+    def value(self) -> tuple:
         """A number, a quoted number, or a marker of what else stood there."""
         c = self.peek()
         if c in "'\"":
@@ -136,10 +138,10 @@ class _Scan:
             self.i += 1
 
 
-def _read_dict(text: str, start: int) -> tuple[list[tuple[str, object]], str | None, bool]:
+def _read_dict(text: str, start: int) -> tuple[list[tuple[str, tuple]], str | None, bool]:
     """Entries of the dict whose '{' is at ``start``; (entries, problem, closed)."""
     s = _Scan(text, start + 1)
-    entries: list[tuple[str, object]] = []
+    entries: list[tuple[str, tuple]] = []
     while len(entries) < MAX_ENTRIES:
         c = s.peek()
         if c == "}":

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -46,6 +47,10 @@ def read_memories(path: str | Path) -> list[str]:
     if not paras:
         raise BadConfig(f"memory file {path} holds no memories (one per paragraph)")
     return paras
+
+
+class Embedder(Protocol):
+    def encode(self, texts: list[str]) -> np.ndarray: ...
 
 
 class MiniLMEmbedder:
@@ -81,7 +86,7 @@ def default_embedder() -> MiniLMEmbedder:
 class Retriever:
     memories: list[str]
     vectors: np.ndarray
-    embedder: object
+    embedder: Embedder
     source: str = ""
 
     def top_k(self, query: str, k: int = DEFAULT_K) -> list[str]:

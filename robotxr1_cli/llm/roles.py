@@ -14,10 +14,10 @@ from typing import Sequence
 
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.files import write_jsonl
-from robotxr1_cli.llm.backends.base import BackendOptions, GenConfig
-from robotxr1_cli.llm.parsing import format_score, parse_decision, parse_mpc
+from robotxr1_cli.llm.backends.base import Backend, BackendOptions, GenConfig
+from robotxr1_cli.llm.parsing import DECISION_TAGS, MPC_TAGS, format_score, parse_decision, parse_mpc
 from robotxr1_cli.llm.prompts import decision_messages, mpc_messages
-from robotxr1_cli.llm.rag import retriever_for
+from robotxr1_cli.llm.rag import Retriever, retriever_for
 
 
 @dataclass
@@ -49,9 +49,9 @@ def mpc_prompts(instructions: Sequence[str], retriever=None, k: int = 5) -> list
 class _Role:
     """A backend in one role: its retriever, generation settings and the record of every completion."""
 
-    backend: object
+    backend: Backend
     opts: LLMOptions = field(default_factory=LLMOptions)
-    retriever: object = None
+    retriever: Retriever | None = None
     records: list[dict] = field(default_factory=list)
     role = ""
 
@@ -83,7 +83,7 @@ class MPCTuner(_Role):
         for k, (ins, m, g) in enumerate(zip(instructions, msgs, gens)):
             p = parse_mpc(g.text)
             rec = {"instruction": ins, **(extra[k] if extra else {}), "completion": g.text, "params": p.params,
-                   "changes": p.changes, "error": p.error, "format_score": format_score(g.text, ("reasoning", "answer")),
+                   "changes": p.changes, "error": p.error, "format_score": format_score(g.text, MPC_TAGS),
                    "prompt_tokens": g.prompt_tokens, "completion_tokens": g.completion_tokens,
                    "seconds": round(g.seconds, 4), "finish_reason": g.finish_reason, "messages": m}
             self.records.append(rec)
@@ -124,7 +124,7 @@ class DecisionJudge(_Role):
                 answers.append(p.answer)
                 self.records.append({"instruction": ins, "window_id": w.get("id"), "completion": g.text,
                                      "answer": p.answer, "error": p.error,
-                                     "format_score": format_score(g.text, ("reasoning", "explanation", "answer")),
+                                     "format_score": format_score(g.text, DECISION_TAGS),
                                      "prompt_tokens": g.prompt_tokens, "completion_tokens": g.completion_tokens,
                                      "seconds": round(g.seconds, 4)})
             if progress:

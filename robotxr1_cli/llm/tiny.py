@@ -133,7 +133,7 @@ def build_tiny(out: str | Path, spec: TinySpec | None = None, force: bool = Fals
         vocab_size=tok.get_vocab_size(), hidden_size=spec.hidden_size, intermediate_size=spec.intermediate_size,
         num_hidden_layers=spec.num_hidden_layers, num_attention_heads=spec.num_attention_heads,
         num_key_value_heads=spec.num_key_value_heads, max_position_embeddings=spec.max_position_embeddings,
-        rope_theta=1_000_000.0, rms_norm_eps=1e-6, tie_word_embeddings=spec.tie_embeddings, hidden_act="silu",
+        rope_parameters={"rope_type": "default", "rope_theta": 1_000_000.0}, rms_norm_eps=1e-6, tie_word_embeddings=spec.tie_embeddings, hidden_act="silu",
         bos_token_id=ids[ENDOFTEXT], eos_token_id=ids[IM_END], pad_token_id=ids[ENDOFTEXT],
     )
     model = Qwen2ForCausalLM(cfg)

@@ -13,9 +13,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.files import read_config_file
+from robotxr1_cli.paths import TEST_WINDOWS, TRAIN_WINDOWS
 
 GRPO_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
@@ -157,8 +157,8 @@ class GRPODecisionConfig(GRPORunConfig):
     max_steps: int = 800
     num_generations: int = 8
     max_completion_length: int = 250
-    dataset: str = "datasets/decision/train.jsonl"
-    test_dataset: str = "datasets/decision/test.jsonl"
+    dataset: str = str(TRAIN_WINDOWS)
+    test_dataset: str = str(TEST_WINDOWS)
     windows: int | None = None  # use N training windows spread over the file (None: all)
     eval_windows: int = 25  # test windows in each evaluation (x 8 instructions)
 
@@ -186,12 +186,7 @@ def build_config(cls: type, file: str | Path | None = None, **flags):
     names = {f.name for f in dataclasses.fields(cls)}
     given: dict = {}
     if file:
-        try:
-            raw = yaml.safe_load(Path(file).read_text()) or {}
-        except FileNotFoundError:
-            raise BadConfig(f"config file {file} not found") from None
-        except yaml.YAMLError as e:
-            raise BadConfig(f"config file {file} is not valid YAML: {e}") from None
+        raw = read_config_file(file, "config file", fmt="yaml") or {}
         if not isinstance(raw, dict):
             raise BadConfig(f"config file {file} must map field names to values")
         unknown = sorted(set(raw) - names)
@@ -202,7 +197,7 @@ def build_config(cls: type, file: str | Path | None = None, **flags):
     if unknown:
         raise BadConfig(f"unknown options {unknown}")
     given.update({k: v for k, v in flags.items() if v is not None})
-    model = given.get("model", cls.model)
+    model = given.get("model", getattr(cls, "model", None))
     if is_tiny(str(model)):
         for k, v in TINY_DEFAULTS.get(cls, {}).items():
             given.setdefault(k, v)

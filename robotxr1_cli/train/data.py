@@ -17,11 +17,10 @@ from __future__ import annotations
 import random
 
 from robotxr1_cli.datagen.chat import read_chat
-from robotxr1_cli.datagen.labels import INSTRUCTIONS, spread
+from robotxr1_cli.datagen.labels import INSTRUCTIONS, read_windows
 from robotxr1_cli.datagen.sft import is_held_out, phrasings
-from robotxr1_cli.env.behaviours import BEHAVIOURS, load_set
+from robotxr1_cli.env.behaviours import BEHAVIOURS, default_reference, load_set
 from robotxr1_cli.errors import BadData
-from robotxr1_cli.files import read_jsonl
 from robotxr1_cli.llm.prompts import decision_messages
 from robotxr1_cli.llm.rag import retriever_for
 from robotxr1_cli.llm.roles import mpc_prompts
@@ -45,17 +44,14 @@ def mpc_prompt_rows(n_phrasings: int = 50, seed: int = 0, rag_k: int = 5, rag_di
     rng = random.Random(seed)
     for b in BEHAVIOURS:
         for text, ref in phrasings(b, rng, n_phrasings):
-            items.append((text, b, ref if b == "speed" else (-1.0 if b == "reverse" else 0.0)))
+            items.append((text, b, default_reference(b, ref)))
     msgs = mpc_prompts([t for t, _, _ in items], retriever_for("mpc", rag_k, rag_dir), rag_k)
     return [{"prompt": m, "instruction": t, "behaviour": b, "reference": float(r), "track": track}
             for track in tracks for m, (t, b, r) in zip(msgs, items)]
 
 
 def decision_rows(path, windows: int | None = None, rag_k: int = 5, rag_dir=None, seed: int = 0) -> list[dict]:
-    ws = read_jsonl(path)
-    if not ws or "labels" not in ws[0] or "samples" not in ws[0]:
-        raise BadData(f"{path} holds no labelled windows; make them with `rxr generate-decision-dataset`")
-    ws = spread(ws, windows)
+    ws = read_windows(path, windows)
     retr = retriever_for("decision", rag_k, rag_dir)
     hints = dict(zip(INSTRUCTIONS, retr.top_k_batch(list(INSTRUCTIONS.values()), rag_k))) if retr else {k: [] for k in INSTRUCTIONS}
     rows = [{"prompt": decision_messages(INSTRUCTIONS[k], w, hints[k]), "instruction": k, "window_id": w.get("id"),

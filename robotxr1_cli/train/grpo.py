@@ -24,10 +24,11 @@ from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool, default_workers
 from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
 from robotxr1_cli.files import read_jsonl
+from robotxr1_cli.llm.parsing import DECISION_TAGS, MPC_TAGS
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
 from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, GRPORunConfig
 from robotxr1_cli.train.data import decision_rows, mpc_prompt_rows, to_dataset
-from robotxr1_cli.train.rewards import DECISION_TAGS, MPC_TAGS, AccuracyReward, DriveReward, FormatReward, ParamReward
+from robotxr1_cli.train.rewards import AccuracyReward, DriveReward, FormatReward, ParamReward
 from robotxr1_cli.train.runtime import (
     StepLog,
     append_jsonl,

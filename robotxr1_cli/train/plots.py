@@ -62,12 +62,12 @@ def plot_training(run: str | Path, out: str | Path | None = None) -> list[Path]:
     plt.close(fig)
     written.append(out / "training.png")
     evals = _rows(run / "evals.jsonl")
-    key = next((k for k in ("improvement_pct", "accuracy_pct") if evals and k in evals[0]), None)
-    if key:
+    measure = next((k for k in ("improvement_pct", "accuracy_pct") if evals and k in evals[0]), None)
+    if measure:
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot([e["step"] for e in evals], [e[key] for e in evals], "o-")
+        ax.plot([e["step"] for e in evals], [e[measure] for e in evals], "o-")
         ax.set_xlabel("step")
-        ax.set_ylabel(key.replace("_pct", " %"))
+        ax.set_ylabel(measure.replace("_pct", " %"))
         ax.set_title("evaluation during training")
         ax.grid(alpha=0.3)
         fig.tight_layout()

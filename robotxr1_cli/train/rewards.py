@@ -35,10 +35,8 @@ from robotxr1_cli.env.behaviours import METRIC_OF
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import RolloutPool
 from robotxr1_cli.env.sim.simulator import COL
-from robotxr1_cli.llm.parsing import format_score, parse_decision, parse_mpc
-
-MPC_TAGS = ("reasoning", "answer")
-DECISION_TAGS = ("reasoning", "explanation", "answer")
+from robotxr1_cli.llm.parsing import MPC_TAGS, format_score, parse_decision, parse_mpc
+from robotxr1_cli.params import param_key
 
 
 def completion_text(completion) -> str:
@@ -128,7 +126,7 @@ class DriveReward:
 
     @staticmethod
     def _key(params: dict, track: str) -> str:
-        return f"{track}|{sorted(params.items())!r}"
+        return f"{track}|{param_key(params)}"
 
     def _drive_all(self, jobs: list[tuple[dict, str]]) -> int:
         """Roll out the (parameters, track) pairs not seen yet (in parallel); returns how many ran."""
@@ -161,8 +159,8 @@ class DriveReward:
         parses = [parse_mpc(t) for t in texts]
         tracks = [t or self.pool.cfg.track for t in (track or [None] * len(texts))]
         # each call asks for its tracks' default drives too: a baseline is always among the freshest entries
-        ran = self._drive_all([({}, t) for t in dict.fromkeys(tracks)]
-                              + [(p.params, t) for p, t in zip(parses, tracks) if p.ok])
+        jobs: list[tuple[dict, str]] = [({}, t) for t in dict.fromkeys(tracks)]
+        ran = self._drive_all(jobs + [(p.params, t) for p, t in zip(parses, tracks) if p.params is not None])
         out: list[float | None] = []
         records = []
         crashes = unparsed = infra = 0
@@ -172,7 +170,7 @@ class DriveReward:
             rec = {"behaviour": b, "reference": ref, "track": t, "completion": text, "params": p.params,
                    "changes": p.changes, "parse_error": p.error, "rollout_error": None, "crashed": None, "error": None,
                    "baseline": base}
-            if not p.ok:
+            if p.params is None:
                 unparsed += 1
                 r_drive: float | None = self.floor
             else:

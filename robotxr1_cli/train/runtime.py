@@ -159,10 +159,10 @@ class StepLog:
         self.max_steps = max_steps
         self.timing = timing if timing is not None else {}
         self.progress = progress
-        self._t_step = None
-        self._step_s = None
+        self._t_step: float | None = None
+        self._step_s: float | None = None
         self._t0 = time.perf_counter()
-        self._first_step = None
+        self._first_step: int | None = None
         log = self
 
         class _CB(TrainerCallback):
@@ -181,7 +181,7 @@ class StepLog:
     def write(self, step: int, logs: dict) -> None:
         if "train_runtime" in logs or step == 0:  # the summary at the end, not a step
             return
-        row = {"step": step}
+        row: dict = {"step": step}
         for k, v in logs.items():
             if k in self.KEEP or k.startswith(("rewards/", "eval/")):
                 row[k.replace("completions/mean_length", "completion_length")] = v

@@ -13,13 +13,13 @@ are whitespace words; nothing is sampled, so every answer is deterministic.
 
 from __future__ import annotations
 
-import json
 import re
 import time
 from pathlib import Path
 from typing import Callable, Sequence
 
 from robotxr1_cli.errors import BackendError, BadConfig
+from robotxr1_cli.files import read_config_file
 from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
 
 
@@ -43,12 +43,7 @@ class FakeBackend:
     @classmethod
     def from_file(cls, path: str | Path) -> FakeBackend:
         path = Path(path)
-        try:
-            script = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise BadConfig(f"fake backend script {path} not found") from None
-        except json.JSONDecodeError as e:
-            raise BadConfig(f"fake backend script {path} is not valid JSON: {e.msg}") from None
+        script = read_config_file(path, "fake backend script", fmt="json")
         return cls(script, name=f"fake:{path}")
 
     def _cycle(self, texts: list[str]):

@@ -171,9 +171,9 @@ class GGUFBackend:
             raise BackendError(f"prompt of {len(ids)} tokens does not fit the context of {self.llm.n_ctx()}")
         max_new = min(cfg.max_new_tokens, room)
         t = time.perf_counter()
-        constrained = self.grammar and cfg.grammar and cfg.role in ("mpc", "decision")
+        role = cfg.role if self.grammar and cfg.grammar and cfg.role in ("mpc", "decision") else None
         stream = TextStream(cfg.on_text) if cfg.on_text else None
-        if not constrained:
+        if role is None:  # unconstrained
             text, toks, finish = self._run(ids, max_new, cfg, ignore_eos=ignore_eos, stream=stream)
             if stream:
                 stream.push(text, final=True)
@@ -202,7 +202,7 @@ class GGUFBackend:
             stream.sent = len(done)
         # the answer gets what the reasoning left of the budget (never less than the reserve)
         room2 = min(max(max_new - n1, reserve), ANSWER_BUDGET, self.llm.n_ctx() - len(ids2))
-        text2, toks2, finish = self._run(ids2, room2, cfg, grammar=self._grammar(cfg.role, lead), stream=stream)
+        text2, toks2, finish = self._run(ids2, room2, cfg, grammar=self._grammar(role, lead), stream=stream)
         if stream:
             stream.push(text2, final=True)
         return Generation(done + text2, len(ids), n1 + len(toks2), time.perf_counter() - t, finish)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 from robotxr1_cli.errors import BackendError
 from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
@@ -107,7 +107,8 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
 
             kw["quantization_config"] = BitsAndBytesConfig(load_in_4bit=True, bnb_4bit_quant_type="nf4",
                                                            bnb_4bit_compute_dtype=dt)
-        model = AutoModelForCausalLM.from_pretrained(model_id, dtype=dt, local_files_only=local_only, **kw)
+        # Any: a transformers model here, a PeftModel around it below (the stubs type the two apart)
+        model: Any = AutoModelForCausalLM.from_pretrained(model_id, dtype=dt, local_files_only=local_only, **kw)
     except OSError as e:
         offline = os.environ.get("HF_HUB_OFFLINE") == "1"
         where = "the folder" if is_local else ("the Hugging Face hub (HF_HUB_OFFLINE=1 is set)" if offline else "the Hugging Face hub")

@@ -1,0 +1,371 @@
+"""Every subcommand end to end, through the installed ``rxr`` entry point, chained the way a user runs them.
+
+Each test says which subcommands it covers (``@covers("...")``) and must really run them: the
+``rxr`` fixture records what was invoked and the test fails if a covered command never ran.
+``test_every_subcommand_has_an_end_to_end_test`` walks the typer app, so a new subcommand without
+a test here fails the suite.
+
+The chain runs from a fresh ``$RXR_HOME`` in a folder outside the checkout. Tests of one chain share
+an xdist group (``make test`` distributes with ``--dist loadgroup``) so each artefact is built once,
+in order, on one worker.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+import typer
+import typer.core
+
+from robotxr1_cli.cli import app
+
+RXR = Path(sys.executable).with_name("rxr")  # the console script pyproject installs: the real entry point
+REPO = Path(__file__).resolve().parents[1]
+COVERED: dict[str, str] = {}  # subcommand path -> the test that runs it
+
+
+def covers(*paths: str):
+    """Declare the subcommands a test runs (checked at run time by the ``rxr`` fixture)."""
+
+    def mark(fn):
+        for p in paths:
+            COVERED.setdefault(p, fn.__name__)
+        return pytest.mark.covers(*paths)(fn)
+
+    return mark
+
+
+def command_paths(cmd, prefix: tuple[str, ...] = ()) -> set[str]:
+    """Every leaf subcommand of the app, as 'group sub' strings."""
+    if isinstance(cmd, typer.core.TyperGroup):
+        return set().union(*(command_paths(c, prefix + (n,)) for n, c in cmd.commands.items()))
+    return {" ".join(prefix)}
+
+
+def test_every_subcommand_has_an_end_to_end_test():
+    listed = command_paths(typer.main.get_command(app))
+    assert "tracks list" in listed and "eval-control" in listed  # the walk sees groups and plain commands
+    missing, stale = sorted(listed - set(COVERED)), sorted(set(COVERED) - listed)
+    assert not missing, f"subcommands without an end-to-end test in tests/test_e2e.py: {missing}"
+    assert not stale, f"tests/test_e2e.py covers subcommands the app no longer has: {stale}"
+
+
+# ------------------------------------------------------------------ harness
+
+
+class Rxr:
+    """Runs ``rxr ARGS`` in a subprocess in the user's folder, with the chain's own $RXR_HOME."""
+
+    def __init__(self, cwd: Path, home: Path):
+        self.cwd, self.home, self.ran = cwd, home, []
+
+    def env(self) -> dict:
+        return {**os.environ, "RXR_HOME": str(self.home), "PYTHONUNBUFFERED": "1", "COLUMNS": "200",
+                "HF_HUB_OFFLINE": "1"}
+
+    def path_of(self, args) -> str:
+        first = args[0]
+        return f"{first} {args[1]}" if first in ("tracks", "bench") else first
+
+    def __call__(self, *args, ok: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
+        args = [str(a) for a in args]
+        p = subprocess.run([str(RXR), *args], cwd=self.cwd, env=self.env(), capture_output=True, text=True,
+                           timeout=timeout)
+        if ok:
+            assert p.returncode == 0, f"rxr {' '.join(args)} exited {p.returncode}:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+            self.ran.append(self.path_of(args))
+        return p
+
+    def popen(self, *args) -> subprocess.Popen:
+        args = [str(a) for a in args]
+        self.ran.append(self.path_of(args))
+        return subprocess.Popen([str(RXR), *args], cwd=self.cwd, env=self.env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture(scope="module")
+def user(tmp_path_factory) -> Path:
+    """The user's working folder: outside the checkout, so nothing resolves against the repository by accident."""
+    return tmp_path_factory.mktemp("user")
+
+
+@pytest.fixture(scope="module")
+def rxr_session(user) -> Rxr:
+    home = user / "rxr_home"
+    assert not home.exists()
+    return Rxr(user, home)
+
+
+@pytest.fixture
+def rxr(rxr_session, request):
+    start = len(rxr_session.ran)
+    yield rxr_session
+    mark = request.node.get_closest_marker("covers")
+    ran = set(rxr_session.ran[start:])
+    if mark:
+        not_run = [p for p in mark.args if p not in ran]
+        assert not not_run, f"{request.node.name} claims to cover {not_run} but never ran them successfully"
+
+
+def jsonl(path: Path) -> list[dict]:
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+
+
+pytestmark = pytest.mark.skipif(not RXR.is_file(), reason=f"no rxr console script beside {sys.executable}")
+
+
+# ------------------------------------------------------------ tracks, driving, oracle, benches (no model)
+
+ENV = pytest.mark.xdist_group("e2e-env")
+
+
+@ENV
+@covers("tracks generate", "tracks import", "tracks list", "tracks show")
+def test_tracks_generate_import_list_show(rxr, user):
+    r = rxr("tracks", "generate", "--name", "hairpin", "--straight", "5", "--radius", "2.5", "--width", "2.4",
+            "--out", user / "made")
+    wp = user / "made" / "hairpin" / "global_waypoints.json"
+    assert wp.is_file() and "hairpin" in r.stdout
+    rxr("tracks", "import", wp, "--name", "mine")  # into the fresh $RXR_HOME/tracks
+    assert (rxr.home / "tracks" / "mine" / "global_waypoints.json").is_file()
+    r = rxr("tracks", "list")
+    assert "mine" in r.stdout and "oval" in r.stdout and "grand_tour" in r.stdout
+    r = rxr("tracks", "show", "mine", "--plot", user / "mine.png")
+    assert "raceline_m" in r.stdout
+    assert (user / "mine.png").read_bytes()[:4] == b"\x89PNG"
+    bad = rxr("tracks", "show", "nowhere", ok=False)
+    assert bad.returncode == 1 and "rxr tracks import" in bad.stderr
+
+
+@ENV
+@covers("eval-control")
+def test_eval_control_default_and_params_on_an_imported_track(rxr, user):
+    params = user / "params.json"
+    params.write_text(json.dumps({"speed": {"v_min": "ref-1", "v_max": "ref"}, "reverse": {"v_min": -2, "v_max": -1}}))
+    for model, name in (("default", "default"), (f"params:{params}", "params")):
+        js = user / f"eval_{name}.json"
+        rxr("eval-control", "--model", model, "--track", "mine", "--json", js, "--csv", user / f"eval_{name}.csv")
+        rep = json.loads(js.read_text())
+        assert rep["track"] == "mine" and set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"}
+        imp = rep["behaviours"]["reverse"]["improvement_pct"]
+        assert (abs(imp) < 1e-9) if name == "default" else imp > 50  # default against itself; a real reverse set
+
+
+@ENV
+@covers("oracle")
+def test_oracle_with_a_tiny_budget_feeds_the_oracle_model(rxr, user):
+    cache = user / "oracle_oval.json"
+    r = rxr("oracle", "--track", "oval", "--behaviour", "reverse", "--budget", "8", "--workers", "1", "--out", cache)
+    res = json.loads(cache.read_text())
+    rev = res["behaviours"]["reverse"]
+    assert rev["error"] <= rev["baseline"] and "reverse" in r.stdout
+    js = user / "eval_oracle.json"
+    rxr("eval-control", "--model", f"oracle:{cache}", "--track", "oval", "--json", js)
+    assert json.loads(js.read_text())["behaviours"]["reverse"]["improvement_pct"] > 50
+
+
+@ENV
+@covers("bench sim", "bench random")
+def test_benches_print_their_figures(rxr, user):
+    js = user / "bench_sim.json"
+    rxr("bench", "sim", "--track", "oval", "--workers", "1", "--json", js)
+    b = json.loads(js.read_text())
+    assert b["solver_failures"] == 0 and b["realtime_factor"] > 1 and b["rollouts_per_s"] > 0
+    js = user / "bench_random.json"
+    rxr("bench", "random", "--n", "3", "--track", "oval", "--workers", "1", "--json", js)
+    b = json.loads(js.read_text())
+    assert b["rollouts"] == 3 and b["finite_metrics"] == 3
+
+
+# ------------------------------------------------ the paper's pipeline on the tiny model, chained
+
+def LLM(fn):
+    return pytest.mark.slow(pytest.mark.xdist_group("e2e-llm")(fn))
+
+
+@pytest.fixture(scope="module")
+def work(user) -> Path:
+    w = user / "pipeline"
+    w.mkdir()
+    return w
+
+
+@LLM
+@covers("init-tiny")
+def test_init_tiny(rxr, work):
+    r = rxr("init-tiny", "--out", work / "tiny")
+    assert "untrained" in r.stdout and json.loads((work / "tiny" / "config.json").read_text())["model_type"] == "qwen2"
+
+
+@LLM
+@covers("generate-decision-dataset")
+def test_generate_decision_dataset(rxr, work):
+    out = work / "decision"
+    r = rxr("generate-decision-dataset", "--out", out, "--track", "oval", "--train-per-style", "2",
+            "--test-per-style", "1")
+    train, test = jsonl(out / "train.jsonl"), jsonl(out / "test.jsonl")
+    card = json.loads((out / "card.json").read_text())
+    assert len(test) == 8 and len(train) == 16  # eight styles
+    assert all(len(w["labels"]) == 8 for w in train + test)
+    assert set(card["own_instruction_rate"]["test"]) == {w["style"] for w in test}
+    assert "class balance" in r.stdout
+
+
+@LLM
+@covers("generate-sft-dataset")
+def test_generate_sft_dataset_both_roles(rxr, work):
+    rxr("generate-sft-dataset", "--role", "mpc", "--teacher", "memories", "--per-behaviour", "3", "--rag-k", "0",
+        "--out", work / "sft_mpc.jsonl")
+    rxr("generate-sft-dataset", "--role", "decision", "--windows", work / "decision" / "train.jsonl", "--limit", "2",
+        "--rag-k", "0", "--out", work / "sft_dec.jsonl")
+    mpc, dec = jsonl(work / "sft_mpc.jsonl"), jsonl(work / "sft_dec.jsonl")
+    assert len(mpc) == 12 and len(dec) == 16
+    assert all("<answer>" in row["messages"][-1]["content"] for row in mpc + dec)
+
+
+@LLM
+@covers("sft")
+def test_sft(rxr, work):
+    r = rxr("sft", "--model", work / "tiny", "--dataset", work / "sft_mpc.jsonl", "--dataset", work / "sft_dec.jsonl",
+            "--full", "--max-steps", "2", "--out", work / "sft")
+    assert "trained 2 steps" in r.stdout and (work / "sft" / "config.json").is_file()
+    assert len(jsonl(work / "sft" / "metrics.jsonl")) >= 1
+
+
+@LLM
+@covers("grpo-mpc", "plot-training")
+def test_grpo_mpc_then_plot_training(rxr, work):
+    r = rxr("grpo-mpc", "--model", work / "sft", "--out", work / "grpo_mpc", "--track", "oval", "--max-steps", "1",
+            "--eval-steps", "0", "--rag-k", "0", "--max-completion-length", "48", "--workers", "1", "--merge")
+    assert "trained 1 steps" in r.stdout and "0 infrastructure failures" in r.stdout
+    comps = jsonl(work / "grpo_mpc" / "completions.jsonl")
+    assert comps and all("r_drive" in json.dumps(c) for c in comps)
+    assert (work / "grpo_mpc" / "merged" / "config.json").is_file()
+    r = rxr("plot-training", work / "grpo_mpc")
+    pngs = list((work / "grpo_mpc" / "plots").glob("*.png"))
+    assert pngs and all(p.read_bytes()[:4] == b"\x89PNG" for p in pngs)
+
+
+@LLM
+@covers("grpo-decision")
+def test_grpo_decision(rxr, work):
+    d = work / "decision"
+    r = rxr("grpo-decision", "--model", work / "sft", "--out", work / "grpo_dec", "--dataset", d / "train.jsonl",
+            "--test-dataset", d / "test.jsonl", "--max-steps", "1", "--eval-steps", "0", "--rag-k", "0",
+            "--num-generations", "2", "--max-completion-length", "32", "--merge")
+    assert "trained 1 steps" in r.stdout and (work / "grpo_dec" / "merged" / "config.json").is_file()
+
+
+@LLM
+@covers("quantize")
+def test_quantize_the_trained_driver(rxr, work):
+    r = rxr("quantize", "--model", work / "grpo_mpc" / "merged", "--type", "q5_k_m", "--out", work / "driver.gguf")
+    assert "tokenized identically" in r.stdout and (work / "driver.gguf").read_bytes()[:4] == b"GGUF"
+
+
+@LLM
+@covers("eval-control")
+def test_eval_control_with_the_gguf_driver(rxr, work):
+    js, comp = work / "eval_control.json", work / "eval_control.completions.jsonl"
+    rxr("eval-control", "--model", work / "driver.gguf", "--track", "grand_tour", "--json", js, "--completions", comp,
+        "--max-new-tokens", "300", "--rag-k", "0")
+    rep = json.loads(js.read_text())
+    assert len(jsonl(comp)) == 20 and set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"}
+    assert rep["extraction_failures"] == 0  # the grammar keeps every GGUF answer parseable
+
+
+@LLM
+@covers("eval-decision")
+def test_eval_decision_with_the_trained_judge(rxr, work):
+    js = work / "eval_decision.json"
+    rxr("eval-decision", "--model", work / "grpo_dec" / "merged", "--dataset", work / "decision" / "test.jsonl",
+        "--json", js, "--max-new-tokens", "32", "--rag-k", "0")
+    rep = json.loads(js.read_text())
+    assert rep["cases"] == 64 and 0 <= rep["accuracy_pct"] <= 100
+
+
+@LLM
+@covers("ask")
+def test_ask_the_driver(rxr, work):
+    r = rxr("ask", "Drive at 2 m/s", "--model", work / "driver.gguf", "--drive", "--track", "oval", "--rag-k", "0",
+            "--max-new-tokens", "300")
+    assert "parsed parameters" in r.stdout and "E_V on oval" in r.stdout
+
+
+@LLM
+@covers("deploy-chat")
+def test_deploy_chat_scripted_with_driver_and_judge(rxr, work):
+    script, log = work / "chat.txt", work / "chat.jsonl"
+    script.write_text("Drive smoothly\n/wait 6\nReverse the car\n/wait 6\n")
+    rxr("deploy-chat", "--model", work / "driver.gguf", "--judge-model", work / "grpo_dec" / "merged", "--decision",
+        "--decision-every", "3", "--track", "oval", "--speed", "0", "--script", script, "--log", log,
+        "--max-new-tokens", "300", "--rag-k", "0")
+    events = jsonl(log)
+    kinds = {e["type"] for e in events}
+    assert {"instruction", "answer", "state", "decision"} <= kinds, kinds
+    assert [e["text"] for e in events if e["type"] == "instruction"][:2] == ["Drive smoothly", "Reverse the car"]
+
+
+@LLM
+@covers("serve")
+def test_serve_answers_an_openai_request(rxr, work):
+    p = rxr.popen("serve", "--model", work / "driver.gguf", "--port", "0", "--role", "mpc", "--name", "driver")
+    try:
+        line, deadline = "", time.time() + 300
+        while "serving" not in line and time.time() < deadline:
+            line = p.stdout.readline()
+            assert line or p.poll() is None, p.stderr.read()
+        url = line.split("http://", 1)[1].split()[0].rstrip(",")
+        body = json.dumps({"model": "driver", "max_tokens": 48,
+                           "messages": [{"role": "user", "content": "Drive at 2 m/s"}]}).encode()
+        req = urllib.request.Request(f"http://{url}/chat/completions", body, {"Content-Type": "application/json"})
+        with urllib.request.urlopen(req, timeout=120) as resp:
+            out = json.loads(resp.read())
+        assert out["model"] == "driver" and out["choices"][0]["message"]["content"]
+    finally:
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=60)
+    assert p.returncode == 0
+
+
+@LLM
+@covers("bench inference")
+def test_bench_inference(rxr, work):
+    js = work / "bench_inference.json"
+    rxr("bench", "inference", "--model", work / "driver.gguf", "--prompts", "1", "--new-tokens", "8", "--rag-k", "0",
+        "--json", js)
+    assert json.loads(js.read_text())
+
+
+# ------------------------------------------------------------ the whole recipe, at a CI budget
+
+
+@pytest.mark.slow
+@pytest.mark.xdist_group("e2e-pipeline")
+@covers("tiny-pipeline")
+def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
+    from robotxr1_cli.recipes.report import render_from
+
+    out = user / "tiny-pipeline"
+    r = rxr("tiny-pipeline", "--out", out, "--budget", "smoke")
+    assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
+    text = (out / "report.md").read_text()
+    for row in ("default MPC", "oracle (ceiling)", "memories teacher", "tiny untrained", "tiny SFT",
+                "tiny SFT+GRPO seed 0", "tiny SFT Q5_K_M", "tiny SFT+GRPO Q5_K_M seed 0", "Always answering False"):
+        assert row in text, row
+    assert "What GRPO optimises: the training tracks" in text and "| oval | tiny SFT |" in text
+    assert all(len(json.loads((out / f"{t}_check.json").read_text())["prompts"]) == 4 for t in ("circle", "oval"))
+    rows = jsonl(out / "grpo_mpc_s0" / "completions.jsonl")
+    assert {x["track"] for x in rows} <= {"circle", "oval"} and rows
+    assert "| **total** |" in text and render_from(out) == text
+    assert (out / "grpo_mpc_s0" / "plots" / "training.png").is_file()
+    cfg = json.loads((out / "results.json").read_text())["config"]
+    assert cfg["seeds"] == [0] and cfg["sft_steps"] == 2  # the smoke budget, not the full one
