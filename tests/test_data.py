@@ -59,7 +59,7 @@ def test_eval_control_with_oracle_beats_default(oracle_file):
     from robotxr1_cli.sources import OracleParams
 
     rep = run_eval_control(EvalControlConfig(model="oracle", track="oval", prompts="B'", workers=2), OracleParams(oracle_file[0]))
-    assert rep["extraction_failures"] == 0 and rep["improvement_pct"] > 0
+    assert rep.extraction_failures == 0 and rep.improvement_pct is not None and rep.improvement_pct > 0
 
 
 def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):

@@ -5,7 +5,8 @@ import signal
 
 import pytest
 
-from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool
+from robotxr1_cli.env.pool import RolloutPool
+from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.train.rewards import AccuracyReward, DriveReward, FormatReward, ParamReward, completion_text
 
 

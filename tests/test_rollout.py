@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from robotxr1_cli.env.rollout import Roller, RolloutConfig, rollout_many
+from robotxr1_cli.env.pool import rollout_many
+from robotxr1_cli.env.rollout import Roller, RolloutConfig
 from robotxr1_cli.env.sim.simulator import COL
 from robotxr1_cli.eval.bench import random_params
 
@@ -101,7 +102,7 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
 
     script = (
         "import sys, time\n"
-        "from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig\nfrom robotxr1_cli.env.pool import RolloutPool\n"
         "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
         "pool.map([({}, None), ({}, None)])\n"
         "print(' '.join(map(str, pool.pids())), flush=True)\n"
@@ -114,7 +115,7 @@ def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
     import os
     import signal
 
-    from robotxr1_cli.env.rollout import RolloutPool
+    from robotxr1_cli.env.pool import RolloutPool
 
     cfg = RolloutConfig(track="oval", settle_s=0.5, record_samples=50)
     with RolloutPool(cfg, 2) as pool:
@@ -134,7 +135,7 @@ def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_paren
     script = (
         "import sys, time, torch\n"  # torch's thread pools are up: the pool must not fork this process
         "torch.ones(64, 64) @ torch.ones(64, 64)\n"
-        "from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool, _context\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig\nfrom robotxr1_cli.env.pool import RolloutPool, _context\n"
         "assert _context().get_start_method() == 'forkserver'\n"
         "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
         "r = pool.map([({}, None), ({'qn': 5}, None)])\n"

@@ -55,7 +55,7 @@ def _panel(session, buffer: str, model_name: str):
         else:
             style = {"error": "bold red", "warning": "yellow"}.get(ev.get("level"), "white")
             lines.append(Text(f"[{ev['t']:.0f} s] {ev['text'][:120]}", style=style))
-    pending = "  (thinking…)" if session._pending is not None else ""
+    pending = "  (thinking…)" if session.thinking else ""
     prompt = Text(f"> {buffer}", style="bold") + Text("▏" + pending, style="dim")
     return Panel(Group(top, Text(""), params, Text(""), *lines, Text(""), prompt, Text(HELP_LINE, style="dim")),
                  title=f"rxr deploy-chat — {model_name} on {session.track.name}", border_style="blue")

@@ -29,7 +29,7 @@ def eval_control(
     standard protocol, and scored against the default parameters. Unparseable answers count as extraction failures.
     """
     from robotxr1_cli.env.tracks import load_track
-    from robotxr1_cli.eval.control import EvalControlConfig, public, run_eval_control
+    from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
     from robotxr1_cli.files import write_csv, write_json
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
@@ -51,11 +51,10 @@ def eval_control(
         write_records(path, backend.records)
         console.print(f"wrote {path} ({len(backend.records)} completions)")
     if json_out:
-        write_json(json_out, public(report))
+        write_json(json_out, report.to_json())
         console.print(f"wrote {json_out}")
     if csv_out:
-        rows = [{k: v for k, v in r.items() if not k.startswith("_")} for r in report["_rows"]]
-        write_csv(csv_out, rows)
+        write_csv(csv_out, [p.row() for p in report.prompts])
         console.print(f"wrote {csv_out}")
     if plot:
         from robotxr1_cli.eval.plots import plot_eval
@@ -68,13 +67,13 @@ def _fmt(x, spec=".3f"):
     return "-" if x is None else format(x, spec)
 
 
-def _print_report(report: dict, show_prompts: bool) -> None:
+def _print_report(report, show_prompts: bool) -> None:
     from rich.table import Table
 
-    t = Table(title=f"Control adaptability on {report['track']}: {report['model']}")
+    t = Table(title=f"Control adaptability on {report.track}: {report.model}")
     for col in ("behaviour", "metric", "paper default", "default (rxr)", "model", "improvement %", "failures"):
         t.add_column(col, justify="right" if col not in ("behaviour",) else "left")
-    for b, v in report["behaviours"].items():
+    for b, v in report.behaviours.items():
         t.add_row(b, v["metric"], _fmt(v["paper_baseline"]), _fmt(v["baseline"]),
                   _fmt(v["error"]), _fmt(v["improvement_pct"], "+.1f"), str(v["failures"]) + (" †" if v["failures"] else ""))
     console.print(t)
@@ -82,13 +81,13 @@ def _print_report(report: dict, show_prompts: bool) -> None:
         pt = Table(title="per prompt")
         for col in ("prompt", "ref", "paper default", "default (rxr)", "model", "improvement %", "crashed"):
             pt.add_column(col)
-        for r in report["_rows"]:
-            pt.add_row(r["prompt"], f"{r['reference']:g}", _fmt(r["paper_baseline"]), _fmt(r["baseline"]), _fmt(r["error"]),
-                       _fmt(r["improvement_pct"], "+.1f"), "-" if r["crashed"] is None else str(r["crashed"]))
+        for r in report.prompts:
+            pt.add_row(r.prompt, f"{r.reference:g}", _fmt(r.paper_baseline), _fmt(r.baseline), _fmt(r.error),
+                       _fmt(r.improvement_pct, "+.1f"), "-" if r.crashed is None else str(r.crashed))
         console.print(pt)
-    console.print(f"[bold]overall improvement: {_fmt(report['improvement_pct'], '+.1f')} %[/]   "
-                  f"extraction failures: {report['extraction_failures']}   rollouts: {report['rollouts']}   "
-                  f"wall: {report['wall_seconds']:.1f} s")
+    console.print(f"[bold]overall improvement: {_fmt(report.improvement_pct, '+.1f')} %[/]   "
+                  f"extraction failures: {report.extraction_failures}   rollouts: {report.rollouts}   "
+                  f"wall: {report.wall_seconds:.1f} s")
 
 
 def eval_decision(

@@ -21,7 +21,8 @@ import numpy as np
 from robotxr1_cli import __version__
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF
 from robotxr1_cli.env.metrics import CRASH_PENALTY, improvement
-from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool
+from robotxr1_cli.env.pool import RolloutPool
+from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import BY_NAME, DEFAULTS, clamp
 

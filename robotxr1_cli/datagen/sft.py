@@ -25,7 +25,8 @@ from pathlib import Path
 
 from robotxr1_cli.datagen.labels import INSTRUCTIONS, explain
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, load_set
-from robotxr1_cli.env.rollout import RolloutConfig, rollout_many
+from robotxr1_cli.env.pool import rollout_many
+from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.errors import BadConfig, BadData
 from robotxr1_cli.files import atomic_path, write_json
 from robotxr1_cli.llm.backends import load_backend

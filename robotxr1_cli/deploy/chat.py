@@ -315,6 +315,11 @@ class ChatSession:
             queued, self._queued = self._queued, None
             self._ask(*queued)
 
+    @property
+    def thinking(self) -> bool:
+        """A model is answering now (an instruction or a decision check)."""
+        return self._pending is not None
+
     def settle_answers(self, realtime: float = 0.0, on_step=None) -> None:
         """Scripts: drive on until the answers pending now are in, and the instruction's MPC answer.
 

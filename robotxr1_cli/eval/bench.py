@@ -6,7 +6,8 @@ import time
 
 import numpy as np
 
-from robotxr1_cli.env.rollout import Roller, RolloutConfig, default_workers, rollout_many
+from robotxr1_cli.env.pool import default_workers, rollout_many
+from robotxr1_cli.env.rollout import Roller, RolloutConfig
 from robotxr1_cli.params import SCHEMA
 
 

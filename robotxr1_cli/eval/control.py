@@ -11,20 +11,72 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from robotxr1_cli.env.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourPrompt, load_set, set_for_track
 from robotxr1_cli.env.metrics import improvement, prompt_error
-from robotxr1_cli.env.rollout import RolloutConfig, rollout_many
+from robotxr1_cli.env.pool import rollout_many
+from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
 
 PROMPT_FIELDS = ("prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed")
+
+
+@dataclass(frozen=True)
+class PromptResult:
+    """One prompt of the set: the default's error on it, and the model's parameters and error (None: no parameters)."""
+
+    behaviour: str
+    prompt: str
+    metric: str
+    reference: float
+    baseline: float
+    paper_baseline: float | None
+    error: float | None = None
+    improvement_pct: float | None = None
+    params: dict | None = None
+    crashed: bool | None = None
+    extraction_failure: bool = True
+    solver_failures: int | None = None
+    trace: np.ndarray | None = field(default=None, repr=False)  # the model's drive (with keep_traces)
+    base_trace: np.ndarray | None = field(default=None, repr=False)  # the default's drive
+
+    def summary(self) -> dict:
+        """The prompt as the JSON report lists it under its behaviour."""
+        return {k: getattr(self, k) for k in PROMPT_FIELDS}
+
+    def row(self) -> dict:
+        """One CSV row: every field but the traces."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("trace", "base_trace")}
+
+
+@dataclass
+class ControlReport:
+    """eval-control's result: the summary per behaviour (the paper's Table 2) and every prompt's result."""
+
+    track: str
+    model: str
+    improvement_pct: float | None
+    extraction_failures: int
+    wall_seconds: float
+    rollouts: int
+    behaviours: dict[str, dict]  # behaviour -> metric, baselines, error, improvement_pct, failures, prompts
+    prompts: list[PromptResult]
+
+    def prompts_of(self, behaviour: str) -> list[PromptResult]:
+        return [p for p in self.prompts if p.behaviour == behaviour]
+
+    def to_json(self) -> dict:
+        """The report as ``--json`` writes it (non-finite numbers as null)."""
+        out = {"track": self.track, "model": self.model, "improvement_pct": self.improvement_pct,
+               "extraction_failures": self.extraction_failures, "wall_seconds": self.wall_seconds,
+               "rollouts": self.rollouts, "behaviours": self.behaviours}
+        return _finite(out)
 
 
 @dataclass
@@ -44,7 +96,7 @@ GEN_BATCH = 4  # prompts per language-model call: batched decoding, and a progre
 
 
 def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, progress=None,
-                     keep_traces: bool = False, gen_progress=None) -> dict:
+                     keep_traces: bool = False, gen_progress=None) -> ControlReport:
     """``progress(done, total)`` follows the rollouts, ``gen_progress(done, total)`` the source's answers."""
     t0 = time.perf_counter()
     model = model or resolve_source(cfg.model, track=cfg.track)
@@ -70,59 +122,39 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
     base_res = results[0]
     # the paper's numbers belong to B on Circle and B' on the Grand Tour only
     paper_ok = cfg.track in SET_FOR_TRACK and (cfg.prompts is None or cfg.prompts == SET_FOR_TRACK[cfg.track])
-    rows: list[dict[str, Any]] = []
+    rows: list[PromptResult] = []
     for prompt, p in zip(prompts, chosen):
         base = prompt_error(base_res, prompt, track)
-        row = {"behaviour": prompt.behaviour, "prompt": prompt.prompt, "metric": prompt.metric,
-               "reference": prompt.reference, "baseline": base, "paper_baseline": prompt.paper_default_error if paper_ok else None}
-        if p is None:
-            row.update(error=None, improvement_pct=None, params=None, crashed=None, extraction_failure=True)
-        else:
+        row = PromptResult(prompt.behaviour, prompt.prompt, prompt.metric, prompt.reference, base,
+                           prompt.paper_default_error if paper_ok else None)
+        if p is not None:
             res = results[index[param_key(p)]] if p else base_res
             err = prompt_error(res, prompt, track)
-            row.update(error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed,
-                       extraction_failure=False, solver_failures=res.solver_failures)
+            row = replace(row, error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed,
+                          extraction_failure=False, solver_failures=res.solver_failures)
             if keep_traces:
-                row["_trace"] = res.trace
-                row["_base_trace"] = base_res.trace
+                row = replace(row, trace=res.trace, base_trace=base_res.trace)
         rows.append(row)
     behaviours: dict[str, dict] = {}
     for b in BEHAVIOURS:
-        br = [r for r in rows if r["behaviour"] == b]
+        br = [r for r in rows if r.behaviour == b]
         if not br:
             continue
-        ok = [r for r in br if not r["extraction_failure"]]
-        paper = [r["paper_baseline"] for r in br if r["paper_baseline"] is not None]
+        ok = [r for r in br if not r.extraction_failure]
+        paper = [r.paper_baseline for r in br if r.paper_baseline is not None]
         behaviours[b] = {
-            "metric": br[0]["metric"],
+            "metric": br[0].metric,
             "paper_baseline": float(np.mean(paper)) if paper else None,
-            "baseline": float(np.mean([r["baseline"] for r in br])),
-            "error": float(np.mean([r["error"] for r in ok])) if ok else None,
-            "improvement_pct": float(np.mean([r["improvement_pct"] for r in ok])) if ok else None,
+            "baseline": float(np.mean([r.baseline for r in br])),
+            "error": float(np.mean([r.error for r in ok])) if ok else None,
+            "improvement_pct": float(np.mean([r.improvement_pct for r in ok])) if ok else None,
             "failures": len(br) - len(ok),
-            "prompts": [{k: r[k] for k in PROMPT_FIELDS} | {k: v for k, v in r.items() if k.startswith("_")} for r in br],
+            "prompts": [r.summary() for r in br],
         }
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
-    return {
-        "track": cfg.track,
-        "model": getattr(model, "name", cfg.model),
-        "improvement_pct": float(np.mean(imps)) if imps else None,
-        "extraction_failures": sum(v["failures"] for v in behaviours.values()),
-        "wall_seconds": round(time.perf_counter() - t0, 2),
-        "rollouts": len(jobs),
-        "behaviours": behaviours,
-        "_rows": rows,
-    }
-
-
-def public(report: dict) -> dict:
-    """The report without private fields (traces, flat rows), ready for JSON."""
-    out = {k: v for k, v in report.items() if not k.startswith("_")}
-    out["behaviours"] = {
-        b: {**v, "prompts": [{k: x for k, x in p.items() if not k.startswith("_")} for p in v["prompts"]]}
-        for b, v in report["behaviours"].items()
-    }
-    return _finite(out)
+    return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
+                         sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
+                         behaviours, rows)
 
 
 def _finite(x):

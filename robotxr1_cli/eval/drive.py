@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 from robotxr1_cli.env.behaviours import METRIC_OF, BehaviourPrompt, default_reference, guess_behaviour
 from robotxr1_cli.env.metrics import improvement, prompt_error
-from robotxr1_cli.env.rollout import RolloutConfig, RolloutResult, rollout_many
+from robotxr1_cli.env.pool import rollout_many
+from robotxr1_cli.env.rollout import RolloutConfig, RolloutResult
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.errors import BadConfig
 

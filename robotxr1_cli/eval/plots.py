@@ -44,29 +44,29 @@ def plot_track(track, path) -> None:
     plt.close(fig)
 
 
-def plot_behaviour(track, behaviour: str, prompts: list[dict], path) -> None:
+def plot_behaviour(track, behaviour: str, prompts: list, path) -> None:
     """Left: the first prompt's trajectory coloured by speed. Right: s-speed over s for every prompt."""
     plt = _plt()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 5.5), gridspec_kw={"width_ratios": [1, 1.3]})
     _draw_track(a1, track)
     first = prompts[0]
-    tr = first.get("_trace")
+    tr = first.trace
     if tr is not None and len(tr):
         sc = a1.scatter(tr[:, COL["x"]], tr[:, COL["y"]], c=tr[:, COL["s_speed"]], s=5, cmap="plasma", zorder=3)
         fig.colorbar(sc, ax=a1, label="s-speed [m/s]")
-    a1.set_title(f"{behaviour}: \"{first['prompt']}\"", fontsize=9)
-    base = first.get("_base_trace")
+    a1.set_title(f"{behaviour}: \"{first.prompt}\"", fontsize=9)
+    base = first.base_trace
     if base is not None and len(base):
         a2.plot(base[:, COL["s"]], base[:, COL["s_speed"]], ".", color="0.6", ms=2, label="default parameters")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, p in enumerate(prompts):
-        tr = p.get("_trace")
+        tr = p.trace
         col = colors[i % len(colors)]
         if tr is not None and len(tr):
-            err = "crash" if p.get("crashed") else f"{p['error']:.3f}"
-            a2.plot(tr[:, COL["s"]], tr[:, COL["s_speed"]], ".", color=col, ms=2, label=f"{p['prompt'][:38]} ({err})")
+            err = "crash" if p.crashed else f"{p.error:.3f}"
+            a2.plot(tr[:, COL["s"]], tr[:, COL["s_speed"]], ".", color=col, ms=2, label=f"{p.prompt[:38]} ({err})")
         if behaviour in ("speed", "reverse"):
-            a2.axhline(p["reference"], color=col, ls="--", lw=0.8)
+            a2.axhline(p.reference, color=col, ls="--", lw=0.8)
     a2.set_xlabel("s along the raceline [m]")
     a2.set_ylabel("s-speed [m/s]")
     a2.set_title("speed over s (dashed: request)", fontsize=9)
@@ -77,12 +77,13 @@ def plot_behaviour(track, behaviour: str, prompts: list[dict], path) -> None:
     plt.close(fig)
 
 
-def plot_eval(report: dict, track, out_dir) -> list[Path]:
+def plot_eval(report, track, out_dir) -> list[Path]:
+    """One PNG per behaviour of an eval-control report (``ControlReport``, run with keep_traces)."""
     out_dir = Path(out_dir)
     paths = []
-    for b, v in report["behaviours"].items():
+    for b in report.behaviours:
         p = out_dir / f"{b}.png"
-        plot_behaviour(track, b, v["prompts"], p)
+        plot_behaviour(track, b, report.prompts_of(b), p)
         paths.append(p)
     return paths
 

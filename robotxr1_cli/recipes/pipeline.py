@@ -26,7 +26,7 @@ from robotxr1_cli.datagen.labels import read_windows
 from robotxr1_cli.datagen.sft import build_decision, build_mpc, phrasings
 from robotxr1_cli.deploy.quantize import run_quantize
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, default_reference
-from robotxr1_cli.eval.control import EvalControlConfig, public, run_eval_control
+from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
 from robotxr1_cli.files import atomic_path, write_json, write_jsonl
 from robotxr1_cli.llm.backends import load_backend
@@ -55,7 +55,7 @@ def _stage(times: dict, name: str):
 
 def _control(source, name: str, track: str = "grand_tour", prompts: str | None = None) -> dict:
     rep = run_eval_control(EvalControlConfig(track=track, prompts=prompts), source)
-    return {"name": name, **public(rep)}
+    return {"name": name, **rep.to_json()}
 
 
 def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int = 1000) -> Path:
@@ -70,7 +70,8 @@ def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int =
 
 def wall_hits_on(control: list[dict], tracks: tuple[str, ...]) -> list[dict]:
     """Every answer that hit a wall on B', driven again on each training track: does training see that crash?"""
-    from robotxr1_cli.env.rollout import RolloutConfig, rollout_many
+    from robotxr1_cli.env.pool import rollout_many
+    from robotxr1_cli.env.rollout import RolloutConfig
 
     hits: dict[str, dict] = {}
     for row in control:

@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import spread
-from robotxr1_cli.env.rollout import RolloutConfig, RolloutPool, default_workers
+from robotxr1_cli.env.pool import RolloutPool, default_workers
+from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
 from robotxr1_cli.files import read_jsonl
@@ -155,9 +156,9 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
         def eval_fn(backend):
             tuner = MPCTuner(backend, _opts(cfg))
             rep = run_eval_control(EvalControlConfig(track=cfg.eval_track, workers=workers), tuner)
-            return {"track": cfg.eval_track, "improvement_pct": rep["improvement_pct"],
-                    "extraction_failures": rep["extraction_failures"],
-                    **{f"{b}_pct": v["improvement_pct"] for b, v in rep["behaviours"].items()}}
+            return {"track": cfg.eval_track, "improvement_pct": rep.improvement_pct,
+                    "extraction_failures": rep.extraction_failures,
+                    **{f"{b}_pct": v["improvement_pct"] for b, v in rep.behaviours.items()}}
 
         summary, trainer, tok = _fit(cfg, rows, [FormatReward(MPC_TAGS), ParamReward(), drive], device, resume,
                                      progress, eval_fn, timing, before=[_Records()])

@@ -33,7 +33,7 @@ import numpy as np
 
 from robotxr1_cli.env.behaviours import METRIC_OF
 from robotxr1_cli.env.metrics import rmse
-from robotxr1_cli.env.rollout import RolloutPool
+from robotxr1_cli.env.pool import RolloutPool
 from robotxr1_cli.env.sim.simulator import COL
 from robotxr1_cli.llm.parsing import MPC_TAGS, format_score, parse_decision, parse_mpc
 from robotxr1_cli.params import param_key
