@@ -1,29 +1,26 @@
-"""rxr sft, grpo-mpc, grpo-decision, plot-training: options -> a config dataclass -> one core call."""
+"""rxr sft, grpo-mpc, grpo-decision, plot-training: options -> a config dataclass -> one core call.
+
+The trainers' options are not declared here: ``config_command`` builds each from the fields of its config
+dataclass (``train/config.py``, ``opt(default, help)``), the way TRL derives its command line from its
+dataclasses. Every option defaults to "not given", so a YAML file (``--config``) and the tiny-model
+defaults fill in what the flags leave out.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+import types
+import typing
 from pathlib import Path
 
 import typer
 
 from robotxr1_cli.cli.console import console, err_console
+from robotxr1_cli.train.config import TINY_DEFAULTS, GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, TrainCommon, field_help
 
-MODEL = typer.Option(None, "--model", help="Alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b), hub id, or a model folder "
-                     "(e.g. one `rxr init-tiny` or `rxr sft --full` wrote). Default: qwen2.5-3b.")
-OUT = typer.Option(None, "--out", help="Run folder: metrics.jsonl, checkpoints/, tb/, and the trained adapter or model.")
-CONFIG = typer.Option(None, "--config", help="YAML file of config fields (flags override it; unknown keys are an error).")
-ADAPTER = typer.Option(None, "--adapter", help="LoRA adapter to start from (e.g. rxr sft's); training continues it.")
-FULL = typer.Option(None, "--full/--lora", help="Train every weight instead of a LoRA adapter (how the tiny model learns).")
-STEPS = typer.Option(None, "--max-steps", help="Optimizer steps.")
-SAVE = typer.Option(None, "--save-steps", help="Checkpoint every K steps.")
-RESUME = typer.Option(None, "--resume", help="Continue from the last checkpoint in --out (weights, optimizer, scheduler, RNG, step).")
-LR = typer.Option(None, "--learning-rate", help="Peak learning rate.")
-SEED = typer.Option(None, "--seed")
-DEVICE = typer.Option(None, "--device", help="cpu or cuda (default: CUDA when available; bf16 there, fp32 on a CPU).")
-BIT4 = typer.Option(None, "--load-in-4bit", help="QLoRA: 4-bit weights through bitsandbytes (CUDA only).")
-MERGE = typer.Option(None, "--merge", help="Also write OUT/merged: the adapter merged into the model, for `rxr quantize`.")
-RAG_K = typer.Option(None, "--rag-k", help="Memories retrieved into each prompt (0: none).")
-WANDB = typer.Option(False, "--wandb", help="Also log to Weights & Biases (offline unless WANDB_API_KEY is set; never asks).")
+CONFIG_HELP = "YAML file of config fields (flags override it; unknown keys are an error)."
+WANDB_HELP = "Also log to Weights & Biases (offline unless WANDB_API_KEY is set; never asks)."
 
 
 def _progress(title: str, metric: str = "reward"):
@@ -49,94 +46,95 @@ def _report(res: dict) -> None:
     console.print(f"metrics: {Path(res['out']) / 'metrics.jsonl'}   plots: rxr plot-training {res['out']}")
 
 
-def _flags(**kw) -> dict:
-    if kw.pop("wandb", False):
-        kw["report_to"] = ("tensorboard", "wandb")
-    return kw
+def _cli_type(hint):
+    """The option type typer parses for a config field's type (``X | None`` -> X)."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    return hint
 
 
-def sft(
-    dataset: list[Path] = typer.Option(..., "--dataset", help="Chat JSONL (rxr generate-sft-dataset) or ShareGPT JSON (upstream sets); repeat for several."),
-    model: str = MODEL, out: str = OUT, config: Path = CONFIG, adapter: str = ADAPTER, full: bool = FULL,
-    max_steps: int = STEPS, save_steps: int = SAVE, resume: bool = RESUME, learning_rate: float = LR,
-    batch_size: int = typer.Option(None, "--batch-size", help="Conversations per device step (paper: 2)."),
-    grad_accum: int = typer.Option(None, "--grad-accum", help="Gradient accumulation (paper: 4)."),
-    lora_r: int = typer.Option(None, "--lora-r", help="LoRA rank (paper: 16)."),
-    seed: int = SEED, device: str = DEVICE, load_in_4bit: bool = BIT4, merge: bool = MERGE, wandb: bool = WANDB,
-):
-    """Supervised fine-tuning (TRL SFTTrainer): LoRA by default, every weight with --full; loss on the answer only."""
-    from robotxr1_cli.train.config import SFTRunConfig, build_config
+def _option(cls: type, f: dataclasses.Field, hint) -> inspect.Parameter:
+    text, flag = field_help(cls, f.name)
+    default = f.default
+    tiny = TINY_DEFAULTS.get(cls, {}).get(f.name)
+    if "default:" not in text and default not in (None, False):
+        text += f" (default: {default}" + (f"; tiny model: {tiny}" if tiny is not None else "") + ")"
+    info = typer.Option(None, flag or "--" + f.name.replace("_", "-"), help=text, show_default=False)
+    return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=info, annotation=_cli_type(hint))
+
+
+def config_command(cls: type[TrainCommon], run, title: str, metric: str, report, extra: tuple[inspect.Parameter, ...] = (),
+                   doc: str = ""):
+    """A typer command whose options are ``cls.CLI_OPTIONS``, ``--config``, ``--wandb`` and ``extra``.
+
+    The command builds ``cls`` with ``build_config`` (YAML < flags < tiny defaults), runs ``run(cfg,
+    progress=...)`` under a progress line, and prints ``report(result)``.
+    """
+    from robotxr1_cli.train.config import build_config
+
+    hints = typing.get_type_hints(cls)
+    by_name = {f.name: f for f in dataclasses.fields(cls)}
+    params = list(extra) + [_option(cls, by_name[n], hints[n]) for n in cls.CLI_OPTIONS]
+    params += [inspect.Parameter("config", inspect.Parameter.KEYWORD_ONLY, annotation=Path,
+                                 default=typer.Option(None, "--config", help=CONFIG_HELP)),
+               inspect.Parameter("wandb", inspect.Parameter.KEYWORD_ONLY, annotation=bool,
+                                 default=typer.Option(False, "--wandb", help=WANDB_HELP))]
+
+    def command(**kw):
+        config, wandb = kw.pop("config"), kw.pop("wandb")
+        if wandb:
+            kw["report_to"] = ("tensorboard", "wandb")
+        kw = {k: tuple(str(x) for x in v) if isinstance(v, list) else v for k, v in kw.items()}
+        cfg = build_config(cls, config, **kw)
+        prog, update = _progress(title, metric)
+        with prog:
+            res = run(cfg, progress=update)
+        report(res)
+        _report(res)
+
+    command.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    command.__annotations__ = {p.name: p.annotation for p in params}
+    command.__doc__ = doc
+    command.__name__ = title.replace("-", "_")
+    return command
+
+
+def _sft(cfg, progress):
     from robotxr1_cli.train.sft import run_sft
 
-    cfg = build_config(SFTRunConfig, config, **_flags(
-        datasets=tuple(str(d) for d in dataset), model=model, out=out or "runs/sft", adapter=adapter, full=full,
-        max_steps=max_steps, save_steps=save_steps, resume=resume, learning_rate=learning_rate, batch_size=batch_size,
-        grad_accum=grad_accum, lora_r=lora_r, seed=seed, device=device, load_in_4bit=load_in_4bit, merge=merge,
-        wandb=wandb))
-    prog, update = _progress("sft", "loss")
-    with prog:
-        res = run_sft(cfg, progress=update)
-    console.print(f"train loss {res['train_loss']:.4f} on {res['rows']} conversations")
-    _report(res)
+    return run_sft(cfg, progress=progress)
 
 
-def grpo_mpc(
-    model: str = MODEL, out: str = OUT, config: Path = CONFIG, adapter: str = ADAPTER, full: bool = FULL,
-    track: str = typer.Option(None, "--track", help="Track the training prompts drive on (paper: circle), or several comma-separated (circle,oval): every prompt once per track, each rewarded against that track's default drive."),
-    eval_track: str = typer.Option(None, "--eval-track", help="Track of the B' evaluation every --eval-steps (paper: grand_tour)."),
-    eval_steps: int = typer.Option(None, "--eval-steps", help="Evaluate B' every N steps (0: never)."),
-    num_generations: int = typer.Option(None, "--num-generations", help="Answers sampled per prompt (paper: 4)."),
-    max_completion_length: int = typer.Option(None, "--max-completion-length", help="Token budget of one answer (paper: 750)."),
-    workers: int = typer.Option(None, "--workers", help="Rollout worker processes (default: all cores)."),
-    max_steps: int = STEPS, save_steps: int = SAVE, resume: bool = RESUME, learning_rate: float = LR,
-    seed: int = SEED, device: str = DEVICE, load_in_4bit: bool = BIT4, merge: bool = MERGE, rag_k: int = RAG_K,
-    use_vllm: bool = typer.Option(None, "--use-vllm", help="Generate with vLLM in TRL's colocate mode (CUDA + vllm)."),
-    wandb: bool = WANDB,
-):
-    """GRPO for the MPC role with closed-loop driving rewards: R_drive (rollouts) + R_fmt + R_param."""
-    from robotxr1_cli.train.config import GRPOMPCConfig, build_config
+def _grpo_mpc(cfg, progress):
     from robotxr1_cli.train.grpo import run_grpo_mpc
 
-    cfg = build_config(GRPOMPCConfig, config, **_flags(
-        model=model, out=out or "runs/grpo_mpc", adapter=adapter, full=full, track=track, eval_track=eval_track,
-        eval_steps=eval_steps, num_generations=num_generations, max_completion_length=max_completion_length,
-        workers=workers, max_steps=max_steps, save_steps=save_steps, resume=resume, learning_rate=learning_rate,
-        seed=seed, device=device, load_in_4bit=load_in_4bit, merge=merge, rag_k=rag_k, use_vllm=use_vllm,
-        wandb=wandb))
-    prog, update = _progress("grpo-mpc")
-    with prog:
-        res = run_grpo_mpc(cfg, progress=update)
-    console.print(f"{res['prompts']} training prompts, {res['rollout_workers']} rollout workers, "
-                  f"{res['infra_failures']} infrastructure failures")
-    _report(res)
+    return run_grpo_mpc(cfg, progress=progress)
 
 
-def grpo_decision(
-    model: str = MODEL, out: str = OUT, config: Path = CONFIG, adapter: str = ADAPTER, full: bool = FULL,
-    dataset: str = typer.Option(None, "--dataset", help="Labelled windows (default: the shipped datasets/decision/train.jsonl)."),
-    test_dataset: str = typer.Option(None, "--test-dataset", help="Windows for the accuracy every --eval-steps (default: the shipped datasets/decision/test.jsonl)."),
-    eval_steps: int = typer.Option(None, "--eval-steps", help="Test accuracy every N steps (0: never)."),
-    num_generations: int = typer.Option(None, "--num-generations", help="Answers sampled per prompt (paper: 8)."),
-    max_completion_length: int = typer.Option(None, "--max-completion-length", help="Token budget of one answer (paper: 250)."),
-    max_steps: int = STEPS, save_steps: int = SAVE, resume: bool = RESUME, learning_rate: float = LR,
-    seed: int = SEED, device: str = DEVICE, load_in_4bit: bool = BIT4, merge: bool = MERGE, rag_k: int = RAG_K,
-    use_vllm: bool = typer.Option(None, "--use-vllm", help="Generate with vLLM in TRL's colocate mode (CUDA + vllm)."),
-    wandb: bool = WANDB,
-):
-    """GRPO for the decision role: R_accuracy against the rule labels + R_fmt."""
-    from robotxr1_cli.train.config import GRPODecisionConfig, build_config
+def _grpo_decision(cfg, progress):
     from robotxr1_cli.train.grpo import run_grpo_decision
 
-    cfg = build_config(GRPODecisionConfig, config, **_flags(
-        model=model, out=out or "runs/grpo_decision", adapter=adapter, full=full, dataset=dataset,
-        test_dataset=test_dataset, eval_steps=eval_steps, num_generations=num_generations,
-        max_completion_length=max_completion_length, max_steps=max_steps, save_steps=save_steps, resume=resume,
-        learning_rate=learning_rate, seed=seed, device=device, load_in_4bit=load_in_4bit, merge=merge, rag_k=rag_k,
-        use_vllm=use_vllm, wandb=wandb))
-    prog, update = _progress("grpo-decision")
-    with prog:
-        res = run_grpo_decision(cfg, progress=update)
-    _report(res)
+    return run_grpo_decision(cfg, progress=progress)
+
+
+def _datasets_param() -> inspect.Parameter:
+    info = typer.Option(..., "--dataset", help="Chat JSONL (rxr generate-sft-dataset) or ShareGPT JSON (upstream sets); "
+                        "repeat for several.")
+    return inspect.Parameter("datasets", inspect.Parameter.KEYWORD_ONLY, default=info, annotation=list[Path])
+
+
+sft = config_command(
+    SFTRunConfig, _sft, "sft", "loss", extra=(_datasets_param(),),
+    report=lambda res: console.print(f"train loss {res['train_loss']:.4f} on {res['rows']} conversations"),
+    doc="Supervised fine-tuning (TRL SFTTrainer): LoRA by default, every weight with --full; loss on the answer only.")
+grpo_mpc = config_command(
+    GRPOMPCConfig, _grpo_mpc, "grpo-mpc", "reward",
+    report=lambda res: console.print(f"{res['prompts']} training prompts, {res['rollout_workers']} rollout workers, "
+                                     f"{res['infra_failures']} infrastructure failures"),
+    doc="GRPO for the MPC role with closed-loop driving rewards: R_drive (rollouts) + R_fmt + R_param.")
+grpo_decision = config_command(
+    GRPODecisionConfig, _grpo_decision, "grpo-decision", "reward", report=lambda res: None,
+    doc="GRPO for the decision role: R_accuracy against the rule labels + R_fmt.")
 
 
 def plot_training(

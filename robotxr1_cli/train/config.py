@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.files import read_config_file
@@ -25,32 +26,54 @@ def track_list(spec: str) -> tuple[str, ...]:
     return tuple(t.strip() for t in spec.split(","))
 
 
+def opt(default, help: str, flag: str | None = None):
+    """A config field that is also a command-line option: its help text (and flag, when not --NAME) live here only.
+
+    ``cli/train_cmd.py`` builds each trainer's options from these fields; a subclass that changes a default
+    redeclares the field plainly and keeps the help of the class that declared it (``field_help``).
+    """
+    return field(default=default, metadata={"help": help, **({"flag": flag} if flag else {})})
+
+
+def field_help(cls: type, name: str) -> tuple[str, str | None]:
+    """(help, flag) of a config field, from the nearest class in ``cls``'s MRO that declared it with ``opt``."""
+    for klass in cls.__mro__:
+        f = getattr(klass, "__dataclass_fields__", {}).get(name)
+        if f is not None and "help" in f.metadata:
+            return f.metadata["help"], f.metadata.get("flag")
+    raise KeyError(f"{cls.__name__}.{name} has no help: declare it with opt(...)")
+
+
 @dataclass
 class TrainCommon:
-    model: str = "qwen2.5-3b"  # alias, hub id or folder
-    out: str = "runs/train"
-    adapter: str | None = None  # a LoRA adapter to start from (e.g. the SFT one); training continues it
-    full: bool = False  # fine-tune every weight instead of a LoRA adapter
-    lora_r: int = 16
+    CLI_OPTIONS: ClassVar[tuple[str, ...]] = ()  # the fields a command exposes, in --help order
+
+    model: str = opt("qwen2.5-3b", "Alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b), hub id, or a model folder (e.g. one "
+                     "`rxr init-tiny` or `rxr sft --full` wrote).")
+    out: str = opt("runs/train", "Run folder: metrics.jsonl, checkpoints/, tb/, and the trained adapter or model.")
+    adapter: str | None = opt(None, "LoRA adapter to start from (e.g. rxr sft's); training continues it.")
+    full: bool = opt(False, "Train every weight instead of a LoRA adapter (how the tiny model learns).", "--full/--lora")
+    lora_r: int = opt(16, "LoRA rank.")
     lora_alpha: int = 16
     lora_dropout: float = 0.0
     lora_targets: tuple[str, ...] = GRPO_TARGETS
-    learning_rate: float = 2e-4
-    max_steps: int = 150
-    save_steps: int = 50
+    learning_rate: float = opt(2e-4, "Peak learning rate.")
+    max_steps: int = opt(150, "Optimizer steps.")
+    save_steps: int = opt(50, "Checkpoint every K steps.")
     logging_steps: int = 1
     warmup_steps: int = 0
     warmup_ratio: float = 0.0
     weight_decay: float = 0.01
     lr_scheduler: str = "linear"
     max_grad_norm: float = 1.0
-    seed: int = 0
-    device: str | None = None  # cpu | cuda (None: CUDA when available)
-    load_in_4bit: bool = False  # QLoRA through bitsandbytes (CUDA only)
+    seed: int = opt(0, "Seed of data order, sampling and initialisation.")
+    device: str | None = opt(None, "cpu or cuda (default: CUDA when available; bf16 there, fp32 on a CPU).")
+    load_in_4bit: bool = opt(False, "QLoRA: 4-bit weights through bitsandbytes (CUDA only).", "--load-in-4bit")
     report_to: tuple[str, ...] = ("tensorboard",)  # add "wandb" to log there too (never interactive)
-    resume: bool = False  # continue from the last checkpoint in out/checkpoints
-    merge: bool = False  # also write out/merged: the adapter merged into the model (what `rxr quantize` takes)
-    rag_k: int = 5
+    resume: bool = opt(False, "Continue from the last checkpoint in --out (weights, optimizer, scheduler, RNG, step).",
+                       "--resume")
+    merge: bool = opt(False, "Also write OUT/merged: the adapter merged into the model, for `rxr quantize`.", "--merge")
+    rag_k: int = opt(5, "Memories retrieved into each prompt (0: none).")
     rag_dir: str | None = None
 
     def check(self) -> None:
@@ -76,9 +99,14 @@ class TrainCommon:
 class SFTRunConfig(TrainCommon):
     """``rxr sft``: LoRA r 16 / alpha 16, lr 2e-4, 150 steps, batch 2 x grad-accum 4, warm-up 5, wd 0.01, linear."""
 
+    CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
+        "model", "out", "adapter", "full", "max_steps", "save_steps", "resume", "learning_rate", "batch_size",
+        "grad_accum", "lora_r", "seed", "device", "load_in_4bit", "merge")
+
+    out: str = "runs/sft"
     datasets: tuple[str, ...] = ()
-    batch_size: int = 2
-    grad_accum: int = 4
+    batch_size: int = opt(2, "Conversations per device step.")
+    grad_accum: int = opt(4, "Gradient accumulation steps.")
     warmup_steps: int = 5
     max_length: int = 2048
     epochs: float = 1.0  # upper bound; max_steps normally ends training first
@@ -105,13 +133,13 @@ class GRPORunConfig(TrainCommon):
     max_grad_norm: float = 0.1
     adam_beta1: float = 0.9
     adam_beta2: float = 0.99
-    num_generations: int = 4
+    num_generations: int = opt(4, "Answers sampled per prompt.")
     prompts_per_step: int = 1  # the paper's batch 1: one prompt and its group per optimizer step
-    max_completion_length: int = 750
+    max_completion_length: int = opt(750, "Token budget of one answer.")
     temperature: float = 1.0
     beta: float = 0.0  # KL weight (0: no reference model, TRL's default)
-    use_vllm: bool = False  # TRL's colocate mode (needs vLLM and CUDA)
-    eval_steps: int = 50  # evaluate every N steps (0: never)
+    use_vllm: bool = opt(False, "Generate with vLLM in TRL's colocate mode (CUDA + vllm).", "--use-vllm")
+    eval_steps: int = opt(50, "Evaluate every N steps (0: never).")
 
     def check(self) -> None:
         super().check()
@@ -127,11 +155,18 @@ class GRPORunConfig(TrainCommon):
 class GRPOMPCConfig(GRPORunConfig):
     """``rxr grpo-mpc``: 4 generations, 750 completion tokens, 750 steps; rollouts on Circle, B' on the Grand Tour."""
 
+    CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
+        "model", "out", "adapter", "full", "track", "eval_track", "eval_steps", "num_generations",
+        "max_completion_length", "workers", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device",
+        "load_in_4bit", "merge", "rag_k", "use_vllm")
+
+    out: str = "runs/grpo_mpc"
     max_steps: int = 750
-    track: str = "circle"  # training track, or several comma-separated ("circle,oval"): each prompt once per track
-    eval_track: str = "grand_tour"
+    track: str = opt("circle", "Track the training prompts drive on (paper: circle), or several comma-separated "
+                     "(circle,oval): every prompt once per track, each rewarded against that track's default drive.")
+    eval_track: str = opt("grand_tour", "Track of the B' evaluation every --eval-steps (paper: grand_tour).")
     phrasings: int = 50  # generated phrasings per behaviour, beside B (never B')
-    workers: int | None = None  # rollout worker processes (None: all cores)
+    workers: int | None = opt(None, "Rollout worker processes (default: all cores).")
     rollout_timeout: float = 120.0  # seconds for one batch of rollouts before it counts as an infrastructure failure
     drive_floor: float = -4.0  # R_drive = max(improvement, floor); also what an unparseable answer scores
 
@@ -154,11 +189,18 @@ class GRPOMPCConfig(GRPORunConfig):
 class GRPODecisionConfig(GRPORunConfig):
     """``rxr grpo-decision``: 8 generations, 250 completion tokens, 800 steps; test accuracy every eval_steps."""
 
+    CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
+        "model", "out", "adapter", "full", "dataset", "test_dataset", "eval_steps", "num_generations",
+        "max_completion_length", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device", "load_in_4bit",
+        "merge", "rag_k", "use_vllm")
+
+    out: str = "runs/grpo_decision"
     max_steps: int = 800
     num_generations: int = 8
     max_completion_length: int = 250
-    dataset: str = str(TRAIN_WINDOWS)
-    test_dataset: str = str(TEST_WINDOWS)
+    dataset: str = opt(str(TRAIN_WINDOWS), "Labelled windows (default: the shipped datasets/decision/train.jsonl).")
+    test_dataset: str = opt(str(TEST_WINDOWS), "Windows for the accuracy every --eval-steps (default: the shipped "
+                            "datasets/decision/test.jsonl).")
     windows: int | None = None  # use N training windows spread over the file (None: all)
     eval_windows: int = 25  # test windows in each evaluation (x 8 instructions)
 
