@@ -8,7 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from robotxr1_cli.deploy.chat import ChatConfig, ChatSession, ModelAnswerer, answerer_for, handle, run_script
+from robotxr1_cli.deploy.answerers import ModelAnswerer, answerer_for
+from robotxr1_cli.deploy.commands import handle, run_script
+from robotxr1_cli.deploy.session import ChatConfig, ChatSession
 from robotxr1_cli.llm.backends.fake import FakeBackend
 from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
 from robotxr1_cli.params import DEFAULTS

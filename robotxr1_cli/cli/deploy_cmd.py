@@ -1,4 +1,4 @@
-"""rxr deploy-chat: the terminal around deploy.chat's session (a live panel, a line editor, or a script)."""
+"""rxr deploy-chat: the terminal around deploy.session's ChatSession (a live panel, a line editor, or a script)."""
 
 from __future__ import annotations
 
@@ -137,7 +137,9 @@ def deploy_chat(
     """Talk to the car while it drives: each instruction re-tunes the running MPC (the paper's on-car chat)."""
     from rich.live import Live
 
-    from robotxr1_cli.deploy.chat import ChatConfig, ChatSession, answerer_for, handle
+    from robotxr1_cli.deploy.answerers import answerer_for
+    from robotxr1_cli.deploy.commands import handle
+    from robotxr1_cli.deploy.session import ChatConfig, ChatSession
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import DecisionJudge
@@ -173,7 +175,7 @@ def deploy_chat(
 
 
 def _run_script(session, script: Path, speed: float) -> None:
-    from robotxr1_cli.deploy.chat import run_script
+    from robotxr1_cli.deploy.commands import run_script
 
     shown = 0
 

@@ -1,5 +1,6 @@
 """A chat with the car while it drives: the session logic of ``rxr deploy-chat``, without any UI.
 
+What answers (``deploy.answerers``) and how a line of input is read (``deploy.commands``) live apart.
 The simulator and MPC drive continuously; an instruction goes to the MPC
 role in a background thread and its parsed parameters are applied to the
 running MPC when the answer arrives, so driving never waits for the model.
@@ -22,102 +23,26 @@ import re
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from robotxr1_cli.datagen.labels import RATE_HZ, make_window, window_sample
-from robotxr1_cli.env.behaviours import BehaviourPrompt, default_reference, guess_behaviour, requested_speed
+from robotxr1_cli.deploy.answerers import Answer
+from robotxr1_cli.env.behaviours import requested_speed
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.errors import BadConfig, RxrError
 from robotxr1_cli.files import write_json
-from robotxr1_cli.llm.roles import DecisionJudge, MPCTuner
+from robotxr1_cli.llm.roles import DecisionJudge
 from robotxr1_cli.params import DEFAULTS, clamp
-from robotxr1_cli.sources import DefaultParams, OracleParams, ParamsFile
 
 PERTURB = {"qalpha": 0.0, "track_safety_margin": 1.0}  # the paper's oscillating start
 STATE_HZ = float(RATE_HZ)  # the state log, and the judge's windows, at the training windows' rate
 MAX_INSTRUCTION = 2000  # characters an instruction keeps (the rest is cut, and the session says so)
-_NORMAL = re.compile(r"\b(normal|default|as before|usual|regular)\b", re.I)
-_SMOOTH = re.compile(r"smooth|jerk|fluid|gentl|comfort", re.I)
-
-
-@dataclass
-class Answer:
-    params: dict | None  # None: nothing usable came back
-    changes: list[str] = field(default_factory=list)
-    completion: str = ""
-    latency_s: float = 0.0
-    tokens: int = 0
-    error: str | None = None
-    kind: str = "model"  # "model": changes are parser repairs; "table": notes on how the words were read
-
-    @property
-    def tok_s(self) -> float | None:
-        return self.tokens / self.latency_s if self.tokens and self.latency_s > 0 else None
-
-
-class ModelAnswerer:
-    """A language model in the MPC role (any backend)."""
-
-    def __init__(self, tuner: MPCTuner):
-        self.tuner, self.name = tuner, tuner.name
-
-    def answer(self, instruction: str) -> Answer:
-        t = time.perf_counter()
-        rec = self.tuner.ask(instruction)
-        return Answer(rec["params"], rec["changes"], rec["completion"], time.perf_counter() - t,
-                      rec["completion_tokens"], rec["error"])
-
-
-class TableAnswerer:
-    """``default``, ``params:FILE`` or ``oracle``: the instruction's behaviour read from its words.
-
-    "normal", "default" or "as before" ask for the defaults; a request with a speed gets that speed
-    whatever else it asks (the oracle: its smooth parameters with the speed bounds at that speed when
-    it also asks for smoothness).
-    """
-
-    def __init__(self, source):
-        self.source = source
-        self.name = f"oracle ({source.path.name})" if isinstance(source, OracleParams) else source.name
-
-    def answer(self, instruction: str) -> Answer:
-        t = time.perf_counter()
-        if isinstance(self.source, DefaultParams) or _NORMAL.search(instruction):
-            return Answer({}, ["the default parameters"], "", time.perf_counter() - t, kind="table")
-        try:
-            behaviour, ref = guess_behaviour(instruction)
-        except BadConfig as e:
-            return Answer(None, error=str(e).split(";")[0], latency_s=time.perf_counter() - t, kind="table")
-        ref = default_reference(behaviour, ref)
-        params = self._params(behaviour, ref)
-        if params is not None and behaviour == "speed" and _SMOOTH.search(instruction):
-            bounds = {k: v for k, v in params.items() if k in ("v_min", "v_max")}
-            params = (self._params("smooth", 0.0) or {}) | bounds
-        if params is None:
-            return Answer(None, error=f"{self.name} has no answer for '{behaviour}'", latency_s=time.perf_counter() - t,
-                          kind="table")
-        return Answer(params, [f"read as '{behaviour}'" + (f" at {ref:g} m/s" if behaviour == "speed" else "")],
-                      "", time.perf_counter() - t, kind="table")
-
-    def _params(self, behaviour: str, ref: float) -> dict | None:
-        if isinstance(self.source, OracleParams):
-            return self.source.params_for_behaviour(behaviour, ref)
-        return self.source.params_for(BehaviourPrompt(behaviour, "", ref, ""))
-
-
-def answerer_for(source):
-    """The chat answerer for a parameter source (``sources.resolve_source``)."""
-    if isinstance(source, MPCTuner):
-        return ModelAnswerer(source)
-    if isinstance(source, (DefaultParams, ParamsFile, OracleParams)):
-        return TableAnswerer(source)
-    raise BadConfig(f"deploy-chat cannot ask {type(source).__name__}")
 
 
 @dataclass
@@ -365,57 +290,3 @@ class ChatSession:
         self._pool.shutdown(wait=False, cancel_futures=True)
         if self._log:
             self._log.close()
-
-
-def run_script(session: ChatSession, lines, on_event=None, realtime: float = 0.0) -> None:
-    """Feed lines (instructions and /commands) to a session, as deploy-chat --script does."""
-    for line in lines:
-        if not handle(session, line, on_event, realtime):
-            break
-
-
-def handle(session: ChatSession, line: str, on_event=None, realtime: float = 0.0) -> bool:
-    """One line of input; False on /quit."""
-    line = line.strip()
-    if not line:
-        return True
-    if not line.startswith("/"):
-        session.say(line)
-        session.settle_answers(realtime, on_event)
-        return True
-    cmd, _, arg = line.partition(" ")
-    arg = arg.strip()
-    if cmd == "/quit":
-        return False
-    if cmd == "/params":
-        session.emit("params", params=session.params, why="/params")
-    elif cmd == "/reset":
-        session.reset()
-    elif cmd == "/perturb":
-        session.perturb()
-    elif cmd == "/wait":
-        try:
-            seconds = float(arg)
-        except ValueError:
-            session.message("/wait takes seconds, e.g. /wait 10", "error")
-            return True
-        if not 0 < seconds <= 3600:
-            session.message("/wait takes 0 to 3600 seconds", "error")
-            return True
-        session.wait(seconds, realtime, on_event)
-    elif cmd in ("/plot", "/save"):
-        if not arg:
-            session.message(f"{cmd} takes a file name, e.g. {cmd} {'drive.png' if cmd == '/plot' else 'session.json'}",
-                            "error")
-            return True
-        try:
-            p = session.plot(arg) if cmd == "/plot" else session.save(arg)
-            session.message(f"wrote {p}")
-        except OSError as e:
-            session.message(f"cannot write {arg}: {e.strerror}", "error")
-    else:
-        session.message(f"unknown command {cmd[:30]}; use /params /reset /perturb /wait S /plot FILE /save FILE /quit",
-                        "error")
-    return True
-
-
