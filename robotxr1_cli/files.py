@@ -34,11 +34,13 @@ def atomic_path(path: str | Path, suffix: str = ""):
 
 
 def write_json(path, obj) -> None:
+    """Write ``obj`` to ``path`` as indented JSON, atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=2) + "\n")
 
 
 def write_csv(path, rows: list[dict]) -> None:
+    """Write dict rows to ``path`` as CSV, atomically; columns: all keys, first seen first; dicts and lists as JSON."""
     cols: list[str] = []
     for r in rows:
         cols += [k for k in r if k not in cols]
@@ -50,6 +52,7 @@ def write_csv(path, rows: list[dict]) -> None:
 
 
 def write_jsonl(path, rows) -> int:
+    """Write ``rows`` to ``path`` as JSON lines, atomically; returns how many were written."""
     n = 0
     with atomic_path(path) as tmp, open(tmp, "w") as f:
         for r in rows:
@@ -82,6 +85,7 @@ def read_config_file(path, what: str, fmt: str | None = None):
 
 
 def read_jsonl(path) -> list[dict]:
+    """The objects of a JSON-lines file, blank lines skipped; BadData if it is missing or a line is not JSON."""
     path = Path(path)
     if not path.is_file():
         raise BadData(f"{path} not found")

@@ -15,6 +15,8 @@ from robotxr1_cli.errors import BadConfig
 
 @dataclass(frozen=True)
 class SpecKind:
+    """One kind of ``--model`` spec: name, syntax in help text, whether it is a language model, how it is matched."""
+
     name: str
     syntax: str  # as the help text shows it
     llm: bool  # a language model (text in, text out) rather than a fixed parameter table
@@ -42,6 +44,8 @@ FIXED_HELP = ", ".join(k.syntax for k in KINDS if not k.llm)
 
 @dataclass(frozen=True)
 class ModelSpec:
+    """A parsed ``--model`` spec: its kind, the argument after the prefix, and the text as written."""
+
     kind: SpecKind
     arg: str  # what follows the prefix (a path, a model name), or the whole spec for gguf and hf
     text: str  # the spec as written

@@ -15,6 +15,8 @@ from robotxr1_cli.errors import BadParams
 
 @dataclass(frozen=True)
 class ParamSpec:
+    """One tunable MPC parameter: its name, range, default, meaning (units in the text) and accepted aliases."""
+
     name: str
     low: float
     high: float
@@ -80,6 +82,7 @@ def validate(params: Mapping[str, float], *, partial: bool = True) -> dict[str, 
 
 
 def clamp(name: str, value: float) -> float:
+    """``value`` clipped into the range of the parameter ``name``."""
     spec = BY_NAME[name]
     return min(max(float(value), spec.low), spec.high)
 

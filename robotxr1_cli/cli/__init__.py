@@ -50,6 +50,7 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 
 def main() -> None:
+    """Run the rxr app: an RxrError becomes a one-line message and exit status 1 (raised as is with RXR_DEBUG)."""
     from robotxr1_cli.errors import RxrError
 
     try:

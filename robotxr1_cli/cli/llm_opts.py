@@ -21,6 +21,7 @@ TIMEOUT = typer.Option(60.0, "--timeout", help="openai: seconds to wait for one 
 
 def make_options(adapter=None, rag_k=5, rag_dir=None, max_new_tokens=512, temperature=0.0, no_grammar=False,
                  device=None, dtype=None, timeout=60.0):
+    """The LLMOptions built from the shared command-line option values (``no_grammar`` becomes ``grammar``)."""
     from robotxr1_cli.llm.roles import LLMOptions
 
     return LLMOptions(adapter=adapter, rag_k=rag_k, rag_dir=rag_dir, max_new_tokens=max_new_tokens,
@@ -28,6 +29,7 @@ def make_options(adapter=None, rag_k=5, rag_dir=None, max_new_tokens=512, temper
 
 
 def model_slug(spec: str) -> str:
+    """A file-name-safe form of a model spec (at most 80 characters; ``model`` if nothing is left)."""
     import re
 
     return re.sub(r"[^A-Za-z0-9._-]+", "_", spec.replace("://", "_")).strip("_")[:80] or "model"

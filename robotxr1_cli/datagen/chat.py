@@ -32,6 +32,7 @@ def _check(msgs, where: str) -> list[dict]:
 
 
 def from_sharegpt(item: dict, where: str) -> list[dict]:
+    """The checked chat messages of one ShareGPT item, its ``from`` roles mapped to system / user / assistant."""
     conv = item.get("conversations")
     if not isinstance(conv, list):
         raise BadData(f"{where}: ShareGPT items need a 'conversations' list")

@@ -33,6 +33,8 @@ def _on_raceline(track, s: float, t: float) -> float:
 
 @dataclass
 class Style:
+    """A driving style: MPC parameters or a reference controller's lateral target (m), and a settling time (s)."""
+
     name: str
     params: dict | None = None  # MPC parameters, or None for the lateral reference controller
     n_ref: Callable[..., float] = _on_raceline  # (track, s, t) -> lateral target relative to the raceline
@@ -99,6 +101,10 @@ STYLE_TRACKS = {"oscillating": ("circle", "oval")}
 
 def windows_from_trace(trace: np.ndarray, track, n: int, rng: random.Random, style: str, min_len: int = 3,
                        max_len: int = 12) -> list[dict]:
+    """``n`` labelled windows of ``min_len``..``max_len`` samples at random spots of a 50 Hz trace thinned to 10 Hz.
+
+    A window counts as crashed if the first collision comes before its end; too short a trace gives none.
+    """
     step = int(round(SAMPLE_HZ / RATE_HZ))
     tr = trace[::step]
     if len(tr) < max_len + 1:

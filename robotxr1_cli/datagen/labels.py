@@ -53,6 +53,7 @@ def _arr(window: dict, key: str) -> np.ndarray:
 
 
 def features(window: dict) -> dict:
+    """The numbers the label rules read from a window: mean speeds and offset, sign changes of d, wall distances."""
     s_speed, d_speed, d = _arr(window, "s_speed"), _arr(window, "d_speed"), _arr(window, "d")
     dl, dr = _arr(window, "d_left"), _arr(window, "d_right")
     signs = np.sign(d[d != 0])

@@ -68,6 +68,7 @@ def decode(behaviour: str, z: np.ndarray, ref: float | None) -> dict:
 
 
 def encode(behaviour: str, params: dict, ref: float | None) -> np.ndarray:
+    """Parameter dict -> unit-cube point of a behaviour's search (inverse of ``decode``; missing names: defaults)."""
     z = []
     for name in SEARCH[behaviour]:
         lo, hi = _bounds(name)
@@ -81,6 +82,8 @@ def encode(behaviour: str, params: dict, ref: float | None) -> np.ndarray:
 
 @dataclass
 class OracleConfig:
+    """Settings of one oracle run: track, behaviours, rollout budget, speed grid, workers, seed, CMA-ES step size."""
+
     track: str = "circle"
     behaviours: tuple[str, ...] = BEHAVIOURS
     budget: int = 1600  # rollouts in all
@@ -106,6 +109,7 @@ class OracleConfig:
         return cmd
 
     def tasks(self) -> list[tuple[str, float | None]]:
+        """The (behaviour, requested speed) pairs to search: one per grid speed for ``speed``, else speed None."""
         out: list[tuple[str, float | None]] = []
         for b in self.behaviours:
             out += [(b, v) for v in self.speeds] if b == "speed" else [(b, None)]
@@ -124,6 +128,7 @@ def _metric(res, behaviour: str) -> float:
 
 
 def optimise(cfg: OracleConfig, progress=None) -> dict:
+    """The best parameters per task found by CMA-ES within the rollout budget, with baselines and search history."""
     import cma  # only the search needs it
 
     t0 = time.perf_counter()

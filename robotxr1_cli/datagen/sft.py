@@ -138,6 +138,10 @@ def _title(memory: str) -> str:
 
 
 def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[str], reasoning: bool = True) -> str:
+    """The SFT target for an MPC prompt: reasoning that cites up to three memories, then the parameter answer.
+
+    With ``reasoning`` off it is the ``<answer>`` block alone.
+    """
     body = ", ".join(f"'{k}': {v:g}" for k, v in params.items())
     if not reasoning:  # the answer alone: a small model trained from scratch learns the format first
         return f"<answer>new_mpc_params = {{{body}}}</answer>"
@@ -157,6 +161,7 @@ def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[s
 
 
 def decision_answer(window: dict, key: str) -> str:
+    """The SFT target for a decision prompt: the rule's reasoning from the numbers, an explanation and the label."""
     why, label = explain(window, key)
     expl = (f"The state {'meets' if label else 'does not meet'} the rule for '{INSTRUCTIONS[key]}'.")
     return (f"<reasoning>{why}</reasoning>\n<explanation>{expl}</explanation>\n"

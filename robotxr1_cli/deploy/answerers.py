@@ -21,6 +21,8 @@ _SMOOTH = re.compile(r"smooth|jerk|fluid|gentl|comfort", re.I)
 
 @dataclass
 class Answer:
+    """One answer to an instruction: parameters over the defaults, the changes or notes, latency (s) and tokens."""
+
     params: dict | None  # None: nothing usable came back
     changes: list[str] = field(default_factory=list)
     completion: str = ""

@@ -58,6 +58,10 @@ def _token_table(tok, n_vocab: int):
 
 
 def write_gguf(model, tok, model_dir: str, out: Path, outtype: str = "f16", name: str = "rxr-model") -> dict:
+    """Write the model and its tokenizer to ``out`` as a qwen2 GGUF; returns the tensor and vocabulary counts.
+
+    ``outtype`` ``f16`` stores matrices in float16 (1-D tensors stay float32); anything else writes all float32.
+    """
     import gguf
     import numpy as np
 
@@ -121,6 +125,7 @@ def write_gguf(model, tok, model_dir: str, out: Path, outtype: str = "f16", name
 
 
 def llama_quantize(src: Path, dst: Path, qtype: str, threads: int | None = None) -> None:
+    """Quantize the GGUF ``src`` into ``dst`` as ``qtype`` (a key of TYPES) with llama.cpp; BackendError on failure."""
     import llama_cpp
 
     params = llama_cpp.llama_model_quantize_default_params()
@@ -183,6 +188,10 @@ def verify(model, tok, gguf_path: Path, n_tokens: int = 32, n_strings: int = 300
 
 def run_quantize(model_dir: str, out: str | Path, qtype: str = "q5_k_m", adapter: str | None = None,
                  check: bool = True, force: bool = False) -> dict:
+    """Convert a HF model (+ LoRA) to a GGUF of ``qtype`` at ``out``, atomically; returns a summary of the run.
+
+    With ``check`` the summary includes the tokenizer and greedy-token comparison with the HF model (``verify``).
+    """
     from robotxr1_cli.files import atomic_path
 
     qtype = qtype.lower()

@@ -29,6 +29,7 @@ LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
 def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address or name (127.x, ::1, localhost)."""
     return host in LOOPBACK or host.startswith("127.")
 
 
@@ -40,6 +41,7 @@ class _Queue:
         self.model = threading.Lock()
 
     def enter(self) -> bool:
+        """Admit one request: True and counted in, or False at once when ``size`` are already in."""
         with self.cond:
             if self.n >= self.size:
                 return False

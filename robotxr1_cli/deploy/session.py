@@ -47,6 +47,8 @@ MAX_INSTRUCTION = 2000  # characters an instruction keeps (the rest is cut, and 
 
 @dataclass
 class ChatConfig:
+    """Settings of a chat session: track, judge period and window (simulated s), answer timeout (wall s), seed."""
+
     track: str = "grand_tour"
     decision_every_s: float = 3.0  # with a judge: simulated seconds between checks
     window_s: float = 1.2  # the state window a check reads (12 samples at 10 Hz, the longest the judge saw in training)
@@ -90,6 +92,7 @@ class ChatSession:
         return self.sim.time
 
     def emit(self, kind: str, **data) -> dict:
+        """Record an event stamped with simulated time; chat kinds also go to ``talk``; all go to the log, if any."""
         ev = {"type": kind, "t": round(self.t, 3), **data}
         with self._lock:
             self.events.append(ev)
@@ -266,19 +269,26 @@ class ChatSession:
 
     # ----- commands -------------------------------------------------------
     def perturb(self) -> None:
+        """Apply the paper's oscillating start (qalpha 0, track_safety_margin 1) over the defaults."""
         self.apply(PERTURB, "perturb: the paper's oscillating start")
 
     def plot(self, path: str | Path) -> Path:
+        """Plot the path driven so far (10 Hz x, y) on the track to ``path``; returns the image's path."""
         from robotxr1_cli.eval.plots import plot_xy
 
         xy = np.array(self.history) if self.history else np.zeros((0, 2))
         return plot_xy(self.track, xy, path, title=f"deploy-chat on {self.track.name}: {self.t:.0f} s")
 
     def save(self, path: str | Path) -> Path:
+        """Write the track, simulated time, current parameters and all events to ``path`` as JSON."""
         write_json(path, {"track": self.track.name, "t": self.t, "params": self.params, "events": self.events})
         return Path(path)
 
     def summary(self) -> dict:
+        """Simulated time, state count, and the mean s-speed and speed RMSE (m/s) over the last 5 s of states.
+
+        The RMSE is against the requested speed, and None when the instruction asked for none.
+        """
         sv = [s["s_speed"] for s in self.states[-50:]]
         return {"t": self.t, "states": len(self.states), "mean_s_speed_5s": float(np.mean(sv)) if sv else None,
                 "speed_rmse_5s": rmse(np.array(sv) - self.requested_speed) if sv and self.requested_speed else None}

@@ -31,6 +31,11 @@ def default_reference(behaviour: str, ref: float | None = None) -> float:
 
 @dataclass(frozen=True)
 class BehaviourPrompt:
+    """One instruction of a behaviour set: its behaviour, metric, reference (m/s or 0) and wording.
+
+    ``paper_default_error`` is the default parameters' error the paper reports for it, where known.
+    """
+
     behaviour: str
     metric: str
     reference: float
@@ -39,6 +44,7 @@ class BehaviourPrompt:
 
 
 def load_set(name_or_path: str) -> list[BehaviourPrompt]:
+    """The prompts of behaviour set B, B' or a JSON file; BadData if it is missing or a prompt is malformed."""
     path = SETS.get(name_or_path) or Path(name_or_path)
     try:
         raw = json.loads(Path(path).read_text())

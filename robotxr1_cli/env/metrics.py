@@ -19,6 +19,7 @@ E_S_CONVENTION = "E_S_lat"
 
 
 def rmse(x) -> float:
+    """The root mean square of ``x`` (NaN for an empty array)."""
     x = np.asarray(x, float)
     return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
 
@@ -47,6 +48,7 @@ def metrics(trace: np.ndarray, track, v_request: float | None = None) -> dict[st
 
 
 def error_of(prompt: BehaviourPrompt, m: dict[str, float]) -> float:
+    """The error a prompt is scored by: its own metric (E_C, E_V, E_R or E_S) from a metrics dict."""
     return m[prompt.metric]
 
 

@@ -33,6 +33,8 @@ U_REG = 1e-4
 
 @dataclass
 class MPCConfig:
+    """The MPC's fixed settings: horizon N, step dt (s), wheelbase (m), steering limits (rad, rad/s), HPIPM options."""
+
     N: int = 40
     dt: float = 0.05
     wheelbase: float = 0.307
@@ -47,6 +49,8 @@ class MPCConfig:
 
 
 class Command(NamedTuple):
+    """One MPC output: speed (m/s), steering angle (rad), acceleration feed-forward (m/s^2), and whether it solved."""
+
     speed: float  # [m/s] requested speed
     steer: float  # [rad] requested steering angle
     accel: float  # [m/s^2] acceleration feed-forward
@@ -55,6 +59,8 @@ class Command(NamedTuple):
 
 @dataclass
 class MPCStats:
+    """An MPC's counters: solves, failed solves, fallbacks to a stop command, and each solve's wall time (ms)."""
+
     solves: int = 0
     failures: int = 0
     fallbacks_brake: int = 0
@@ -173,6 +179,7 @@ class MPC:
         self.reset()
 
     def reset(self):
+        """Forget the plan and the QP multipliers, so the next solve starts cold (with the warm-up iterations)."""
         self.X: Any = None  # (N+1, NX) plan, None until the first solve
         self.U: Any = None  # (N, NU)
         self.lam_x = np.zeros(self.nw)
@@ -180,6 +187,7 @@ class MPC:
         self._shifts = 0
 
     def set_params(self, params: dict):
+        """Use these parameters over the defaults from the next solve on; unknown names are ignored."""
         p = dict(DEFAULTS)
         p.update({k: float(v) for k, v in params.items() if k in NAMES})
         self.params = p

@@ -77,6 +77,7 @@ def _run_job(job: Job, keep_trace: bool) -> RolloutResult:
 
 
 def default_workers() -> int:
+    """The default number of rollout workers: one per CPU core, at least one."""
     return max(1, os.cpu_count() or 1)
 
 
@@ -142,6 +143,11 @@ class RolloutPool:
 
     def map(self, jobs: Sequence[Job | tuple], keep_trace: bool = False, progress=None,
             timeout: float | None = None) -> list[RolloutResult]:
+        """Run ``jobs`` on the workers; results keep the order of ``jobs``.
+
+        ``progress(done, total)`` is called after each finished job. A failing worker raises, and so does ``timeout``
+        (wall seconds for the whole batch) running out.
+        """
         full = as_jobs(jobs)
         if self._ex is None:
             assert self._roller is not None, "map() runs inside 'with RolloutPool(...)', before close()"

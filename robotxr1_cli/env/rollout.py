@@ -25,6 +25,8 @@ from robotxr1_cli.params import DEFAULTS
 
 @dataclass
 class RolloutConfig:
+    """The rollout protocol: track, settling time (s), samples recorded at 50 Hz, start s (m), vehicle and seed."""
+
     track: str = "grand_tour"
     settle_s: float = 5.0
     record_samples: int = 1000
@@ -49,6 +51,11 @@ def as_jobs(jobs: Sequence[Job | tuple]) -> list[Job]:
 
 @dataclass
 class RolloutResult:
+    """One rollout's outcome: full parameters, metrics, crash time (simulated s), solver counts and times, trace.
+
+    ``solve_ms_median`` is the median MPC solve in milliseconds, ``wall_s`` the rollout's wall time in seconds.
+    """
+
     params: dict
     metrics: dict
     crashed: bool
@@ -104,6 +111,10 @@ class Roller:
         self.mpc = make_mpc(self.track, self.sim.vp, mpc_cfg)
 
     def run(self, params: dict | None = None, v_request: float | None = None, keep_trace: bool | None = None) -> RolloutResult:
+        """Drive one rollout under the protocol with ``params`` over the defaults, scored against ``v_request`` (m/s).
+
+        A crash or an empty trace scores every error metric the penalty; so does any metric value that is not finite.
+        """
         t0 = time.perf_counter()
         cfg, sim, mpc = self.cfg, self.sim, self.mpc
         s0 = self.start_s
@@ -141,10 +152,12 @@ class Rollers:
         self.by_track = {cfg.track: Roller(cfg)}
 
     def get(self, track: str | None) -> Roller:
+        """The Roller of ``track`` (None: the pool's own track), built on first use."""
         track = track or self.cfg.track
         if track not in self.by_track:
             self.by_track[track] = Roller(replace(self.cfg, track=track))
         return self.by_track[track]
 
     def run(self, job: Job, keep_trace: bool = False) -> RolloutResult:
+        """Drive one job on its track's Roller."""
         return self.get(job.track).run(job.params, job.v_request, keep_trace)

@@ -26,6 +26,8 @@ from robotxr1_cli.files import atomic_path
 
 @dataclass
 class OvalSpec:
+    """What an oval is made from: straights, turn radius, width, margin (m), speed limits (m/s, m/s^2), spacing."""
+
     straight: float = 8.0  # [m] length of each straight
     radius: float = 3.0  # [m] centerline radius of the turns
     width: float = 2.6  # [m] track width
@@ -72,6 +74,10 @@ def _normals(p: np.ndarray) -> np.ndarray:
 
 
 def min_curvature_offsets(center: np.ndarray, half_width: float, margin: float) -> np.ndarray:
+    """Offsets (m, left positive) along the centerline normals that minimise the squared second differences.
+
+    Each offset stays within ``half_width - margin`` of the centerline (bounded linear least squares).
+    """
     m = len(center)
     nrm = _normals(center)
     D = np.zeros((m, m))
@@ -94,6 +100,10 @@ def _heading_curvature(p: np.ndarray):
 
 
 def speed_profile(kappa: np.ndarray, ds: np.ndarray, spec: OvalSpec) -> np.ndarray:
+    """The speed (m/s) at each raceline point from its curvature and the segment lengths ``ds`` (m).
+
+    min(v_top, sqrt(a_lat / |kappa|)), then capped by the acceleration and braking limits, twice round the closed lap.
+    """
     v = np.minimum(spec.v_top, np.sqrt(spec.a_lat / np.maximum(np.abs(kappa), 1e-6)))
     m = len(v)
     for _ in range(2):
@@ -107,6 +117,7 @@ def speed_profile(kappa: np.ndarray, ds: np.ndarray, spec: OvalSpec) -> np.ndarr
 
 
 def generate_oval(spec: OvalSpec) -> dict:
+    """The global_waypoints.json contents of an oval: its centerline and a minimum-curvature raceline with speeds."""
     center = oval_centerline(spec)
     half = spec.width / 2
     alpha = min_curvature_offsets(center, half, spec.margin)
@@ -135,6 +146,7 @@ def generate_oval(spec: OvalSpec) -> dict:
 
 
 def write_generated(data: dict, out_dir: Path) -> Path:
+    """Write generated track data as global_waypoints.json in ``out_dir``, atomically; returns the file's path."""
     out = Path(out_dir) / WAYPOINTS_FILE
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp:

@@ -60,6 +60,10 @@ class Track:
     # ----- construction -------------------------------------------------
     @classmethod
     def from_waypoints(cls, name: str, raceline: list[dict], centerline: list[dict], source: str = "") -> Track:
+        """A Track from the race stack's raceline and centerline waypoints (dicts with x_m, y_m, ...).
+
+        BadTrack when there are fewer than 10 raceline points, a key is missing, or the raceline leaves the track.
+        """
         if len(raceline) < 10:
             raise BadTrack(f"track '{name}': raceline has {len(raceline)} waypoints; need at least 10")
         get = lambda key: np.array([float(w[key]) for w in raceline])  # noqa: E731
@@ -96,6 +100,7 @@ class Track:
 
     # ----- lookups over s (periodic) ------------------------------------
     def wrap(self, s):
+        """``s`` (m) wrapped into [0, length)."""
         return np.mod(s, self.length)
 
     def _at(self, table: np.ndarray, s):
@@ -134,6 +139,7 @@ class Track:
 
     # ----- Frenet <-> Cartesian ------------------------------------------
     def frenet_to_cartesian(self, s, n):
+        """The (x, y) of the Frenet point (s, n): ``n`` metres left of the raceline at ``s``."""
         psi = self.psi_at(s)
         return self._at(self.x, s) - n * np.sin(psi), self._at(self.y, s) + n * np.cos(psi)
 
@@ -183,15 +189,18 @@ class Track:
 
     # ----- geometry for plots and metrics ----------------------------------
     def walls_xy(self) -> tuple[np.ndarray, np.ndarray]:
+        """The left and right walls as (x, y) rows over the dense s grid."""
         lx, ly = self.frenet_to_cartesian(self.s, self.d_left)
         rx, ry = self.frenet_to_cartesian(self.s, -self.d_right)
         return np.column_stack([lx, ly]), np.column_stack([rx, ry])
 
     def centerline_xy(self) -> np.ndarray:
+        """The centerline as (x, y) rows over the dense s grid."""
         cx, cy = self.frenet_to_cartesian(self.s, self.center_offset_at(self.s))
         return np.column_stack([cx, cy])
 
     def summary(self) -> dict:
+        """The track's lengths and widths (m), raceline speed range (m/s), peak |curvature| (1/m), scaling, source."""
         width = self.d_left + self.d_right
         return {
             "name": self.name,
@@ -210,6 +219,10 @@ class Track:
 # ----- files ------------------------------------------------------------
 
 def read_waypoints_file(path: Path, name: str | None = None) -> Track:
+    """The Track in a race stack global_waypoints.json, with the speed_scaling.yaml beside it (if any).
+
+    Its name defaults to the folder's for a global_waypoints.json, else the file's stem; TrackNotFound or BadTrack.
+    """
     path = Path(path)
     name = name or (path.parent.name if path.name == WAYPOINTS_FILE else path.stem)
     try:
@@ -245,6 +258,7 @@ def read_speed_scaling(path: Path) -> float:
 
 
 def user_tracks_dir() -> Path:
+    """The folder imported tracks go to: ``tracks/`` in the rxr home."""
     return rxr_home() / "tracks"
 
 
@@ -255,6 +269,10 @@ def _search(extra=None) -> list[Path]:
 
 
 def find_track_file(name: str, extra=None) -> Path:
+    """The waypoints file of a named track (first match on the search path), or a JSON path given as the name.
+
+    TrackNotFound names the known tracks and how to import or generate one.
+    """
     if name.endswith(".json") and Path(name).is_file():
         return Path(name)
     for folder in _search(extra):
@@ -273,6 +291,7 @@ _CACHE: dict[tuple, Track] = {}
 
 
 def load_track(name: str, extra=None) -> Track:
+    """The named track (or JSON file), read once and cached until its file changes."""
     f = find_track_file(name, extra)
     key = (str(f.resolve()), f.stat().st_mtime)
     if key not in _CACHE:
@@ -281,6 +300,7 @@ def load_track(name: str, extra=None) -> Track:
 
 
 def list_tracks(extra=None) -> dict[str, Path]:
+    """Every track on the search path: name -> its waypoints file (the first folder holding a name wins)."""
     found: dict[str, Path] = {}
     for folder in _search(extra):
         if folder.is_dir():
@@ -290,6 +310,7 @@ def list_tracks(extra=None) -> dict[str, Path]:
 
 
 def import_track(src: Path, name: str, dest_root: Path | None = None) -> Path:
+    """Validate ``src`` and copy it atomically as track ``name`` (default under the user's folder); the new file."""
     read_waypoints_file(Path(src), name)  # validates before copying
     dest = (dest_root or user_tracks_dir()) / name
     with atomic_path(dest / WAYPOINTS_FILE) as tmp:

@@ -12,10 +12,15 @@ from robotxr1_cli.params import SCHEMA
 
 
 def random_params(rng: np.random.Generator) -> dict[str, float]:
+    """A parameter set drawn uniformly over every parameter's full range."""
     return {p.name: float(rng.uniform(p.low, p.high)) for p in SCHEMA}
 
 
 def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollouts: int | None = None, seed: int = 0) -> dict:
+    """MPC solve times (ms) and failures, one default rollout's real-time factor, and pool rollouts per second.
+
+    Solve times and failures include six stress parameter sets (three behaviour-like, three random from ``seed``).
+    """
     workers = workers or default_workers()
     cfg = RolloutConfig(track=track)
     roller = Roller(cfg)

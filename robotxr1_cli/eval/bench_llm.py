@@ -81,6 +81,10 @@ def _bench_one(spec: str, msgs: list, new_tokens: int, threads: int | None) -> d
 def bench_inference(specs: list[str], n_prompts: int = 5, new_tokens: int = 64, rag_k: int = 5,
                     threads: int | None = None, progress=None) -> dict:
     # prompts (with retrieval) are built here, so a child holds only its model, not the embedder
+    """Prompt and generation tokens/s, latency and peak memory of each model on the first ``n_prompts`` B' prompts.
+
+    Each model runs in its own spawned process; speed and latency are also given relative to the first model.
+    """
     retriever = retriever_for("mpc", rag_k)
     msgs = mpc_prompts([p.prompt for p in load_set("B'")][:n_prompts], retriever, rag_k)
     rows = []

@@ -81,6 +81,8 @@ class ControlReport:
 
 @dataclass
 class EvalControlConfig:
+    """Settings of eval-control: parameter source spec, track, behaviour set (None: the track's), workers, seed."""
+
     model: str = "default"
     track: str = "grand_tour"
     prompts: str | None = None  # behaviour set: B, B' or a JSON file; None: by track

@@ -13,6 +13,10 @@ from robotxr1_cli.datagen.labels import INSTRUCTIONS, cases
 
 
 def run_eval_decision(judge, windows: list[dict], progress=None) -> dict:
+    """The judge's accuracy (%) on each window paired with all eight instructions, overall and per instruction.
+
+    An unparsed answer counts as wrong and as an extraction failure; the always-False baseline is reported beside it.
+    """
     t0 = time.perf_counter()
     cs = cases(windows)
     answers = judge.judge_many([(text, w) for _, text, w, _ in cs], progress=progress)

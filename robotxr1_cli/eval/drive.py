@@ -18,6 +18,8 @@ from robotxr1_cli.errors import BadConfig
 
 @dataclass
 class DriveScore:
+    """One instruction driven: prompt, track, the default's and the proposed parameters' error, improvement (%)."""
+
     prompt: BehaviourPrompt
     track: str
     baseline: float

@@ -30,6 +30,7 @@ def _draw_track(ax, track):
 
 
 def plot_track(track, path) -> None:
+    """Plot a track to PNG ``path``: walls, centerline, and the raceline coloured by its speed, with s = 0 marked."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 6))
     _draw_track(ax, track)

@@ -73,4 +73,8 @@ def mpc_answer_grammar(lead: str = "") -> str:
 
 
 def decision_answer_grammar(lead: str = "") -> str:
+    """Grammar of what follows ``<answer>`` in the decision role: ``Adhering to Human: True|False</answer>``.
+
+    ``lead`` as in ``mpc_answer_grammar``.
+    """
     return f'root ::= {_lead(lead)}ws "Adhering to Human: " ("True" | "False") ws "</answer>"\nws ::= [ \\n]?\n'

@@ -29,6 +29,8 @@ _DECISION = re.compile(r"adhering\s+to\s+human\s*:?\s*\**\s*(true|false)\b", re.
 
 @dataclass
 class MPCParse:
+    """An MPC answer as read: parameters (None: extraction failed), the parser's changes, the error, the name score."""
+
     params: dict[str, float] | None  # None: extraction failure
     changes: list[str] = field(default_factory=list)  # what the parser repaired, clamped or dropped
     error: str | None = None  # why extraction failed
@@ -41,6 +43,8 @@ class MPCParse:
 
 @dataclass
 class DecisionParse:
+    """A decision answer as read: True or False (None: none found), and why not."""
+
     answer: bool | None
     error: str | None = None
 
@@ -50,6 +54,7 @@ class DecisionParse:
 
 
 def tag_counts(text: str, tag: str) -> tuple[int, int]:
+    """How often ``<tag>`` and ``</tag>`` occur in ``text``: (opening, closing)."""
     return text.count(f"<{tag}>"), text.count(f"</{tag}>")
 
 
@@ -80,10 +85,12 @@ class _Scan:
                 break
 
     def peek(self) -> str:
+        """The next character after whitespace and comments ('' at the end), without consuming it."""
         self.ws()
         return self.t[self.i] if self.i < len(self.t) else ""
 
     def key(self) -> str | None:
+        """A quoted key (stripped) or a bare name read at the cursor; None when no key stands there."""
         c = self.peek()
         if c in "'\"":
             end = self.t.find(c, self.i + 1)
@@ -237,6 +244,7 @@ def parse_mpc(text: str) -> MPCParse:
 
 
 def parse_decision(text: str) -> DecisionParse:
+    """The last ``Adhering to Human: True|False`` in the ``<answer>`` block, else in the whole text; never raises."""
     if not isinstance(text, str):
         return DecisionParse(None, "completion is not text")
     text = text[:MAX_TEXT]

@@ -49,12 +49,14 @@ def _num(x: float) -> str:
 
 
 def param_table() -> str:
+    """The parameter schema as a Markdown table: name, range, default and meaning."""
     rows = ["| name | min | max | default | meaning |", "|---|---|---|---|---|"]
     rows += [f"| {p.name} | {_num(p.low)} | {_num(p.high)} | {_num(p.default)} | {p.meaning} |" for p in SCHEMA]
     return "\n".join(rows)
 
 
 def mpc_messages(instruction: str, memories: Sequence[str] = ()) -> list[dict]:
+    """The MPC-role chat (system + user): the cost, parameter table, memories, answer format and instruction."""
     parts = [COST, "Parameters:\n" + param_table()]
     if memories:
         parts.append("Memories:\n" + "\n".join(f"- {m}" for m in memories))
@@ -76,6 +78,7 @@ def format_window(window: dict) -> str:
 
 
 def decision_messages(instruction: str, window: dict, hints: Sequence[str] = ()) -> list[dict]:
+    """The decision-role chat (system + user): the state window, hints, answer format and instruction."""
     parts = [format_window(window)]
     if hints:
         parts.append("Hints:\n" + "\n".join(f"- {h}" for h in hints))

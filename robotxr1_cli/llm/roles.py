@@ -61,12 +61,15 @@ class _Role:
         self.name = self.backend.name
 
     def gen_config(self) -> GenConfig:
+        """The GenConfig of this role's calls: the options' token budget, temperature and grammar, and the role."""
         return GenConfig(max_new_tokens=self.opts.max_new_tokens, temperature=self.opts.temperature, role=self.role,
                          grammar=self.opts.grammar)
 
 
 @dataclass
 class MPCTuner(_Role):
+    """A backend in the MPC role: driving instructions in, parsed MPC parameters out (cached per prompt text)."""
+
     role = "mpc"
 
     def __post_init__(self):
@@ -74,9 +77,14 @@ class MPCTuner(_Role):
         self._cache: dict[str, dict | None] = {}
 
     def messages(self, instructions: Sequence[str]) -> list[list[dict]]:
+        """The MPC-role chats of the instructions, with their retrieved memories."""
         return mpc_prompts(instructions, self.retriever, self.opts.rag_k)
 
     def ask_many(self, instructions: Sequence[str], extra: Sequence[dict] | None = None) -> list[dict]:
+        """Ask once per instruction; one record per completion (text, parsed parameters, changes, tokens, time).
+
+        Records are also kept in ``records``; ``extra`` holds fields merged into each instruction's record.
+        """
         msgs = self.messages(instructions)
         gens = self.backend.generate(msgs, self.gen_config())
         out = []
@@ -91,10 +99,12 @@ class MPCTuner(_Role):
         return out
 
     def ask(self, instruction: str) -> dict:
+        """The record of one instruction's completion (see ``ask_many``)."""
         return self.ask_many([instruction])[0]
 
     # the ParamSource interface (sources.py): what eval-control, the oracle teacher and GRPO's evaluation use
     def params_for_batch(self, prompts) -> list[dict | None]:
+        """Parsed parameters per behaviour prompt (None: extraction failed); only uncached prompts are asked."""
         todo = [p for p in prompts if p.prompt not in self._cache]
         if todo:
             recs = self.ask_many([p.prompt for p in todo],
@@ -109,9 +119,15 @@ class MPCTuner(_Role):
 
 @dataclass
 class DecisionJudge(_Role):
+    """A backend in the decision role: does a state window follow an instruction?"""
+
     role = "decision"
 
     def judge_many(self, cases: Sequence[tuple[str, dict]], batch: int = 16, progress=None) -> list[bool | None]:
+        """True or False per (instruction, window) case, None where nothing parsed; ``batch`` cases per call.
+
+        Each completion is kept in ``records``; ``progress(done, total)`` is called after each batch.
+        """
         cfg = self.gen_config()
         answers: list[bool | None] = []
         for i in range(0, len(cases), batch):
@@ -133,4 +149,5 @@ class DecisionJudge(_Role):
 
 
 def write_records(path: str | Path, records: list[dict]) -> int:
+    """Write completion records to ``path`` as JSON lines, atomically; returns how many were written."""
     return write_jsonl(path, records)

@@ -33,6 +33,8 @@ CHAT_TEMPLATE = (
 
 @dataclass
 class TinySpec:
+    """The tiny model's shape: widths, layers, attention and KV heads, context, vocab cap, seed, tied embeddings."""
+
     hidden_size: int = 256
     intermediate_size: int = 768
     num_hidden_layers: int = 4
@@ -44,6 +46,7 @@ class TinySpec:
     tie_embeddings: bool = True  # Qwen2.5 0.5B-3B tie them, 7B does not
 
     def check(self):
+        """Raise BadConfig unless the widths are multiples of 256, the head counts divide evenly and there is a layer."""
         for k in ("hidden_size", "intermediate_size"):
             v = getattr(self, k)
             if v <= 0 or v % 256:
@@ -91,6 +94,7 @@ def corpus(seed: int = 0, n_decision: int = 200) -> list[str]:
 
 
 def train_tokenizer(texts: list[str], vocab_size: int):
+    """A byte-level BPE tokenizer trained on ``texts`` with Qwen2's pre-tokenizer split and ChatML special tokens."""
     from tokenizers import Regex, Tokenizer, decoders, models, normalizers, pre_tokenizers, processors, trainers
 
     tok = Tokenizer(models.BPE())

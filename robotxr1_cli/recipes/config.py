@@ -9,6 +9,9 @@ from robotxr1_cli.errors import BadConfig
 
 @dataclass
 class PipelineConfig:
+    """Every setting of ``rxr tiny-pipeline``. How the GRPO settings were chosen (on the training tracks, never on
+    B'): docs/results/tiny-pipeline.md."""
+
     out: str = "runs/tiny-pipeline"
     seeds: tuple[int, ...] = (0, 1)
     rag_k: int = 2  # memories in the real prompt (the paper's 5 cost the CPU budget prompt length)
@@ -21,14 +24,10 @@ class PipelineConfig:
     grpo_mpc_steps: int = 100
     grpo_decision_steps: int = 60
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
-    # grpo-mpc, chosen on the greedy Circle check (the training objective), never on B': at 5e-5 the policy hardly
-    # moved (KL 2e-4); at 2e-4 without a KL term the answers turned to garbage by step 27; 2e-4 with the KL term kept them
-    grpo_learning_rate: float = 2e-4
-    grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model
+    grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check
+    grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
     teacher: str = "memories"  # the ranges' middles; "memories:varied" draws each value inside its range
-    # grpo-mpc training tracks. Circle alone ranks smooth answers backwards: its default drive is already steady
-    # (E_S 0.12), so the memories' smoothing answer scores -160 % there and +48 % on the oval (E_S 1.08)
-    grpo_tracks: str = "circle,oval"
+    grpo_tracks: str = "circle,oval"  # Circle alone ranks smoothing answers below doing nothing
     check_per_behaviour: int = 5  # training-track check: generated phrasings per behaviour (greedy; the training objective)
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
     completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens

@@ -71,6 +71,10 @@ def render_from(out: str | Path) -> str:
 
 def render_report(control: list[dict], decision: list[dict], times: dict, cfg: PipelineConfig, out: Path,
                   checks: list[dict] | None = None, hits: list[dict] | None = None) -> str:
+    """The tiny-pipeline report in Markdown: control and decision tables, track checks, wall hits and stage times.
+
+    The reward trends are read from the grpo-mpc run folders under ``out``.
+    """
     tracks = track_list(cfg.grpo_tracks)
     L = ["# tiny-pipeline report", "",
          "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",

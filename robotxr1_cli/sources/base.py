@@ -8,6 +8,8 @@ from robotxr1_cli.env.behaviours import BehaviourPrompt
 
 
 class ParamSource(Protocol):
+    """Anything that answers behaviour prompts with MPC parameters: a ``name`` and ``params_for_batch``."""
+
     name: str
 
     def params_for_batch(self, prompts: Sequence[BehaviourPrompt]) -> list[dict | None]: ...
@@ -19,7 +21,9 @@ class _Fixed:
     name = "fixed"
 
     def params_for(self, prompt: BehaviourPrompt) -> dict | None:
+        """The parameters over the defaults for one prompt (None: no answer); each fixed source defines it."""
         raise NotImplementedError
 
     def params_for_batch(self, prompts: Sequence[BehaviourPrompt]) -> list[dict | None]:
+        """``params_for`` of each prompt in turn."""
         return [self.params_for(p) for p in prompts]

@@ -53,6 +53,7 @@ class MemoriesTeacher(_Fixed):
               "reverse": ("revers",), "smooth": ("smooth", "jerk", "lateral acceleration", "acceleration limits")}
 
     def memories(self, instruction: str) -> list[str]:
+        """The best two of the top eight retrieved memories whose titles are on the instruction's topic (else any)."""
         if self._retriever is None:
             self._retriever = load_retriever("mpc", self.rag_dir)
         found = self._retriever.top_k_batch([instruction], 8)[0]
@@ -65,6 +66,11 @@ class MemoriesTeacher(_Fixed):
 
     def params_for_text(self, instruction: str, ref: float | None, memories: list[str] | None = None) -> dict:
         # varied: one reproducible draw per instruction; otherwise every range gives its middle
+        """The parameters the memories' words give for ``instruction``, clamped into range.
+
+        A requested speed ``ref`` (m/s) sets v_max to it and v_min just below. ``varied`` draws each unstated amount
+        reproducibly inside its range; otherwise the middle is taken.
+        """
         rng = random.Random(f"{self.seed}:{instruction}:{ref}") if self.varied else None
 
         def pick(lo: float, hi: float) -> float:
@@ -112,4 +118,5 @@ class MemoriesTeacher(_Fixed):
         return out
 
     def params_for(self, prompt: BehaviourPrompt) -> dict:
+        """``params_for_text`` of the prompt, with its reference as the requested speed for ``speed`` prompts only."""
         return self.params_for_text(prompt.prompt, prompt.reference if prompt.behaviour == "speed" else None)

@@ -52,6 +52,7 @@ class ParamsFile(_Fixed):
         self.table = raw
 
     def params_for(self, prompt: BehaviourPrompt) -> dict:
+        """The file's parameters for the prompt's behaviour; ``ref``, ``ref+X``, ``ref-X`` resolved and clamped."""
         out = {}
         for k, v in self.table.get(prompt.behaviour, {}).items():
             if isinstance(v, str):
@@ -81,6 +82,12 @@ class OracleParams(_Fixed):
             raise BadData(f"{self.path} is not an rxr oracle file ({e})") from None
 
     def params_for_behaviour(self, behaviour: str, ref: float | None = None) -> dict | None:
+        """The oracle's parameters for a behaviour (None: not in the file); ``speed`` at ``ref`` (m/s).
+
+        For speed each value is interpolated linearly between grid speeds (held beyond the ends), v_min and v_max
+        as offsets from the speed; values at their default are dropped, v_min and v_max kept. Without ``ref``, the
+        lowest grid speed is used.
+        """
         if behaviour not in self.table:
             return None
         if behaviour != "speed":

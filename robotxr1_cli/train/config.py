@@ -46,6 +46,8 @@ def field_help(cls: type, name: str) -> tuple[str, str | None]:
 
 @dataclass
 class TrainCommon:
+    """What every trainer shares: model, run folder, LoRA or full training, optimiser schedule, checkpoints, RAG."""
+
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = ()  # the fields a command exposes, in --help order
 
     model: str = opt("qwen2.5-3b", "Alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b), hub id, or a model folder (e.g. one "
@@ -77,6 +79,7 @@ class TrainCommon:
     rag_dir: str | None = None
 
     def check(self) -> None:
+        """Raise BadConfig on a setting out of range; with wandb in ``report_to``, set its mode (offline without key)."""
         if self.max_steps < 1:
             raise BadConfig(f"max_steps must be at least 1, got {self.max_steps}")
         if self.save_steps < 1:
@@ -112,6 +115,7 @@ class SFTRunConfig(TrainCommon):
     epochs: float = 1.0  # upper bound; max_steps normally ends training first
 
     def check(self) -> None:
+        """The common checks, plus at least one dataset and batch size and gradient accumulation of at least 1."""
         super().check()
         if not self.datasets:
             raise BadConfig("rxr sft needs --dataset FILE (chat JSONL from generate-sft-dataset, or ShareGPT JSON)")
@@ -142,6 +146,7 @@ class GRPORunConfig(TrainCommon):
     eval_steps: int = opt(50, "Evaluate every N steps (0: never).")
 
     def check(self) -> None:
+        """The common checks, plus at least 2 generations and 1 prompt per step, and ``eval_steps`` of 0 or more."""
         super().check()
         if self.num_generations < 2:
             raise BadConfig(f"GRPO needs at least 2 generations per prompt to compare them, got {self.num_generations}")
@@ -175,6 +180,7 @@ class GRPOMPCConfig(GRPORunConfig):
         return track_list(self.track)
 
     def check(self) -> None:
+        """The GRPO checks, plus distinct training tracks; every training and evaluation track must be found."""
         from robotxr1_cli.env.tracks import find_track_file
 
         super().check()
@@ -252,4 +258,5 @@ def build_config(cls: type, file: str | Path | None = None, **flags):
 
 
 def config_dict(cfg) -> dict:
+    """The config as a plain dict, tuples as lists (what a run folder records)."""
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}

@@ -27,6 +27,7 @@ from robotxr1_cli.llm.roles import mpc_prompts
 
 
 def sft_rows(paths) -> list[dict]:
+    """Prompt / completion rows of the chat datasets: every message but the last as prompt, the last as completion."""
     rows = []
     for path in paths:
         for conv in read_chat(path):
@@ -51,6 +52,7 @@ def mpc_prompt_rows(n_phrasings: int = 50, seed: int = 0, rag_k: int = 5, rag_di
 
 
 def decision_rows(path, windows: int | None = None, rag_k: int = 5, rag_dir=None, seed: int = 0) -> list[dict]:
+    """One row per (window, instruction), shuffled: the decision prompt with its hints and the rule label."""
     ws = read_windows(path, windows)
     retr = retriever_for("decision", rag_k, rag_dir)
     hints = dict(zip(INSTRUCTIONS, retr.top_k_batch(list(INSTRUCTIONS.values()), rag_k))) if retr else {k: [] for k in INSTRUCTIONS}
@@ -61,6 +63,7 @@ def decision_rows(path, windows: int | None = None, rag_k: int = 5, rag_dir=None
 
 
 def to_dataset(rows: list[dict]):
+    """The rows as a Hugging Face ``datasets.Dataset``."""
     from datasets import Dataset
 
     return Dataset.from_list(rows)

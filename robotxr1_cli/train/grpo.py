@@ -90,6 +90,7 @@ class _Evaluator:
         self.callback = _CB()
 
     def run(self, step: int, model) -> dict:
+        """Evaluate the model in training at ``step`` (in eval mode), log the result to evals.jsonl and return it."""
         was_training = model.training
         model.eval()
         t = time.perf_counter()
@@ -129,6 +130,10 @@ def _fit(cfg: GRPORunConfig, rows: list[dict], reward_funcs: list, device: str, 
 
 
 def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
+    """Train the MPC role with GRPO: format, parameter and closed-loop driving rewards on the training tracks.
+
+    B' is evaluated on ``eval_track`` every ``eval_steps``; returns the run summary with what was saved.
+    """
     from transformers import TrainerCallback
 
     t0 = time.perf_counter()
@@ -168,6 +173,10 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
 
 
 def run_grpo_decision(cfg: GRPODecisionConfig, progress=None) -> dict:
+    """Train the decision role with GRPO on labelled windows: accuracy and format rewards.
+
+    Test accuracy is measured every ``eval_steps``; returns the run summary with what was saved.
+    """
     t0 = time.perf_counter()
     device, resume, out = start_run(cfg, ("metrics.jsonl", "evals.jsonl"))
     rows = decision_rows(cfg.dataset, cfg.windows, cfg.rag_k, cfg.rag_dir, cfg.seed)

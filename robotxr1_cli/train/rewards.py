@@ -50,6 +50,8 @@ def completion_text(completion) -> str:
 
 
 class FormatReward:
+    """R_fmt: per completion, the fraction of ``tags`` that open and close exactly once."""
+
     def __init__(self, tags: tuple[str, ...] = MPC_TAGS):
         self.tags = tags
         self.__name__ = "r_fmt"
@@ -59,6 +61,8 @@ class FormatReward:
 
 
 class ParamReward:
+    """R_param: per completion, the parsed dict's name score (0 when no parameter dict was extracted)."""
+
     __name__ = "r_param"
 
     def __call__(self, prompts, completions, **_) -> list[float]:
@@ -70,6 +74,8 @@ class ParamReward:
 
 
 class AccuracyReward:
+    """R_accuracy: 1 per completion whose parsed True/False equals its ``label`` column, else 0."""
+
     __name__ = "r_accuracy"
 
     def __call__(self, prompts, completions, label, **_) -> list[float]:
@@ -97,6 +103,10 @@ class Drive:
     s_speed: np.ndarray
 
     def error(self, behaviour: str, reference: float) -> float:
+        """The behaviour's error of this drive: its metric, or for speed the s-speed RMSE against ``reference`` (m/s).
+
+        A crashed drive scores its metric (the penalty) whatever the behaviour.
+        """
         if self.crashed or behaviour != "speed":
             return float(self.metrics[METRIC_OF[behaviour]])
         return rmse(self.s_speed - reference)
@@ -150,6 +160,7 @@ class DriveReward:
         return len(todo)
 
     def baseline(self, behaviour: str, reference: float, track: str | None = None) -> float | None:
+        """The default parameters' error for a behaviour on ``track`` (default: the pool's); None if not driven yet."""
         d = self.drives.get(self._key({}, track or self.pool.cfg.track))
         return d.error(behaviour, reference) if d else None
 

@@ -121,6 +121,7 @@ def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str
 
 
 def step_of(checkpoint: str | None) -> int:
+    """The step number of a checkpoint folder (``checkpoint-N`` -> N); 0 when there is none."""
     return int(Path(checkpoint).name.rsplit("-", 1)[-1]) if checkpoint else 0
 
 
@@ -134,6 +135,7 @@ def truncate_log(path: Path, step: int) -> None:
 
 
 def append_jsonl(path: Path, rows: list[dict]) -> None:
+    """Append ``rows`` to a JSONL log and fsync it (in place, not atomic: a log grows as the run goes)."""
     with open(path, "a") as f:
         for r in rows:
             f.write(json.dumps(r) + "\n")
@@ -179,6 +181,10 @@ class StepLog:
         self.callback = _CB()
 
     def write(self, step: int, logs: dict) -> None:
+        """Append one step's row to metrics.jsonl (kept logs, time split, evaluations) and move the progress line.
+
+        The trainer's end-of-run summary and step 0 are not written.
+        """
         if "train_runtime" in logs or step == 0:  # the summary at the end, not a step
             return
         row: dict = {"step": step}
@@ -242,6 +248,7 @@ def quiet(trainer) -> None:
 
 
 def quiet_datasets() -> None:
+    """Turn off the datasets library's progress bars and transformers' logging below errors."""
     from transformers.utils import logging as hf_logging
 
     import datasets

@@ -24,6 +24,10 @@ from robotxr1_cli.train.runtime import (
 
 
 def run_sft(cfg: SFTRunConfig, progress=None) -> dict:
+    """Fine-tune on the chat datasets with TRL's SFTTrainer, the loss on the answers only; returns the run summary.
+
+    The data is read (and bad data fails) before the run folder or the model is touched.
+    """
     from trl import SFTConfig, SFTTrainer
 
     t0 = time.perf_counter()

@@ -80,6 +80,7 @@ def dynamics(x, u, vp: VehicleParams):
 
 
 def rk4(f, x, u, h):
+    """One classical Runge-Kutta step of ``x' = f(x, u)`` over ``h`` seconds with the input ``u`` held."""
     k1 = f(x, u)
     k2 = f(x + h / 2 * k1, u)
     k3 = f(x + h / 2 * k2, u)

@@ -31,6 +31,8 @@ COL = {name: i for i, name in enumerate(FIELDS)}
 
 @dataclass
 class SimConfig:
+    """Simulator settings: vehicle preset, control rate (Hz), odometry noise on n (m, standard deviation), seed."""
+
     vehicle: str = "nuc2"
     control_hz: float = 20.0
     odom_noise_std: float = 0.0  # [m] noise on the controller's view of n (0: exact)
@@ -43,6 +45,8 @@ def _plant(vp: VehicleParams, chunks: int):
 
 
 class Simulator:
+    """One car on a track: the plant stepped one control period at a time, with 50 Hz samples (columns: FIELDS)."""
+
     def __init__(self, track, cfg: SimConfig | None = None, vehicle: VehicleParams | None = None):
         self.track = track
         self.cfg = cfg or SimConfig()
@@ -56,6 +60,10 @@ class Simulator:
 
     # ------------------------------------------------------------------
     def reset(self, s: float = 0.0, n: float = 0.0, v: float = 0.0, heading_error: float = 0.0):
+        """Put the car at ``s`` (m) and offset ``n`` (m) from the raceline at speed ``v`` (m/s), steering straight.
+
+        ``heading_error`` (rad) is relative to the raceline's heading; time, samples, progress and crash restart.
+        """
         tr = self.track
         x, y = tr.frenet_to_cartesian(s, n)
         yaw = float(tr.psi_at(s)) + heading_error
@@ -143,4 +151,5 @@ class Simulator:
         return True
 
     def trace(self) -> np.ndarray:
+        """The recorded samples as one array: a row per 50 Hz sample, a column per FIELDS entry."""
         return np.vstack(self.samples) if self.samples else np.zeros((0, len(FIELDS)))

@@ -14,6 +14,11 @@ PRESETS_DIR = Path(__file__).parent / "presets"
 
 @dataclass(frozen=True)
 class VehicleParams:
+    """A vehicle preset: mass (kg), inertia, axle distances (m), tyres (Pacejka B, C, D, E), actuator limits, size.
+
+    See ``presets/nuc2.yaml`` for every field's unit.
+    """
+
     name: str
     m: float
     I_z: float
@@ -40,6 +45,7 @@ class VehicleParams:
 
 
 def load_vehicle(name_or_path: str = "nuc2") -> VehicleParams:
+    """The named vehicle preset, or one read from a YAML path; BadConfig if not found or a key is missing or unknown."""
     path = Path(name_or_path)
     if not path.suffix:
         path = PRESETS_DIR / f"{name_or_path}.yaml"

@@ -18,6 +18,8 @@ Messages = list[dict]
 
 @dataclass
 class Generation:
+    """One completion: its text, prompt and completion token counts, wall time (s), and why it ended."""
+
     text: str
     prompt_tokens: int
     completion_tokens: int
@@ -27,6 +29,8 @@ class Generation:
 
 @dataclass
 class GenConfig:
+    """How one call generates: token budget, sampling (temperature 0 is greedy), seed, answer grammar, streaming."""
+
     max_new_tokens: int = 512
     temperature: float = 0.0  # 0: greedy
     top_p: float = 1.0
@@ -66,6 +70,8 @@ class TextStream:
 
 
 class Backend(Protocol):
+    """What every language-model backend provides: a name, batched chat generation, and ``close``."""
+
     name: str
 
     def generate(self, batch: Sequence[Messages], cfg: GenConfig) -> list[Generation]: ...

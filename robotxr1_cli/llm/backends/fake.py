@@ -24,6 +24,8 @@ from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, Text
 
 
 class FakeBackend:
+    """A scripted backend: completions in turn from a list, by regex rules, or from a function of the messages."""
+
     def __init__(self, script: list[str] | dict | Callable[[Messages], str], name: str = "fake", delay_s: float = 0.0):
         self.name = name
         self.delay_s = delay_s  # per streamed word: a slow model, for server tests
@@ -42,6 +44,7 @@ class FakeBackend:
 
     @classmethod
     def from_file(cls, path: str | Path) -> FakeBackend:
+        """A FakeBackend scripted by a JSON file: a list of completions, or an object of rules and a default."""
         path = Path(path)
         script = read_config_file(path, "fake backend script", fmt="json")
         return cls(script, name=f"fake:{path}")
@@ -71,6 +74,7 @@ class FakeBackend:
         return fn
 
     def generate(self, batch: Sequence[Messages], cfg: GenConfig) -> list[Generation]:
+        """The scripted answer to each conversation, cut to ``max_new_tokens`` words; streamed word by word if asked."""
         out = []
         for messages in batch:
             t0 = time.perf_counter()

@@ -32,6 +32,7 @@ _PATCH_LOCK = threading.Lock()
 
 @lru_cache(maxsize=1)
 def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX tiles (``amx_tile`` in /proc/cpuinfo); False where that cannot be read."""
     try:
         return "amx_tile" in Path("/proc/cpuinfo").read_text()
     except OSError:
@@ -39,6 +40,7 @@ def cpu_has_amx() -> bool:
 
 
 def use_extra_bufts() -> bool:
+    """Whether llama.cpp may use extra buffer types: ``$RXR_LLAMA_EXTRA_BUFTS`` (0 or 1), else only without AMX."""
     env = os.environ.get("RXR_LLAMA_EXTRA_BUFTS")
     if env in ("0", "1"):
         return env == "1"
@@ -91,6 +93,7 @@ def greedy_ids(llm, prompt_ids: list[int], n: int) -> list[int]:
 
 
 def render_chat(template: str, messages: Messages, bos: str = "", eos: str = "") -> str:
+    """The conversation rendered by a Jinja chat template in a sandbox, ending with the generation prompt."""
     from jinja2.sandbox import ImmutableSandboxedEnvironment
 
     env = ImmutableSandboxedEnvironment(trim_blocks=True, lstrip_blocks=True)
@@ -103,6 +106,8 @@ def answer_reserve(max_new: int) -> int:
     return max(1, min(ANSWER_BUDGET, max_new // ANSWER_SHARE))
 
 class GGUFBackend:
+    """A GGUF model through llama.cpp; the roles' answers are decoded under their grammar unless ``grammar`` is off."""
+
     def __init__(self, path: str | Path, n_ctx: int = 4096, n_threads: int | None = None, grammar: bool = True):
         self.path = Path(path)
         self.name = f"gguf:{self.path.name}" + ("" if grammar else " (no grammar)")
@@ -126,9 +131,11 @@ class GGUFBackend:
         return self._grammars[role, lead]
 
     def tokenize(self, text: str) -> list[int]:
+        """The token ids of ``text``, special tokens parsed, without a BOS."""
         return self.llm.tokenize(text.encode("utf-8"), add_bos=False, special=True)
 
     def render(self, messages: Messages) -> str:
+        """The conversation as prompt text, through the chat template stored in the GGUF."""
         return render_chat(self.template, messages)
 
     def _run(self, ids: list[int], max_tokens: int, cfg: GenConfig, stop: bytes | None = None, grammar=None,
@@ -165,6 +172,11 @@ class GGUFBackend:
         return buf.decode("utf-8", errors="replace"), toks, finish
 
     def generate_text(self, prompt: str, cfg: GenConfig, ignore_eos: bool = False) -> Generation:
+        """One completion of a rendered prompt: free reasoning up to ``<answer>``, then the answer under its grammar.
+
+        Without a grammar (or a role) it decodes freely; ``ignore_eos`` keeps going past end-of-sequence (benchmarks).
+        BackendError when the prompt leaves fewer than 8 tokens of the context.
+        """
         ids = self.tokenize(prompt)
         room = self.llm.n_ctx() - len(ids)
         if room < 8:

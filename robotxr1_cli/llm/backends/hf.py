@@ -29,6 +29,7 @@ def hub_id(name: str) -> str:
 
 
 def pick_device(device: str | None = None) -> str:
+    """The torch device to run on: ``device`` as given (unless None or auto), else cuda, then mps, then cpu."""
     import torch
 
     if device and device != "auto":
@@ -41,6 +42,7 @@ def pick_device(device: str | None = None) -> str:
 
 
 def pick_dtype(device: str, dtype: str | None = None):
+    """The torch dtype of a ``--dtype`` name, else by device: bf16 (or fp16) on CUDA, fp16 on MPS, fp32 on CPU."""
     import torch
 
     if dtype and dtype != "auto":
@@ -143,6 +145,8 @@ def greedy_ids(model, tok, prompt_ids: list[int], n: int) -> list[int]:
 
 
 class HFBackend:
+    """A Hugging Face causal LM (+ LoRA adapter), prompted through its chat template in left-padded batches."""
+
     def __init__(self, model_id: str, adapter: str | None = None, device: str | None = None, dtype: str | None = None,
                  batch_size: int = 8):
         self.model, self.tok, self.device = load_hf(model_id, adapter, device, dtype)
@@ -157,6 +161,7 @@ class HFBackend:
         return self
 
     def render(self, messages: Messages) -> str:
+        """The conversation as prompt text through the tokenizer's chat template; BackendError if it has none."""
         if not self.tok.chat_template:
             raise BackendError(f"{self.name} has no chat template; use an Instruct model or add chat_template to its tokenizer")
         return self.tok.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)
@@ -169,6 +174,7 @@ class HFBackend:
         return ids
 
     def generate(self, batch: Sequence[Messages], cfg: GenConfig) -> list[Generation]:
+        """One Generation per conversation, ``batch_size`` at a time; each reports its batch's mean wall time."""
         out: list[Generation] = []
         for i in range(0, len(batch), self.batch_size):
             out += self._generate_texts([self.render(m) for m in batch[i:i + self.batch_size]], cfg)
@@ -217,6 +223,7 @@ class HFBackend:
         return self._generate_texts([self.render(messages)], GenConfig(max_new_tokens=n), min_new_tokens=n)[0]
 
     def greedy_ids(self, prompt_ids: list[int], n: int) -> list[int]:
+        """``n`` greedy token ids after ``prompt_ids`` from this model (no early stop), for conversion checks."""
         return greedy_ids(self.model, self.tok, prompt_ids, n)
 
     def close(self) -> None:

@@ -26,6 +26,7 @@ RETRY_STATUS = {408, 409, 429, 500, 502, 503, 504}
 
 
 def parse_spec(spec: str) -> tuple[str, str]:
+    """(model, base URL) of an ``openai:MODEL[@URL]`` spec; the URL defaults to ``$OPENAI_BASE_URL``, else OpenAI."""
     body = spec[len("openai:"):] if spec.startswith("openai:") else spec
     model, _, base = body.partition("@")
     if not model:
@@ -37,6 +38,8 @@ def parse_spec(spec: str) -> tuple[str, str]:
 
 
 class OpenAIBackend:
+    """A model behind an OpenAI-compatible chat-completions server, with timeouts and retries with back-off."""
+
     def __init__(self, spec: str, api_key: str | None = None, timeout: float = 60.0, retries: int = 3,
                  concurrency: int = 4, backoff: float = 1.0):
         self.model, self.base = parse_spec(spec)
@@ -102,6 +105,7 @@ class OpenAIBackend:
                           choice.get("finish_reason") or "stop")
 
     def generate(self, batch: Sequence[Messages], cfg: GenConfig) -> list[Generation]:
+        """One Generation per conversation; a batch is sent as up to ``concurrency`` requests at once."""
         if len(batch) <= 1 or self.concurrency <= 1:
             return [self._one(m, cfg) for m in batch]
         with ThreadPoolExecutor(min(self.concurrency, len(batch))) as ex:
