@@ -94,3 +94,36 @@ def test_bench_sim_json(tmp_path, grand_tour):
     for k in ("mpc_solve_ms_median", "mpc_solve_ms_p95", "solver_failures", "realtime_factor", "rollout_wall_s", "rollouts_per_s", "workers"):
         assert k in b
     assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], rel=0.01)
+
+
+def test_eval_control_drives_a_file_of_answers_and_counts_wall_hits_per_instruction(tmp_path):
+    """ShareGPT answers in upstream's prompt layout: each is parsed, driven once, and its wall hit counted."""
+    def item(scenario, answer):
+        prompt = f"## Context\n        1. **Scenario**: {scenario}\n        2. **Base Memory**: ..."
+        return {"conversations": [{"from": "human", "value": prompt}, {"from": "gpt", "value": answer}]}
+
+    crash = "new_mpc_params = {'qn': 0, 'qalpha': 0, 'v_min': 5, 'qadv': 6.9}"  # crashes on the oval after 0.65 s
+    reverse = "new_mpc_params = {'v_min': -2, 'v_max': -1}"
+    data = [item("Steer clear of the walls.", crash), item("Steer clear of the walls.", "new_mpc_params = {'v_max': 4}"),
+            item("Reverse the car along the track.", reverse), item("Drive fast.", "I would rather not.")]
+    f = tmp_path / "answers.json"
+    f.write_text(json.dumps(data))
+    js = tmp_path / "driven.json"
+    r = runner.invoke(app, ["eval-control", "--answers", str(f), "--track", "oval", "--workers", "1", "--json", str(js),
+                            "--csv", str(tmp_path / "driven.csv")])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(js.read_text())
+    assert (rep["answers"], rep["wall_hits"], rep["unparsed"], rep["rollouts"]) == (4, 1, 1, 4)  # 3 sets + the default
+    walls = next(x for x in rep["per_instruction"] if x["instruction"] == "Steer clear of the walls.")
+    assert (walls["answers"], walls["wall_hits"], walls["behaviour"]) == (2, 1, "centerline")
+    assert rep["per_instruction"][0]["wall_hits"] == 1  # most hits first
+    rev = next(x for x in rep["per_instruction"] if x["behaviour"] == "reverse")
+    assert rev["mean_improvement_pct"] > 90  # scored by E_R against the default's drive
+    assert "qadv" not in json.dumps(rep["driven"][0]["params"])  # upstream-only names dropped by the parser
+    assert rep["driven"][3]["params"] is None and rep["driven"][3]["parse_error"]
+    assert (tmp_path / "driven.csv").read_text().count("\n") == 5
+
+
+def test_answers_and_a_model_together_are_refused():
+    p = _rxr("eval-control", "--answers", "x.json", "--model", "oracle")
+    assert p.returncode == 1 and "not both" in p.stderr

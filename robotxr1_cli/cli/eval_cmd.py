@@ -19,6 +19,7 @@ def eval_control(
     plot: Path = typer.Option(None, "--plot", help="Folder for one PNG per behaviour."),
     show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
+    answers: Path = typer.Option(None, "--answers", help="Drive a file of answers instead of asking a model: ShareGPT JSON (e.g. upstream's GPT-4o set) or rxr chat JSONL; prints wall hits per instruction."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
     dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
@@ -29,7 +30,13 @@ def eval_control(
     standard protocol, and scored against the default parameters. Unparseable answers count as extraction failures.
     """
     from robotxr1_cli.env.tracks import load_track
+    from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
+
+    if answers is not None:
+        if model != "default":
+            raise BadConfig("pass --answers FILE or --model, not both: --answers drives the file's own answers")
+        return _drive_answers(answers, track, workers, json_out, csv_out)
     from robotxr1_cli.files import write_csv, write_json
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
@@ -61,6 +68,33 @@ def eval_control(
 
         for p in plot_eval(report, trk, plot):
             console.print(f"wrote {p}")
+
+
+def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path | None, csv_out: Path | None) -> None:
+    from rich.table import Table
+
+    from robotxr1_cli.env.tracks import load_track
+    from robotxr1_cli.eval.answers import drive_answers
+    from robotxr1_cli.files import write_csv, write_json
+
+    load_track(track)  # fail fast on a bad --track before reading the file
+    with progress_bar("rollouts", total=1) as bar:
+        rep = drive_answers(path, track, workers, progress=lambda n, t: bar.advance_to(n, t, "rollouts"))
+    t = Table(title=f"{rep['answers']} answers from {path.name} on {track} ({rep['protocol']} protocol)")
+    for col in ("instruction", "behaviour", "answers", "parsed", "wall hits", "mean improvement %"):
+        t.add_column(col, justify="left" if col in ("instruction", "behaviour") else "right", overflow="fold")
+    for r in rep["per_instruction"]:
+        t.add_row(r["instruction"], r["behaviour"] or "-", str(r["answers"]), str(r["parsed"]),
+                  (f"[red]{r['wall_hits']}[/]" if r["wall_hits"] else "0"), _fmt(r["mean_improvement_pct"], "+.1f"))
+    console.print(t)
+    console.print(f"[bold]wall hits: {rep['wall_hits']} of {rep['answers']}[/]   unparsed: {rep['unparsed']}   "
+                  f"rollouts: {rep['rollouts']}   wall: {rep['wall_seconds']:.1f} s")
+    if json_out:
+        write_json(json_out, rep)
+        console.print(f"wrote {json_out}")
+    if csv_out:
+        write_csv(csv_out, rep["driven"])
+        console.print(f"wrote {csv_out}")
 
 
 def _fmt(x, spec=".3f"):

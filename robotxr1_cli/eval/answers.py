@@ -1,0 +1,122 @@
+"""Drive a file of answers: each answer's parameters rolled out on one track, and the wall contacts per instruction.
+
+The file is a chat set in the paper's answer format: ShareGPT JSON (upstream's GPT-4o distillation sets) or rxr's
+JSONL. The instruction is read from the last user message (rxr's ``Human instruction: ...`` line or upstream's
+``**Scenario**: ...`` line, else the whole message), the answer from the last assistant message through the
+project's parser (upstream-only names dropped, ranges clamped). Where the instruction's words name a behaviour
+(``env.behaviours.guess_behaviour``), the drive is also scored by that behaviour's metric against the default's.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from robotxr1_cli.datagen.chat import read_chat
+from robotxr1_cli.env.behaviours import METRIC_OF, BehaviourPrompt, default_reference, guess_behaviour
+from robotxr1_cli.env.metrics import improvement, prompt_error
+from robotxr1_cli.env.pool import rollout_many
+from robotxr1_cli.env.rollout import RolloutConfig
+from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.errors import BadConfig, BadData
+from robotxr1_cli.llm.parsing import parse_mpc
+from robotxr1_cli.params import param_key
+
+_INSTRUCTION = (re.compile(r"Human instruction:\s*(.+)"), re.compile(r"\*\*Scenario\*\*:\s*(.+)"))
+
+
+def instruction_of(user_text: str) -> str:
+    """The instruction inside an MPC-role prompt (rxr's or upstream's), else the whole message, stripped."""
+    for pattern in _INSTRUCTION:
+        m = pattern.search(user_text)
+        if m:
+            return m.group(1).strip()
+    return user_text.strip()
+
+
+def read_answers(path: str | Path) -> list[tuple[str, str]]:
+    """(instruction, answer text) of every conversation in a chat file; a clear error for anything else."""
+    out = []
+    for i, conv in enumerate(read_chat(path)):
+        msgs = conv["messages"]
+        users = [m["content"] for m in msgs if m["role"] == "user"]
+        if not users:
+            raise BadData(f"{path}: conversation {i} has no user message to read the instruction from")
+        out.append((instruction_of(users[-1]), msgs[-1]["content"]))
+    return out
+
+
+@dataclass(frozen=True)
+class DrivenAnswer:
+    """One answer driven: its parameters (None: nothing parseable), the drive, and its metric where one applies."""
+
+    instruction: str
+    params: dict | None
+    parse_error: str | None
+    crashed: bool | None
+    crash_time: float | None  # simulated seconds into the rollout
+    behaviour: str | None  # what the instruction's words ask for, when they say
+    metric: str | None
+    baseline: float | None  # the default parameters' error on that metric
+    error: float | None
+    improvement_pct: float | None
+
+
+def _behaviour(instruction: str) -> tuple[str | None, float | None]:
+    try:
+        return guess_behaviour(instruction)
+    except BadConfig:
+        return None, None
+
+
+def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | None = None, progress=None) -> dict:
+    """Drive every answer in ``path`` on ``track`` (training protocol); the answers and a summary per instruction."""
+    t0 = time.perf_counter()
+    rows = read_answers(path)
+    if not rows:
+        raise BadData(f"{path} holds no answers")
+    trk = load_track(track)
+    parses = [parse_mpc(text) for _, text in rows]
+    jobs: list[tuple[dict, float | None]] = [({}, None)]
+    index = {param_key({}): 0}
+    for p in parses:
+        if p.params is not None and param_key(p.params) not in index:
+            index[param_key(p.params)] = len(jobs)
+            jobs.append((p.params, None))
+    results = rollout_many(RolloutConfig(track=track), jobs, workers, keep_trace=True, progress=progress)
+    base = results[0]
+    driven = []
+    for (instruction, _), p in zip(rows, parses):
+        b, ref = _behaviour(instruction)
+        if p.params is None:
+            driven.append(DrivenAnswer(instruction, None, p.error, None, None, b, METRIC_OF.get(b or ""), None, None,
+                                       None))
+            continue
+        res = results[index[param_key(p.params)]]
+        scored: tuple[float | None, float | None, float | None] = (None, None, None)
+        if b is not None:
+            prompt = BehaviourPrompt(b, METRIC_OF[b], ref if ref is not None else default_reference(b), instruction)
+            base_err, err = prompt_error(base, prompt, trk), prompt_error(res, prompt, trk)
+            scored = (base_err, err, improvement(base_err, err))
+        driven.append(DrivenAnswer(instruction, p.params, None, res.crashed, res.crash_time, b,
+                                   METRIC_OF[b] if b else None, *scored))
+    return {"file": str(path), "track": track, "protocol": "train", "answers": len(driven),
+            "unparsed": sum(d.params is None for d in driven), "wall_hits": sum(bool(d.crashed) for d in driven),
+            "rollouts": len(jobs), "wall_seconds": round(time.perf_counter() - t0, 2),
+            "per_instruction": per_instruction(driven), "driven": [asdict(d) for d in driven]}
+
+
+def per_instruction(driven: list[DrivenAnswer]) -> list[dict]:
+    """Answers, parsed answers, wall hits and mean improvement (where a metric applies) per instruction, most hits first."""
+    groups: dict[str, list[DrivenAnswer]] = {}
+    for d in driven:
+        groups.setdefault(d.instruction, []).append(d)
+    out = []
+    for instruction, ds in groups.items():
+        imps = [d.improvement_pct for d in ds if d.improvement_pct is not None]
+        out.append({"instruction": instruction, "behaviour": ds[0].behaviour, "answers": len(ds),
+                    "parsed": sum(d.params is not None for d in ds), "wall_hits": sum(bool(d.crashed) for d in ds),
+                    "mean_improvement_pct": sum(imps) / len(imps) if imps else None})
+    return sorted(out, key=lambda r: (-r["wall_hits"], r["instruction"]))
