@@ -77,7 +77,9 @@ def test_eval_control_on_oval_writes_json_csv_and_plots(tmp_path):
     b = rep["behaviours"]["reverse"]
     assert set(b) >= {"metric", "baseline", "error", "improvement_pct", "failures", "prompts"}
     assert b["improvement_pct"] > 90 and len(b["prompts"]) == 5
-    assert set(b["prompts"][0]) == {"prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed"}
+    assert set(b["prompts"][0]) == {"prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed",
+                                    "contacts"}
+    assert rep["protocol"] == "paper" and b["wall_hits"] == 0
     assert rep["behaviours"]["centerline"]["improvement_pct"] == 0.0  # no params given: the default
     assert rep["behaviours"]["speed"]["prompts"][0]["params"] == {"v_min": 2.0, "v_max": 3.5}
     assert len(cs.read_text().strip().splitlines()) == 21
@@ -109,8 +111,8 @@ def test_eval_control_drives_a_file_of_answers_and_counts_wall_hits_per_instruct
     f = tmp_path / "answers.json"
     f.write_text(json.dumps(data))
     js = tmp_path / "driven.json"
-    r = runner.invoke(app, ["eval-control", "--answers", str(f), "--track", "oval", "--workers", "1", "--json", str(js),
-                            "--csv", str(tmp_path / "driven.csv")])
+    r = runner.invoke(app, ["eval-control", "--answers", str(f), "--track", "oval", "--protocol", "train", "--workers", "1",
+                            "--json", str(js), "--csv", str(tmp_path / "driven.csv")])
     assert r.exit_code == 0, r.output
     rep = json.loads(js.read_text())
     assert (rep["answers"], rep["wall_hits"], rep["unparsed"], rep["rollouts"]) == (4, 1, 1, 4)  # 3 sets + the default

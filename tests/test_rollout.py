@@ -39,6 +39,48 @@ def test_default_baseline_fidelity_on_circle(circle):
     assert m["E_R"] == pytest.approx(4.93, rel=0.25)
 
 
+@pytest.mark.parametrize("track, paper", [
+    ("grand_tour", {"E_C": 0.679, "E_V": 1.987, "E_R": 5.439}),  # the paper's default row on B'
+    ("circle", {"E_C": 1.23, "E_V": 2.1, "E_R": 4.93}),  # and on B
+])
+def test_paper_protocol_default_errors_are_the_papers(track, paper):
+    """Standstill at the raceline's first point, the second lap scored, reverse over 50 s: within 10 % of the paper."""
+    from robotxr1_cli.env.behaviours import set_for_track
+    from robotxr1_cli.env.metrics import prompt_error
+
+    roller = Roller(RolloutConfig(track=track, protocol="paper"))
+    res = roller.run({}, keep_trace=True)
+    assert res.protocol == "paper" and res.contacts == 0 and res.laps >= 2.0
+    a, b = res.windows["lap"]
+    laps = res.trace[a:b, COL["laps"]]
+    assert 0 < a < b and laps.min() >= 1.0 and laps.max() < 2.0  # exactly the second lap
+    assert res.trace[0, COL["s_speed"]] < 0.5  # from standstill
+    assert res.windows["reverse"] == (0, 2500)  # 50 s at 50 Hz
+    prompts = set_for_track(track)
+    for metric, want in paper.items():
+        got = np.mean([prompt_error(res, p, roller.track) for p in prompts if p.metric == metric])
+        assert got == pytest.approx(want, rel=0.10), metric
+
+
+def test_paper_protocol_drives_on_after_a_wall_contact_and_scores_no_penalty(gt_roller):
+    """A contact halts the car (the F1TENTH rule) and the drive goes on; the training protocol ends it with 69."""
+    wall = {"track_safety_margin": 0.6}  # hits the Grand Tour's wall on both protocols
+    paper = Roller(RolloutConfig(track="grand_tour", protocol="paper")).run(wall, keep_trace=True)
+    train = gt_roller.run(wall)
+    assert train.crashed and train.metrics["E_C"] == 69.0 and train.contacts == 1
+    assert paper.contacts >= 1 and paper.contact_s > 0 and paper.crashed  # crashed: touched a wall at least once
+    assert paper.trace[-1, COL["t"]] >= 50.0  # it kept simulating after the contact
+    stood = paper.trace[paper.trace[:, COL["collision"]] == 1.0]
+    assert len(stood) and np.all(stood[:, COL["s_speed"]] == 0.0)
+
+
+def test_an_unknown_protocol_is_a_clear_error():
+    from robotxr1_cli.errors import BadConfig
+
+    with pytest.raises(BadConfig, match="unknown protocol 'lap'"):
+        RolloutConfig(protocol="lap")
+
+
 def test_reverse_drives_backwards_at_minus_one(gt_roller):
     res = gt_roller.run({"v_min": -2, "v_max": -1}, keep_trace=True)
     assert not res.crashed

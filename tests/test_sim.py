@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from robotxr1_cli.env.sim.dynamics import build_chunk
-from robotxr1_cli.env.sim.simulator import COL, Simulator
+from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
 from robotxr1_cli.env.sim.vehicle import load_vehicle
 
 VP = load_vehicle("nuc2")
@@ -85,6 +85,23 @@ def test_simulator_samples_at_50hz_and_detects_walls(oval):
             break
     assert hit and sim.collided and sim.x[3] == 0.0
     assert sim.trace()[-1, COL["collision"]] == 1.0
+
+
+def test_halting_contact_stops_the_car_and_simulation_goes_on(oval):
+    """The F1TENTH rule: at the wall speeds, yaw rate and steering are zeroed and time runs on; the car never passes it."""
+    sim = Simulator(oval, SimConfig(contact="halt"))
+    sim.reset(s=oval.straight_start(), v=3.0, heading_error=0.6)
+    for _ in range(100):
+        assert sim.step(3.0, 0.0)  # never ends the drive
+    # pushing on re-touches the wall (each touch after a free period counts, as F1TENTH's TTC edge does)
+    assert not sim.collided and sim.contacts >= 1
+    assert sim.contact_s > 3.0 and sim.time == pytest.approx(5.0)
+    assert -oval.d_right_at(sim.s) < sim.n < oval.d_left_at(sim.s)  # the car's centre stays on the track
+    assert sim.x[3] == 0.0 and sim.x[6] == 0.0
+    tr = sim.trace()
+    assert len(tr) == 250 and tr[-1, COL["collision"]] == 1.0 and tr[-1, COL["s_speed"]] == 0.0
+    with pytest.raises(ValueError, match="contact"):
+        SimConfig(contact="bounce")
 
 
 def test_steering_reaches_the_servo_one_period_late(oval):

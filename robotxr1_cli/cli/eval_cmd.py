@@ -19,6 +19,7 @@ def eval_control(
     plot: Path = typer.Option(None, "--plot", help="Folder for one PNG per behaviour."),
     show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
+    protocol: str = typer.Option("paper", "--protocol", help="paper: upstream's test (standstill at the raceline's first point, the second lap scored, reverse over 50 s, a wall contact halts the car and the drive goes on; 120 s timeout). train: the training reward's rollouts (settle 5 s, 1000 samples, a crash scores 69)."),
     answers: Path = typer.Option(None, "--answers", help="Drive a file of answers instead of asking a model: ShareGPT JSON (e.g. upstream's GPT-4o set) or rxr chat JSONL; prints wall hits per instruction."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
@@ -36,12 +37,12 @@ def eval_control(
     if answers is not None:
         if model != "default":
             raise BadConfig("pass --answers FILE or --model, not both: --answers drives the file's own answers")
-        return _drive_answers(answers, track, workers, json_out, csv_out)
+        return _drive_answers(answers, track, workers, json_out, csv_out, protocol)
     from robotxr1_cli.files import write_csv, write_json
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
 
-    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers)
+    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
@@ -70,7 +71,8 @@ def eval_control(
             console.print(f"wrote {p}")
 
 
-def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path | None, csv_out: Path | None) -> None:
+def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path | None, csv_out: Path | None,
+                   protocol: str) -> None:
     from rich.table import Table
 
     from robotxr1_cli.env.tracks import load_track
@@ -79,13 +81,15 @@ def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path |
 
     load_track(track)  # fail fast on a bad --track before reading the file
     with progress_bar("rollouts", total=1) as bar:
-        rep = drive_answers(path, track, workers, progress=lambda n, t: bar.advance_to(n, t, "rollouts"))
+        rep = drive_answers(path, track, workers, progress=lambda n, t: bar.advance_to(n, t, "rollouts"),
+                            protocol=protocol)
     t = Table(title=f"{rep['answers']} answers from {path.name} on {track} ({rep['protocol']} protocol)")
-    for col in ("instruction", "behaviour", "answers", "parsed", "wall hits", "mean improvement %"):
+    for col in ("instruction", "behaviour", "answers", "parsed", "wall hits", "contacts", "mean improvement %"):
         t.add_column(col, justify="left" if col in ("instruction", "behaviour") else "right", overflow="fold")
     for r in rep["per_instruction"]:
         t.add_row(r["instruction"], r["behaviour"] or "-", str(r["answers"]), str(r["parsed"]),
-                  (f"[red]{r['wall_hits']}[/]" if r["wall_hits"] else "0"), _fmt(r["mean_improvement_pct"], "+.1f"))
+                  (f"[red]{r['wall_hits']}[/]" if r["wall_hits"] else "0"), str(r["contacts"]),
+                  _fmt(r["mean_improvement_pct"], "+.1f"))
     console.print(t)
     console.print(f"[bold]wall hits: {rep['wall_hits']} of {rep['answers']}[/]   unparsed: {rep['unparsed']}   "
                   f"rollouts: {rep['rollouts']}   wall: {rep['wall_seconds']:.1f} s")
@@ -104,20 +108,22 @@ def _fmt(x, spec=".3f"):
 def _print_report(report, show_prompts: bool) -> None:
     from rich.table import Table
 
-    t = Table(title=f"Control adaptability on {report.track}: {report.model}")
-    for col in ("behaviour", "metric", "paper default", "default (rxr)", "model", "improvement %", "failures"):
+    t = Table(title=f"Control adaptability on {report.track}: {report.model} ({report.protocol} protocol)")
+    for col in ("behaviour", "metric", "paper default", "default (rxr)", "model", "improvement %", "failures",
+                "wall hits"):
         t.add_column(col, justify="right" if col not in ("behaviour",) else "left")
     for b, v in report.behaviours.items():
         t.add_row(b, v["metric"], _fmt(v["paper_baseline"]), _fmt(v["baseline"]),
-                  _fmt(v["error"]), _fmt(v["improvement_pct"], "+.1f"), str(v["failures"]) + (" †" if v["failures"] else ""))
+                  _fmt(v["error"]), _fmt(v["improvement_pct"], "+.1f"), str(v["failures"]) + (" †" if v["failures"] else ""),
+                  str(v["wall_hits"]))
     console.print(t)
     if show_prompts:
         pt = Table(title="per prompt")
-        for col in ("prompt", "ref", "paper default", "default (rxr)", "model", "improvement %", "crashed"):
+        for col in ("prompt", "ref", "paper default", "default (rxr)", "model", "improvement %", "contacts"):
             pt.add_column(col)
         for r in report.prompts:
             pt.add_row(r.prompt, f"{r.reference:g}", _fmt(r.paper_baseline), _fmt(r.baseline), _fmt(r.error),
-                       _fmt(r.improvement_pct, "+.1f"), "-" if r.crashed is None else str(r.crashed))
+                       _fmt(r.improvement_pct, "+.1f"), "-" if r.contacts is None else str(r.contacts))
         console.print(pt)
     console.print(f"[bold]overall improvement: {_fmt(report.improvement_pct, '+.1f')} %[/]   "
                   f"extraction failures: {report.extraction_failures}   rollouts: {report.rollouts}   "

@@ -14,6 +14,7 @@ from robotxr1_cli.env.behaviours import BehaviourPrompt
 from robotxr1_cli.env.sim.simulator import COL
 
 CRASH_PENALTY = 69.0
+NOTHING_RECORDED = 69.69  # upstream's score for a paper-protocol test that recorded no sample
 # which acceleration E_S measures (the headline); the others are reported beside it in every rollout
 E_S_CONVENTION = "E_S_lat"
 
@@ -53,10 +54,21 @@ def error_of(prompt: BehaviourPrompt, m: dict[str, float]) -> float:
 
 
 def prompt_error(res, prompt: BehaviourPrompt, track) -> float:
-    """One prompt's error from a rollout: its metric, against its requested speed (crashes score the penalty)."""
+    """One prompt's error from a rollout: its metric, against its requested speed.
+
+    Training protocol: a crash scores the penalty. Paper protocol: the metric over its window of the trace
+    (the second lap, or the reverse seconds), 69.69 when that window is empty.
+    """
+    ref = prompt.reference if prompt.metric == "E_V" else None
+    if res.protocol == "paper":
+        a, b = res.windows["reverse" if prompt.metric == "E_R" else "lap"]
+        if b <= a:
+            return NOTHING_RECORDED
+        v = error_of(prompt, metrics(res.trace[a:b], track, ref))
+        return v if np.isfinite(v) else NOTHING_RECORDED
     if res.crashed:
         return error_of(prompt, res.metrics)
-    return error_of(prompt, metrics(res.trace, track, prompt.reference if prompt.metric == "E_V" else None))
+    return error_of(prompt, metrics(res.trace, track, ref))
 
 
 def improvement(base: float, err: float) -> float:

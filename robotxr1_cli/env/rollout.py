@@ -16,24 +16,44 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from robotxr1_cli.env.metrics import CRASH_PENALTY, metrics
+from robotxr1_cli.env.metrics import CRASH_PENALTY, NOTHING_RECORDED, metrics
 from robotxr1_cli.env.mpc import MPC, MPCConfig, MPCStats
-from robotxr1_cli.env.sim.simulator import SAMPLE_HZ, SimConfig, Simulator
+from robotxr1_cli.env.sim.simulator import COL, SAMPLE_HZ, SimConfig, Simulator
 from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import DEFAULTS
 
 
 @dataclass
 class RolloutConfig:
-    """The rollout protocol: track, settling time (s), samples recorded at 50 Hz, start s (m), vehicle and seed."""
+    """The rollout protocol, the track, the vehicle and the seed.
+
+    ``train`` (upstream's training reward, what grpo-mpc scores): start on the raceline at the default
+    speed at the straightest stretch, settle ``settle_s``, record ``record_samples`` at 50 Hz; a wall
+    contact ends the drive and scores every metric 69. ``paper`` (upstream's mpc_tester, the paper's
+    Table 2): start at the raceline's first point from standstill; a contact halts the car as the F1TENTH
+    simulator does and the drive goes on; the lap behaviours are scored over the second lap (the samples
+    between the first and the second crossing of the lap line), reverse over the first ``reverse_s``
+    seconds; ``lap_timeout_s`` ends it; nothing recorded scores 69.69.
+    """
 
     track: str = "grand_tour"
-    settle_s: float = 5.0
-    record_samples: int = 1000
-    start_s: float | None = None  # None: the start of the track's straightest 3 m
+    protocol: str = "train"  # "train" | "paper"
+    settle_s: float = 5.0  # train
+    record_samples: int = 1000  # train
+    start_s: float | None = None  # train; None: the start of the track's straightest 3 m
+    lap_timeout_s: float = 120.0  # paper: upstream's timeout of one test
+    reverse_s: float = 50.0  # paper: upstream records 5000 odometry messages, published at 100 Hz
     vehicle: str = "nuc2"
     seed: int = 0
     keep_trace: bool = False
+
+    def __post_init__(self):
+        if self.protocol not in PROTOCOLS:
+            raise BadConfig(f"unknown protocol '{self.protocol}'; use {' or '.join(PROTOCOLS)}")
+
+
+PROTOCOLS = ("paper", "train")
 
 
 class Job(NamedTuple):
@@ -65,6 +85,12 @@ class RolloutResult:
     solve_ms_median: float
     wall_s: float
     trace: np.ndarray | None = field(default=None, repr=False)
+    protocol: str = "train"
+    contacts: int = 0  # paper: wall contacts (the car halted and drove on, or stood)
+    contact_s: float = 0.0  # paper: simulated seconds standing at a wall
+    laps: float = 0.0  # laps driven (progress / track length)
+    # paper: sample ranges [start, end) of the trace each kind of behaviour is scored over
+    windows: dict[str, tuple[int, int]] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -106,7 +132,8 @@ class Roller:
     def __init__(self, cfg: RolloutConfig, track=None, mpc_cfg: MPCConfig | None = None):
         self.cfg = cfg
         self.track = track or load_track(cfg.track)
-        self.sim = Simulator(self.track, SimConfig(vehicle=cfg.vehicle, seed=cfg.seed))
+        contact = "halt" if cfg.protocol == "paper" else "stop"
+        self.sim = Simulator(self.track, SimConfig(vehicle=cfg.vehicle, seed=cfg.seed, contact=contact))
         self.start_s = self.track.straight_start() if cfg.start_s is None else cfg.start_s
         self.mpc = make_mpc(self.track, self.sim.vp, mpc_cfg)
 
@@ -115,6 +142,8 @@ class Roller:
 
         A crash or an empty trace scores every error metric the penalty; so does any metric value that is not finite.
         """
+        if self.cfg.protocol == "paper":
+            return self._run_paper(params, v_request, keep_trace)
         t0 = time.perf_counter()
         cfg, sim, mpc = self.cfg, self.sim, self.mpc
         s0 = self.start_s
@@ -140,8 +169,58 @@ class Roller:
         return RolloutResult(
             p, m, crashed, crash_time, st.failures, st.solves,
             float(np.median(st.solve_ms)) if st.solve_ms else 0.0,
-            time.perf_counter() - t0, trace if keep else None,
+            time.perf_counter() - t0, trace if keep else None, "train", int(crashed), 0.0, round(sim.laps, 3),
         )
+
+
+    def _run_paper(self, params: dict | None, v_request: float | None, keep_trace: bool | None) -> RolloutResult:
+        """The paper's test: standstill at the raceline's first point, the second lap (and ``reverse_s`` s) recorded."""
+        t0 = time.perf_counter()
+        cfg, sim, mpc = self.cfg, self.sim, self.mpc
+        sim.reset(s=0.0, v=0.0)  # upstream's /initialpose: the first raceline point, speeds zeroed
+        mpc.reset()
+        mpc.stats = MPCStats()
+        p = start_mpc(mpc, sim.frenet_state(), params)
+        two_laps = 2.0 * self.track.length
+        max_steps = int(round(cfg.lap_timeout_s * sim.cfg.control_hz))
+        for _ in range(max_steps):
+            if sim.progress >= two_laps and sim.time >= cfg.reverse_s:
+                break
+            cmd = mpc.solve(sim.frenet_state())
+            sim.step(cmd.speed, cmd.steer, cmd.accel)
+        trace = sim.trace()
+        windows = paper_windows(trace, cfg.reverse_s)
+        m = paper_metrics(trace, windows, self.track, v_request)
+        st = mpc.stats
+        keep = cfg.keep_trace if keep_trace is None else keep_trace
+        return RolloutResult(
+            p, m, sim.contacts > 0, None, st.failures, st.solves,
+            float(np.median(st.solve_ms)) if st.solve_ms else 0.0, time.perf_counter() - t0,
+            trace if keep else None, "paper", sim.contacts, round(sim.contact_s, 2), round(sim.laps, 3), windows,
+        )
+
+
+def paper_windows(trace: np.ndarray, reverse_s: float) -> dict[str, tuple[int, int]]:
+    """Where the paper's test reads its samples: ``lap`` between the first and second forward lap-line crossing
+    (upstream's lap analyser counts only forward wraps), ``reverse`` the first ``reverse_s`` seconds."""
+    laps = np.maximum.accumulate(np.floor(trace[:, COL["laps"]])) if len(trace) else np.zeros(0)
+    start = int(np.searchsorted(laps, 1.0)) if len(laps) else 0
+    end = int(np.searchsorted(laps, 2.0)) if len(laps) else 0
+    n_rev = int(np.searchsorted(trace[:, COL["t"]], reverse_s, side="right")) if len(trace) else 0
+    return {"lap": (start, max(start, end)), "reverse": (0, n_rev)}
+
+
+def paper_metrics(trace: np.ndarray, windows: dict[str, tuple[int, int]], track, v_request: float | None) -> dict:
+    """Every metric over its window of a paper-protocol trace (69.69 where the window is empty)."""
+    a, b = windows["lap"]
+    lap = metrics(trace[a:b], track, v_request) if b > a else {}
+    ra, rb = windows["reverse"]
+    rev = metrics(trace[ra:rb], track) if rb > ra else {}
+    keys = ("E_C", "E_S", "E_S_imu", "E_S_lat", "E_S_ax", "E_raceline") + (("E_V",) if v_request is not None else ())
+    out = {k: lap.get(k, NOTHING_RECORDED) for k in keys}
+    out["E_R"] = rev.get("E_R", NOTHING_RECORDED)
+    out["mean_speed"] = lap.get("mean_speed", 0.0)
+    return {k: (v if math.isfinite(v) else NOTHING_RECORDED) for k, v in out.items()}
 
 
 class Rollers:

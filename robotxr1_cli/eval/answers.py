@@ -1,6 +1,7 @@
 """Drive a file of answers: each answer's parameters rolled out on one track, and the wall contacts per instruction.
 
-The file is a chat set in the paper's answer format: ShareGPT JSON (upstream's GPT-4o distillation sets) or rxr's
+Wall hits count the answers whose drive touched a wall at least once (``--protocol paper``, the default: the
+car halts and drives on; ``train``: the first contact ends the drive). The file is a chat set in the paper's answer format: ShareGPT JSON (upstream's GPT-4o distillation sets) or rxr's
 JSONL. The instruction is read from the last user message (rxr's ``Human instruction: ...`` line or upstream's
 ``**Scenario**: ...`` line, else the whole message), the answer from the last assistant message through the
 project's parser (upstream-only names dropped, ranges clamped). Where the instruction's words name a behaviour
@@ -55,8 +56,10 @@ class DrivenAnswer:
     instruction: str
     params: dict | None
     parse_error: str | None
-    crashed: bool | None
-    crash_time: float | None  # simulated seconds into the rollout
+    crashed: bool | None  # touched a wall (training protocol: the crash that ended the drive)
+    crash_time: float | None  # training protocol: simulated seconds into the rollout
+    contacts: int | None  # wall contacts (paper protocol: the car halts and drives on)
+    contact_s: float | None  # paper protocol: simulated seconds standing at a wall
     behaviour: str | None  # what the instruction's words ask for, when they say
     metric: str | None
     baseline: float | None  # the default parameters' error on that metric
@@ -71,8 +74,9 @@ def _behaviour(instruction: str) -> tuple[str | None, float | None]:
         return None, None
 
 
-def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | None = None, progress=None) -> dict:
-    """Drive every answer in ``path`` on ``track`` (training protocol); the answers and a summary per instruction."""
+def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | None = None, progress=None,
+                  protocol: str = "paper") -> dict:
+    """Drive every answer in ``path`` on ``track`` under ``protocol``; the answers and a summary per instruction."""
     t0 = time.perf_counter()
     rows = read_answers(path)
     if not rows:
@@ -85,14 +89,15 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
         if p.params is not None and param_key(p.params) not in index:
             index[param_key(p.params)] = len(jobs)
             jobs.append((p.params, None))
-    results = rollout_many(RolloutConfig(track=track), jobs, workers, keep_trace=True, progress=progress)
+    results = rollout_many(RolloutConfig(track=track, protocol=protocol), jobs, workers, keep_trace=True,
+                           progress=progress)
     base = results[0]
     driven = []
     for (instruction, _), p in zip(rows, parses):
         b, ref = _behaviour(instruction)
         if p.params is None:
-            driven.append(DrivenAnswer(instruction, None, p.error, None, None, b, METRIC_OF.get(b or ""), None, None,
-                                       None))
+            driven.append(DrivenAnswer(instruction, None, p.error, None, None, None, None, b, METRIC_OF.get(b or ""),
+                                       None, None, None))
             continue
         res = results[index[param_key(p.params)]]
         scored: tuple[float | None, float | None, float | None] = (None, None, None)
@@ -100,9 +105,9 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
             prompt = BehaviourPrompt(b, METRIC_OF[b], ref if ref is not None else default_reference(b), instruction)
             base_err, err = prompt_error(base, prompt, trk), prompt_error(res, prompt, trk)
             scored = (base_err, err, improvement(base_err, err))
-        driven.append(DrivenAnswer(instruction, p.params, None, res.crashed, res.crash_time, b,
-                                   METRIC_OF[b] if b else None, *scored))
-    return {"file": str(path), "track": track, "protocol": "train", "answers": len(driven),
+        driven.append(DrivenAnswer(instruction, p.params, None, res.crashed, res.crash_time, res.contacts, res.contact_s,
+                                   b, METRIC_OF[b] if b else None, *scored))
+    return {"file": str(path), "track": track, "protocol": protocol, "answers": len(driven),
             "unparsed": sum(d.params is None for d in driven), "wall_hits": sum(bool(d.crashed) for d in driven),
             "rollouts": len(jobs), "wall_seconds": round(time.perf_counter() - t0, 2),
             "per_instruction": per_instruction(driven), "driven": [asdict(d) for d in driven]}
@@ -118,5 +123,6 @@ def per_instruction(driven: list[DrivenAnswer]) -> list[dict]:
         imps = [d.improvement_pct for d in ds if d.improvement_pct is not None]
         out.append({"instruction": instruction, "behaviour": ds[0].behaviour, "answers": len(ds),
                     "parsed": sum(d.params is not None for d in ds), "wall_hits": sum(bool(d.crashed) for d in ds),
+                    "contacts": sum(d.contacts or 0 for d in ds),
                     "mean_improvement_pct": sum(imps) / len(imps) if imps else None})
     return sorted(out, key=lambda r: (-r["wall_hits"], r["instruction"]))

@@ -18,13 +18,13 @@ import numpy as np
 from robotxr1_cli.env.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourPrompt, load_set, set_for_track
 from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
-from robotxr1_cli.env.rollout import RolloutConfig
+from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
 
-PROMPT_FIELDS = ("prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed")
+PROMPT_FIELDS = ("prompt", "reference", "baseline", "error", "improvement_pct", "params", "crashed", "contacts")
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,7 @@ class PromptResult:
     crashed: bool | None = None
     extraction_failure: bool = True
     solver_failures: int | None = None
+    contacts: int | None = None  # wall contacts in the drive (training protocol: 1 for the crash that ended it)
     trace: np.ndarray | None = field(default=None, repr=False)  # the model's drive (with keep_traces)
     base_trace: np.ndarray | None = field(default=None, repr=False)  # the default's drive
 
@@ -67,13 +68,14 @@ class ControlReport:
     rollouts: int
     behaviours: dict[str, dict]  # behaviour -> metric, baselines, error, improvement_pct, failures, prompts
     prompts: list[PromptResult]
+    protocol: str = "paper"
 
     def prompts_of(self, behaviour: str) -> list[PromptResult]:
         return [p for p in self.prompts if p.behaviour == behaviour]
 
     def to_json(self) -> dict:
         """The report as ``--json`` writes it (non-finite numbers as null)."""
-        out = {"track": self.track, "model": self.model, "improvement_pct": self.improvement_pct,
+        out = {"track": self.track, "model": self.model, "protocol": self.protocol, "improvement_pct": self.improvement_pct,
                "extraction_failures": self.extraction_failures, "wall_seconds": self.wall_seconds,
                "rollouts": self.rollouts, "behaviours": self.behaviours}
         return _finite(out)
@@ -88,10 +90,13 @@ class EvalControlConfig:
     prompts: str | None = None  # behaviour set: B, B' or a JSON file; None: by track
     workers: int | None = None  # None: all cores
     seed: int = 0
+    protocol: str = "paper"  # "paper": upstream's mpc_tester (Table 2); "train": the training reward's rollouts
 
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
             raise BadConfig(f"--workers must be at least 1, got {self.workers}")
+        if self.protocol not in PROTOCOLS:
+            raise BadConfig(f"unknown --protocol '{self.protocol}'; use {' or '.join(PROTOCOLS)}")
 
 
 GEN_BATCH = 4  # prompts per language-model call: batched decoding, and a progress bar that moves
@@ -108,7 +113,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         chosen += model.params_for_batch(prompts[i:i + GEN_BATCH])
         if gen_progress:
             gen_progress(len(chosen), len(prompts))
-    rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed)
+    rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed, protocol=cfg.protocol)
     # one default rollout serves every prompt's baseline; identical parameter sets run once
     jobs: list[tuple[dict, float | None]] = [({}, None)]
     index: dict[str, int] = {param_key({}): 0}
@@ -132,7 +137,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         if p is not None:
             res = results[index[param_key(p)]] if p else base_res
             err = prompt_error(res, prompt, track)
-            row = replace(row, error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed,
+            row = replace(row, error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed, contacts=res.contacts,
                           extraction_failure=False, solver_failures=res.solver_failures)
             if keep_traces:
                 row = replace(row, trace=res.trace, base_trace=base_res.trace)
@@ -151,12 +156,13 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
             "error": float(np.mean([r.error for r in ok])) if ok else None,
             "improvement_pct": float(np.mean([r.improvement_pct for r in ok])) if ok else None,
             "failures": len(br) - len(ok),
+            "wall_hits": sum(bool(r.contacts) for r in ok),  # prompts whose drive touched a wall
             "prompts": [r.summary() for r in br],
         }
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
     return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
                          sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
-                         behaviours, rows)
+                         behaviours, rows, cfg.protocol)
 
 
 def _finite(x):

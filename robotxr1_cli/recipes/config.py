@@ -31,6 +31,7 @@ class PipelineConfig:
     check_per_behaviour: int = 5  # training-track check: generated phrasings per behaviour (greedy; the training objective)
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
     completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens
+    eval_protocol: str = "paper"  # eval-control's protocol for B' and the training-track checks (the report's was "train")
 
     @classmethod
     def for_budget(cls, budget: str = "full", **fields) -> PipelineConfig:

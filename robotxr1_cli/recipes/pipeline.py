@@ -53,8 +53,8 @@ def _stage(times: dict, name: str):
         times[name] = round(time.perf_counter() - t, 1)
 
 
-def _control(source, name: str, track: str = "grand_tour", prompts: str | None = None) -> dict:
-    rep = run_eval_control(EvalControlConfig(track=track, prompts=prompts), source)
+def _control(source, name: str, protocol: str, track: str = "grand_tour", prompts: str | None = None) -> dict:
+    rep = run_eval_control(EvalControlConfig(track=track, prompts=prompts, protocol=protocol), source)
     return {"name": name, **rep.to_json()}
 
 
@@ -143,21 +143,21 @@ def _evaluate(cfg: PipelineConfig, teacher, out: Path, models: dict) -> dict:
     opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.completion_tokens)
     tuner = lambda path: MPCTuner(load_backend(str(path), opts), opts)  # noqa: E731
     sft, grpo_mpc, q_grpo = models["sft"], models["grpo_mpc"], models["q_grpo"]
-    control = [_control(resolve_source("default", track="grand_tour"), "default MPC"),
-               _control(resolve_source("oracle", track="grand_tour"), "oracle (ceiling)"),
-               _control(teacher, f"{teacher.name} teacher"),
-               _control(tuner(models["tiny"]), "tiny untrained"),
-               _control(tuner(sft), "tiny SFT")]
-    control += [_control(tuner(p), f"tiny SFT+GRPO seed {s}") for s, p in grpo_mpc.items()]
-    control.append(_control(tuner(models["q_sft"]), "tiny SFT Q5_K_M"))
-    control += [_control(tuner(p), f"tiny SFT+GRPO Q5_K_M seed {s}") for s, p in q_grpo.items()]
+    control = [_control(resolve_source("default", track="grand_tour"), "default MPC", cfg.eval_protocol),
+               _control(resolve_source("oracle", track="grand_tour"), "oracle (ceiling)", cfg.eval_protocol),
+               _control(teacher, f"{teacher.name} teacher", cfg.eval_protocol),
+               _control(tuner(models["tiny"]), "tiny untrained", cfg.eval_protocol),
+               _control(tuner(sft), "tiny SFT", cfg.eval_protocol)]
+    control += [_control(tuner(p), f"tiny SFT+GRPO seed {s}", cfg.eval_protocol) for s, p in grpo_mpc.items()]
+    control.append(_control(tuner(models["q_sft"]), "tiny SFT Q5_K_M", cfg.eval_protocol))
+    control += [_control(tuner(p), f"tiny SFT+GRPO Q5_K_M seed {s}", cfg.eval_protocol) for s, p in q_grpo.items()]
     tracks = track_list(cfg.grpo_tracks)
     checks = []
     for tr in tracks:
         check = str(check_set(out / f"{tr}_check.json", cfg.check_per_behaviour, tr))
-        checks += [_control(resolve_source("default", track=tr), "default MPC", tr, check),
-                   _control(tuner(sft), "tiny SFT", tr, check)]
-        checks += [_control(tuner(p), f"tiny SFT+GRPO seed {s}", tr, check) for s, p in grpo_mpc.items()]
+        checks += [_control(resolve_source("default", track=tr), "default MPC", cfg.eval_protocol, tr, check),
+                   _control(tuner(sft), "tiny SFT", cfg.eval_protocol, tr, check)]
+        checks += [_control(tuner(p), f"tiny SFT+GRPO seed {s}", cfg.eval_protocol, tr, check) for s, p in grpo_mpc.items()]
     test = read_windows(TEST_WINDOWS, cfg.eval_windows)
     decision = [_decision(str(models["tiny"]), test, opts, "tiny untrained"), _decision(sft, test, opts, "tiny SFT")]
     decision += [_decision(p, test, opts, f"tiny SFT+GRPO seed {s}") for s, p in models["grpo_dec"].items()]

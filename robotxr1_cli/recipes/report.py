@@ -64,7 +64,8 @@ def render_from(out: str | Path) -> str:
     out = Path(out)
     res = json.loads((out / "results.json").read_text())
     c = res["config"]
-    cfg = PipelineConfig(**{"grpo_tracks": "circle", **c, "seeds": tuple(c["seeds"])})  # older runs: Circle only
+    # older runs: Circle only, and the training protocol
+    cfg = PipelineConfig(**{"grpo_tracks": "circle", "eval_protocol": "train", **c, "seeds": tuple(c["seeds"])})
     checks = res.get("track_checks", res.get("circle_check"))
     return render_report(res["control"], res["decision"], res["times"], cfg, out, checks, res.get("wall_hits"))
 
@@ -80,7 +81,7 @@ def render_report(control: list[dict], decision: list[dict], times: dict, cfg: P
          "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",
          f"{cfg.teacher} teacher, GRPO with closed-loop driving rewards on {' and '.join(tracks)}, and Q5_K_M; "
          "evaluated on B' over the",
-         "Grand Tour, which no stage trains on.", "",
+         f"Grand Tour, which no stage trains on (eval-control's {cfg.eval_protocol} protocol).", "",
          "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
          "| model | E_C | E_V | E_R | E_S | failures | wall hits | improvement % |", "|---|---|---|---|---|---|---|---|"]
     for r in control:

@@ -37,6 +37,14 @@ class SimConfig:
     control_hz: float = 20.0
     odom_noise_std: float = 0.0  # [m] noise on the controller's view of n (0: exact)
     seed: int = 0
+    # what a wall contact does. "stop": the car stops there for good (the training reward's rollouts, where a crash
+    # scores the penalty). "halt": the F1TENTH simulator's rule (first_ttc_actions): speeds, yaw rate and steering are
+    # zeroed and the simulation goes on, so a car that can drive away loses only the time it stood
+    contact: str = "stop"
+
+    def __post_init__(self):
+        if self.contact not in ("stop", "halt"):
+            raise ValueError(f"contact must be 'stop' or 'halt', got {self.contact!r}")
 
 
 @lru_cache(maxsize=8)
@@ -74,6 +82,9 @@ class Simulator:
         self.n = float(n)
         self.progress = 0.0  # unwrapped distance along s since reset
         self.collided = False
+        self.contacts = 0  # wall contacts so far ("halt": each run of touching steps counts once)
+        self.contact_s = 0.0  # simulated seconds the car stood at a wall ("halt")
+        self._touching = False
         self.samples: list[np.ndarray] = []
         self._steer_queue = [0.0] * self.steer_delay_steps
 
@@ -125,6 +136,8 @@ class Simulator:
         ds = (ds + tr.length / 2) % tr.length - tr.length / 2
         prog = self.progress + np.cumsum(ds)
         first_hit = int(np.argmax(hit)) if hit.any() else self.chunks
+        if self.cfg.contact == "halt":
+            return self._step_halting(xs, imu, s, n, e, prog, first_hit, record)
         for j in range(self.chunks):
             self.t_chunks += 1
             if record and self.t_chunks % SAMPLE_EVERY == 0:
@@ -148,6 +161,42 @@ class Simulator:
             self.x[3:6] = 0.0  # the race stack's simulator stops the car on collision
             self.t_chunks += self.chunks - 1 - first_hit
             return False
+        return True
+
+    def _sample(self, t_chunks: int, s, n, vx, vy, e, ax, ay, x, y, yaw, delta, collided: bool, laps, ay_c):
+        ce, se = np.cos(e), np.sin(e)
+        return np.array([t_chunks * CHUNK_S, s, n, vx * ce - vy * se, vx * se + vy * ce, e, ax, ay, x, y, yaw, vx, delta,
+                         float(collided), laps, ay_c])
+
+    def _step_halting(self, xs, imu, s, n, e, prog, first_hit: int, record: bool) -> bool:
+        """The F1TENTH rule: at a contact the car halts where it last stood free (speeds, yaw rate, steering 0)."""
+        free = min(first_hit, self.chunks)
+        tr = self.track
+        for j in range(free):  # the free part of the period, as integrated
+            self.t_chunks += 1
+            if record and self.t_chunks % SAMPLE_EVERY == 0:
+                self.samples.append(self._sample(self.t_chunks, s[j], n[j], xs[3, j], xs[4, j], e[j], imu[0, j], imu[1, j],
+                                                 xs[0, j], xs[1, j], xs[2, j], xs[6, j], False, prog[j] / tr.length,
+                                                 imu[2, j]))
+        if free == self.chunks:
+            self.x = xs[:, -1].copy()
+            self.s, self.n, self.progress = float(s[-1]), float(n[-1]), float(prog[-1])
+            self._touching = False
+            return True
+        if free > 0:  # halt at the last state before the contact
+            self.x = xs[:, free - 1].copy()
+            self.s, self.n, self.progress = float(s[free - 1]), float(n[free - 1]), float(prog[free - 1])
+        self.x[3:7] = 0.0  # vx, vy, yaw rate, steering
+        if not self._touching:
+            self.contacts += 1
+        self._touching = True
+        e0 = float((self.x[2] - tr.psi_at(self.s) + np.pi) % (2 * np.pi) - np.pi)
+        for _ in range(self.chunks - free):  # the rest of the period the car stands at the wall
+            self.t_chunks += 1
+            self.contact_s += CHUNK_S
+            if record and self.t_chunks % SAMPLE_EVERY == 0:
+                self.samples.append(self._sample(self.t_chunks, self.s, self.n, 0.0, 0.0, e0, 0.0, 0.0, self.x[0],
+                                                 self.x[1], self.x[2], 0.0, True, self.progress / tr.length, 0.0))
         return True
 
     def trace(self) -> np.ndarray:
