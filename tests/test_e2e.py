@@ -134,7 +134,8 @@ def test_tracks_generate_import_list_show(rxr, user):
             "--out", user / "made")
     wp = user / "made" / "hairpin" / "global_waypoints.json"
     assert wp.is_file() and "hairpin" in r.stdout
-    rxr("tracks", "import", wp, "--name", "mine")  # into the fresh $RXR_HOME/tracks
+    r = rxr("tracks", "import", wp, "--name", "mine")  # into the fresh $RXR_HOME/tracks
+    assert "drives at speed scaling 0.5" in r.stdout  # no speed_scaling.yaml beside it: the race stack's default
     assert (rxr.home / "tracks" / "mine" / "global_waypoints.json").is_file()
     r = rxr("tracks", "list")
     assert "mine" in r.stdout and "oval" in r.stdout and "grand_tour" in r.stdout

@@ -70,10 +70,59 @@ def test_bad_file_is_rejected(tmp_path):
 
 def test_import_then_load(tmp_path, monkeypatch, oval):
     monkeypatch.setenv("RXR_HOME", str(tmp_path))
-    out = import_track(oval.source, "my_oval")
+    out, why = import_track(oval.source, "my_oval")
     assert out.is_file()
     t = load_track("my_oval")
     assert t.length == pytest.approx(oval.length)
+    # no speed_scaling.yaml beside the oval: the race stack's default, said out loud
+    assert t.speed_scaling == 0.5 and "race stack's default 0.5" in why
+
+
+RACE_STACK_SCALING = """global_limit: 0.5
+n_sectors: {n}
+Sector0:
+  start: 0
+  end: 40
+  scaling: 0.5
+  only_FTG: false
+  no_FTG: false
+"""
+
+
+def test_import_of_a_race_stack_map_folder_keeps_its_speed_scaling(tmp_path, monkeypatch, oval):
+    """A map folder as the race stack lays it out (JFR_racingv5: global_limit 0.5, one sector at 0.5)."""
+    import shutil
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path / "home"))
+    folder = tmp_path / "stack_master" / "maps" / "JFR_racingv5"
+    folder.mkdir(parents=True)
+    shutil.copy(oval.source, folder / "global_waypoints.json")
+    (folder / "speed_scaling.yaml").write_text(RACE_STACK_SCALING.format(n=1))
+    _, why = import_track(folder / "global_waypoints.json", "jfr")
+    assert load_track("jfr").speed_scaling == 0.5 and "sector scaling 0.5" in why
+    assert load_track("jfr").vref_at(0.0) == pytest.approx(0.5 * load_track("jfr").vx_at(0.0))
+    # sectors that differ: the lowest, and the message says so
+    (folder / "speed_scaling.yaml").write_text(RACE_STACK_SCALING.format(n=2) + "Sector1:\n  start: 41\n  end: 80\n"
+                                               "  scaling: 0.8\n")
+    _, why = import_track(folder / "global_waypoints.json", "jfr2")
+    assert load_track("jfr2").speed_scaling == 0.5 and "lowest" in why and "0.5, 0.8" in why
+    # a file given on the command line wins over the one beside the map
+    given = tmp_path / "mine.yaml"
+    given.write_text("speed_scaling: 0.7\n")
+    import_track(folder / "global_waypoints.json", "jfr3", scaling_file=given)
+    assert load_track("jfr3").speed_scaling == 0.7
+    (folder / "speed_scaling.yaml").write_text("Sector0: {start: 0}\n")
+    with pytest.raises(BadTrack, match="scaling"):
+        import_track(folder / "global_waypoints.json", "bad")
+
+
+def test_the_default_car_laps_an_imported_map_at_its_scaling(tmp_path, monkeypatch, oval):
+    from robotxr1_cli.env.rollout import Roller, RolloutConfig
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path))
+    import_track(oval.source, "imported")
+    res = Roller(RolloutConfig(track="imported", protocol="paper")).run({})
+    assert res.contacts == 0 and res.laps >= 2.0
 
 
 def test_track_path_env(tmp_path, monkeypatch, oval):

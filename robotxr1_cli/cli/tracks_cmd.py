@@ -52,12 +52,13 @@ def import_(
     file: Path = typer.Argument(..., help="A race-stack global_waypoints.json."),
     name: str = typer.Option(..., "--name", help="Name to store it under."),
     dest: Path = typer.Option(None, "--dest", help="Tracks folder to copy into (default: ~/.rxr/tracks, or $RXR_HOME/tracks)."),
+    speed_scaling: Path = typer.Option(None, "--speed-scaling", help="The map's speed_scaling.yaml (default: the one beside FILE; without one, the race stack's 0.5)."),
 ):
-    """Check a race-stack track file and copy it onto the search path."""
+    """Check a race-stack track file and copy it onto the search path, with the speed scaling the race stack drives it at."""
     from robotxr1_cli.env.tracks import import_track
 
-    out = import_track(file, name, dest)
-    console.print(f"imported '{name}' -> {out}")
+    out, scaling = import_track(file, name, dest, speed_scaling)
+    console.print(f"imported '{name}' -> {out}; {scaling}")
 
 
 @app.command()

@@ -243,18 +243,45 @@ def read_waypoints_file(path: Path, name: str | None = None) -> Track:
     return track
 
 
+RACE_STACK_DEFAULT_SCALING = 0.5  # what the race stack's maps run at without a tuned scaling (global_limit 0.5)
+
+
 def read_speed_scaling(path: Path) -> float:
-    """``speed_scaling`` from a track's speed_scaling.yaml (1.0 when there is none)."""
+    """The velocity scaling of a track's speed_scaling.yaml (1.0 when there is none); see ``parse_speed_scaling``."""
     if not path.is_file():
         return 1.0
     try:
         raw = yaml.safe_load(path.read_text()) or {}
-        v = float(raw["speed_scaling"])
-    except (yaml.YAMLError, KeyError, TypeError, ValueError):
-        raise BadTrack(f"{path}: expected 'speed_scaling: NUMBER' (0 < scaling <= 2)") from None
+    except yaml.YAMLError:
+        raise BadTrack(f"{path} is not valid YAML; expected 'speed_scaling: NUMBER' or the race stack's sectors") from None
+    return parse_speed_scaling(raw, str(path))[0]
+
+
+def parse_speed_scaling(raw, where: str) -> tuple[float, str]:
+    """(scaling, how it was read) from rxr's ``speed_scaling: X`` or the race stack's sector file.
+
+    The race stack's file (``global_limit`` or ``global_scaling``, ``n_sectors``, ``SectorK: {start, end,
+    scaling}``) scales each sector's raceline speed; rxr drives one scaling per track, so sectors that
+    differ give their lowest (the car can drive every sector at it), and the message says so.
+    """
+    if not isinstance(raw, dict):
+        raise BadTrack(f"{where}: expected 'speed_scaling: NUMBER' or the race stack's sectors")
+    try:
+        if "speed_scaling" in raw:
+            v, how = float(raw["speed_scaling"]), "speed_scaling"
+        else:
+            sectors = [raw[k] for k in sorted(raw) if k.startswith("Sector") and isinstance(raw[k], dict)]
+            scalings = sorted({float(s["scaling"]) for s in sectors})
+            if not scalings:
+                raise KeyError("Sector0")
+            v = scalings[0]
+            how = (f"the race stack's sector scaling {v:g}" if len(scalings) == 1 else
+                   f"the lowest of the race stack's sector scalings {', '.join(f'{x:g}' for x in scalings)}")
+    except (KeyError, TypeError, ValueError):
+        raise BadTrack(f"{where}: expected 'speed_scaling: NUMBER' or the race stack's 'SectorK: {{scaling: X}}'") from None
     if not 0 < v <= 2:
-        raise BadTrack(f"{path}: speed_scaling {v} is outside (0, 2]")
-    return v
+        raise BadTrack(f"{where}: speed scaling {v} is outside (0, 2]")
+    return v, how
 
 
 def user_tracks_dir() -> Path:
@@ -309,10 +336,32 @@ def list_tracks(extra=None) -> dict[str, Path]:
     return found
 
 
-def import_track(src: Path, name: str, dest_root: Path | None = None) -> Path:
-    """Validate ``src`` and copy it atomically as track ``name`` (default under the user's folder); the new file."""
-    read_waypoints_file(Path(src), name)  # validates before copying
+def import_track(src: Path, name: str, dest_root: Path | None = None,
+                 scaling_file: Path | None = None) -> tuple[Path, str]:
+    """Validate ``src`` and copy it as track ``name`` (default under the user's folder), with its speed scaling.
+
+    The scaling comes from ``scaling_file``, else the speed_scaling.yaml beside ``src`` (rxr's or the race
+    stack's format), else the race stack's default 0.5; it is written in rxr's format beside the copy.
+    Returns the new waypoints file and a sentence saying which scaling the track drives at and why.
+    """
+    src = Path(src)
+    read_waypoints_file(src, name)  # validates before copying
+    given = Path(scaling_file) if scaling_file else src.parent / SCALING_FILE
+    if scaling_file and not given.is_file():
+        raise BadTrack(f"speed scaling file {given} not found")
+    if given.is_file():
+        try:
+            raw = yaml.safe_load(given.read_text()) or {}
+        except yaml.YAMLError:
+            raise BadTrack(f"{given} is not valid YAML") from None
+        scaling, how = parse_speed_scaling(raw, str(given))
+        why = f"{how} from {given}"
+    else:
+        scaling, why = RACE_STACK_DEFAULT_SCALING, (f"no {SCALING_FILE} beside {src.name}: the race stack's default "
+                                                     f"{RACE_STACK_DEFAULT_SCALING:g}; pass --speed-scaling FILE to set it")
     dest = (dest_root or user_tracks_dir()) / name
     with atomic_path(dest / WAYPOINTS_FILE) as tmp:
         shutil.copyfile(src, tmp)
-    return dest / WAYPOINTS_FILE
+    with atomic_path(dest / SCALING_FILE) as tmp:
+        tmp.write_text(f"# imported by rxr tracks import: {why}\nspeed_scaling: {scaling:g}\n")
+    return dest / WAYPOINTS_FILE, f"drives at speed scaling {scaling:g} ({why})"
