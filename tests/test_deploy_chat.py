@@ -162,6 +162,25 @@ def test_a_judge_slower_than_its_checks_does_not_hold_a_script_forever():
         s.close()
 
 
+def test_an_instruction_waiting_on_a_failed_decision_is_still_asked():
+    from robotxr1_cli.llm.roles import DecisionJudge
+
+    def dying_judge(_messages):
+        time.sleep(0.2)
+        raise RuntimeError("judge process exited")
+
+    judge = DecisionJudge(FakeBackend(dying_judge), LLMOptions(rag_k=0))
+    tuner = _tuner(["<answer>new_mpc_params = {'v_min': -2, 'v_max': -1}</answer>"])
+    s = ChatSession(tuner, ChatConfig(track="oval", decision_every_s=0.1), judge=judge)
+    try:
+        run_script(s, ["Drive forward", "/wait 0.2"])  # a decision check is pending after the wait
+        assert s.thinking
+        run_script(s, ["Reverse the car"])  # waits behind the failing check, then must be asked
+        assert any(e["type"] == "answer" and e["instruction"] == "Reverse the car" for e in s.events)
+    finally:
+        s.close()
+
+
 def test_cli_script_and_plot(tmp_path, rxr_home):
     script = tmp_path / "s.txt"
     png = tmp_path / "drive.png"

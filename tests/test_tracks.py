@@ -111,9 +111,16 @@ def test_import_of_a_race_stack_map_folder_keeps_its_speed_scaling(tmp_path, mon
     given.write_text("speed_scaling: 0.7\n")
     import_track(folder / "global_waypoints.json", "jfr3", scaling_file=given)
     assert load_track("jfr3").speed_scaling == 0.7
+    # the race stack clips every sector to its global_limit
+    (folder / "speed_scaling.yaml").write_text("global_limit: 0.5\nn_sectors: 1\nSector0: {start: 0, end: 40, scaling: 0.8}\n")
+    _, why = import_track(folder / "global_waypoints.json", "jfr4")
+    assert load_track("jfr4").speed_scaling == 0.5 and "global_limit" in why
+    # an unreadable file beside the map: an error, unless --speed-scaling gives another
     (folder / "speed_scaling.yaml").write_text("Sector0: {start: 0}\n")
     with pytest.raises(BadTrack, match="scaling"):
         import_track(folder / "global_waypoints.json", "bad")
+    import_track(folder / "global_waypoints.json", "jfr5", scaling_file=given)
+    assert load_track("jfr5").speed_scaling == 0.7
 
 
 def test_the_default_car_laps_an_imported_map_at_its_scaling(tmp_path, monkeypatch, oval):

@@ -212,6 +212,14 @@ class ChatSession:
     def _collect(self) -> None:
         if self._pending is None:
             return
+        self._take_answer()
+        if self._queued and self._pending is None:  # also after a timeout or a failed answer
+            queued, self._queued = self._queued, None
+            self._ask(*queued)
+
+    def _take_answer(self) -> None:
+        """The pending answer, if it is in (or overdue): emitted, applied, or given up with a message."""
+        assert self._pending is not None
         fut, text, started, kind = self._pending
         if not fut.done():
             if time.perf_counter() - started > self.cfg.answer_timeout_s:
@@ -239,9 +247,6 @@ class ChatSession:
             self.emit("decision", instruction=text, **res)
             if res["answer"] is False:
                 self._ask("mpc", text, feedback=res["explanation"])
-        if self._queued and self._pending is None:
-            queued, self._queued = self._queued, None
-            self._ask(*queued)
 
     @property
     def thinking(self) -> bool:

@@ -91,6 +91,7 @@ class RolloutResult:
     laps: float = 0.0  # laps driven (progress / track length)
     # paper: sample ranges [start, end) of the trace each kind of behaviour is scored over
     windows: dict[str, tuple[int, int]] = field(default_factory=dict)
+    lap_complete: bool = True  # paper: the scored lap ended at the second crossing, not at the timeout
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -187,7 +188,8 @@ class Roller:
             if sim.progress >= two_laps and sim.time >= cfg.reverse_s:
                 break
             cmd = mpc.solve(sim.frenet_state())
-            sim.step(cmd.speed, cmd.steer, cmd.accel)
+            if not sim.step(cmd.speed, cmd.steer, cmd.accel):  # only a numerical blow-up ends a halting drive
+                break
         trace = sim.trace()
         windows = paper_windows(trace, cfg.reverse_s)
         m = paper_metrics(trace, windows, self.track, v_request)
@@ -197,12 +199,17 @@ class Roller:
             p, m, sim.contacts > 0, None, st.failures, st.solves,
             float(np.median(st.solve_ms)) if st.solve_ms else 0.0, time.perf_counter() - t0,
             trace if keep else None, "paper", sim.contacts, round(sim.contact_s, 2), round(sim.laps, 3), windows,
+            bool(len(trace)) and float(np.max(trace[:, COL["laps"]])) >= 2.0,
         )
 
 
 def paper_windows(trace: np.ndarray, reverse_s: float) -> dict[str, tuple[int, int]]:
     """Where the paper's test reads its samples: ``lap`` between the first and second forward lap-line crossing
-    (upstream's lap analyser counts only forward wraps), ``reverse`` the first ``reverse_s`` seconds."""
+    (upstream's lap analyser counts only forward wraps), ``reverse`` the first ``reverse_s`` seconds.
+
+    A car that crossed once but not twice is scored over what came after the crossing, standing included, as
+    upstream's tester does when its timeout ends the lap (``RolloutResult.lap_complete`` is then False).
+    """
     laps = np.maximum.accumulate(np.floor(trace[:, COL["laps"]])) if len(trace) else np.zeros(0)
     start = int(np.searchsorted(laps, 1.0)) if len(laps) else 0
     end = int(np.searchsorted(laps, 2.0)) if len(laps) else 0

@@ -218,7 +218,7 @@ class Track:
 
 # ----- files ------------------------------------------------------------
 
-def read_waypoints_file(path: Path, name: str | None = None) -> Track:
+def read_waypoints_file(path: Path, name: str | None = None, read_scaling: bool = True) -> Track:
     """The Track in a race stack global_waypoints.json, with the speed_scaling.yaml beside it (if any).
 
     Its name defaults to the folder's for a global_waypoints.json, else the file's stem; TrackNotFound or BadTrack.
@@ -239,7 +239,8 @@ def read_waypoints_file(path: Path, name: str | None = None) -> Track:
             f"{path} has no '{RACELINE_KEY}.wpnts'; expected the race stack's global_waypoints.json"
         ) from None
     track = Track.from_waypoints(name, raceline, centerline, source=str(path))
-    track.speed_scaling = read_speed_scaling(path.parent / SCALING_FILE)
+    if read_scaling:
+        track.speed_scaling = read_speed_scaling(path.parent / SCALING_FILE)
     return track
 
 
@@ -270,13 +271,16 @@ def parse_speed_scaling(raw, where: str) -> tuple[float, str]:
         if "speed_scaling" in raw:
             v, how = float(raw["speed_scaling"]), "speed_scaling"
         else:
-            sectors = [raw[k] for k in sorted(raw) if k.startswith("Sector") and isinstance(raw[k], dict)]
+            sectors = [v for k, v in raw.items() if str(k).startswith("Sector") and isinstance(v, dict)]
             scalings = sorted({float(s["scaling"]) for s in sectors})
             if not scalings:
                 raise KeyError("Sector0")
             v = scalings[0]
             how = (f"the race stack's sector scaling {v:g}" if len(scalings) == 1 else
                    f"the lowest of the race stack's sector scalings {', '.join(f'{x:g}' for x in scalings)}")
+            limit = raw.get("global_limit")
+            if limit is not None and float(limit) < v:  # the race stack's scaler clips every sector to it
+                v, how = float(limit), how + f", clipped to its global_limit {float(limit):g}"
     except (KeyError, TypeError, ValueError):
         raise BadTrack(f"{where}: expected 'speed_scaling: NUMBER' or the race stack's 'SectorK: {{scaling: X}}'") from None
     if not 0 < v <= 2:
@@ -345,7 +349,7 @@ def import_track(src: Path, name: str, dest_root: Path | None = None,
     Returns the new waypoints file and a sentence saying which scaling the track drives at and why.
     """
     src = Path(src)
-    read_waypoints_file(src, name)  # validates before copying
+    read_waypoints_file(src, name, read_scaling=False)  # validates the waypoints before copying
     given = Path(scaling_file) if scaling_file else src.parent / SCALING_FILE
     if scaling_file and not given.is_file():
         raise BadTrack(f"speed scaling file {given} not found")

@@ -45,7 +45,8 @@ def read_answers(path: str | Path) -> list[tuple[str, str]]:
         users = [m["content"] for m in msgs if m["role"] == "user"]
         if not users:
             raise BadData(f"{path}: conversation {i} has no user message to read the instruction from")
-        out.append((instruction_of(users[-1]), msgs[-1]["content"]))
+        answers = [m["content"] for m in msgs if m["role"] == "assistant"]
+        out.append((instruction_of(users[-1]), answers[-1] if answers else ""))
     return out
 
 

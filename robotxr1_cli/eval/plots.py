@@ -64,7 +64,7 @@ def plot_behaviour(track, behaviour: str, prompts: list, path) -> None:
         tr = p.trace
         col = colors[i % len(colors)]
         if tr is not None and len(tr):
-            err = "crash" if p.crashed else f"{p.error:.3f}"
+            err = f"{p.error:.3f}" + (f", {p.contacts} wall contacts" if p.contacts else "")
             a2.plot(tr[:, COL["s"]], tr[:, COL["s_speed"]], ".", color=col, ms=2, label=f"{p.prompt[:38]} ({err})")
         if behaviour in ("speed", "reverse"):
             a2.axhline(p.reference, color=col, ls="--", lw=0.8)

@@ -124,6 +124,7 @@ class Simulator:
         xs, imu = np.asarray(xs), np.asarray(imu)
         if not np.all(np.isfinite(xs)):  # numerical blow-up counts as a crash, never an exception
             self.collided = True
+            self.contacts += 1
             self.x[3:6] = 0.0
             self.t_chunks += self.chunks
             return False
