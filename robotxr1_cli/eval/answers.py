@@ -22,6 +22,7 @@ from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.errors import BadConfig, BadData
+from robotxr1_cli.eval.control import distinct_jobs
 from robotxr1_cli.llm.parsing import parse_mpc
 from robotxr1_cli.params import param_key
 
@@ -84,12 +85,7 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
         raise BadData(f"{path} holds no answers")
     trk = load_track(track)
     parses = [parse_mpc(text) for _, text in rows]
-    jobs: list[tuple[dict, float | None]] = [({}, None)]
-    index = {param_key({}): 0}
-    for p in parses:
-        if p.params is not None and param_key(p.params) not in index:
-            index[param_key(p.params)] = len(jobs)
-            jobs.append((p.params, None))
+    jobs, index = distinct_jobs([p.params for p in parses])
     results = rollout_many(RolloutConfig(track=track, protocol=protocol), jobs, workers, keep_trace=True,
                            progress=progress)
     base = results[0]

@@ -99,6 +99,20 @@ class EvalControlConfig:
             raise BadConfig(f"unknown --protocol '{self.protocol}'; use {' or '.join(PROTOCOLS)}")
 
 
+def distinct_jobs(param_sets) -> tuple[list[tuple[dict, None]], dict[str, int]]:
+    """Rollout jobs for parameter sets (None: skipped): the default first, each distinct set once; and where each is.
+
+    One default rollout serves every prompt's baseline; ``index[param_key(p)]`` is ``p``'s job (0 for ``{}``).
+    """
+    jobs: list[tuple[dict, None]] = [({}, None)]
+    index: dict[str, int] = {param_key({}): 0}
+    for p in param_sets:
+        if p is not None and param_key(p) not in index:
+            index[param_key(p)] = len(jobs)
+            jobs.append((p, None))
+    return jobs, index
+
+
 GEN_BATCH = 4  # prompts per language-model call: batched decoding, and a progress bar that moves
 
 
@@ -114,15 +128,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         if gen_progress:
             gen_progress(len(chosen), len(prompts))
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed, protocol=cfg.protocol)
-    # one default rollout serves every prompt's baseline; identical parameter sets run once
-    jobs: list[tuple[dict, float | None]] = [({}, None)]
-    index: dict[str, int] = {param_key({}): 0}
-    for p in chosen:
-        if p is not None:
-            key = param_key(p)
-            if p and key not in index:
-                index[key] = len(jobs)
-                jobs.append((p, None))
+    jobs, index = distinct_jobs(chosen)
     results = rollout_many(rcfg, jobs, cfg.workers, keep_trace=True, progress=progress)
     track = load_track(cfg.track)
 
@@ -135,7 +141,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         row = PromptResult(prompt.behaviour, prompt.prompt, prompt.metric, prompt.reference, base,
                            prompt.paper_default_error if paper_ok else None)
         if p is not None:
-            res = results[index[param_key(p)]] if p else base_res
+            res = results[index[param_key(p)]]
             err = prompt_error(res, prompt, track)
             row = replace(row, error=err, improvement_pct=improvement(base, err), params=p, crashed=res.crashed, contacts=res.contacts,
                           extraction_failure=False, solver_failures=res.solver_failures)

@@ -142,14 +142,9 @@ class Simulator:
         for j in range(self.chunks):
             self.t_chunks += 1
             if record and self.t_chunks % SAMPLE_EVERY == 0:
-                crashed = j >= first_hit
-                vx, vy = xs[3, j], xs[4, j]
-                ce, se = np.cos(e[j]), np.sin(e[j])
-                self.samples.append(np.array([
-                    self.t_chunks * CHUNK_S, s[j], n[j], vx * ce - vy * se, vx * se + vy * ce, e[j],
-                    imu[0, j], imu[1, j], xs[0, j], xs[1, j], xs[2, j], vx, xs[6, j], float(crashed), prog[j] / tr.length,
-                    imu[2, j],
-                ]))
+                self.samples.append(self._sample(self.t_chunks, s[j], n[j], xs[3, j], xs[4, j], e[j], imu[0, j],
+                                                 imu[1, j], xs[0, j], xs[1, j], xs[2, j], xs[6, j], j >= first_hit,
+                                                 prog[j] / tr.length, imu[2, j]))
             if j == first_hit:
                 break
         k = min(first_hit, self.chunks - 1)
