@@ -11,7 +11,7 @@ from robotxr1_cli.env.behaviours import BEHAVIOURS, load_set
 from robotxr1_cli.llm.parsing import parse_decision, parse_mpc
 from robotxr1_cli.params import BY_NAME
 
-UPSTREAM = Path(__file__).resolve().parents[2] / "shared" / "data" / "upstream_sft"
+UPSTREAM = Path(__file__).resolve().parents[1] / "datasets" / "upstream_sft"  # shipped, Apache-2.0 (its NOTICE)
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +163,6 @@ def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
         backend.close()
 
 
-@pytest.mark.skipif(not UPSTREAM.is_dir(), reason="needs ../shared/data/upstream_sft")
 def test_reads_upstream_sharegpt_sets():
     from robotxr1_cli.datagen.chat import read_chat
 
@@ -192,7 +191,6 @@ def test_chat_reader_errors(tmp_path):
     assert read_chat(ok) == [{"messages": [{"role": "user", "content": "a"}, {"role": "assistant", "content": "b"}], "tag": 1}]
 
 
-@pytest.mark.skipif(not UPSTREAM.is_dir(), reason="needs ../shared/data/upstream_sft")
 def test_every_upstream_gpt4o_answer_yields_known_parameters():
     """The 150 GPT-4o answers of upstream's distillation set, through our parser (upstream's names included)."""
     from robotxr1_cli.datagen.chat import read_chat
@@ -326,3 +324,77 @@ def test_wall_hits_are_driven_again_on_the_training_tracks():
     assert hits[0]["models"] == 2 and hits[0]["prompts"] == ["reverse: Slowly back the vehicle up",
                                                              "smooth: Drive smoothly"]
     assert [h["crashes_on"]["circle"] for h in hits] == [False, True]
+
+
+def test_shipped_upstream_sets_are_byte_identical_to_their_source_and_licensed():
+    import hashlib
+
+    sums = dict(reversed(line.split()) for line in (UPSTREAM / "SHA256SUMS").read_text().splitlines())
+    assert set(sums) == {p.name for p in UPSTREAM.glob("*.json")} and len(sums) == 6
+    for name, digest in sums.items():
+        assert hashlib.sha256((UPSTREAM / name).read_bytes()).hexdigest() == digest, name
+    notice = (UPSTREAM / "NOTICE").read_text()
+    assert "ForzaETH/LLMxRobot" in notice and "4d896e72cf7b26908195fbb172142b7111a53358" in notice
+    assert "Apache License" in (UPSTREAM / "LICENSE.LLMxRobot").read_text()
+
+
+def test_upstream_teacher_turns_gpt4o_mpc_answers_into_rxr_rows():
+    from robotxr1_cli.datagen.sft import resolve_teacher
+    from robotxr1_cli.datagen.upstream import UpstreamSet, mpc_rows
+
+    t, spec = resolve_teacher("mpc", "upstream")
+    assert isinstance(t, UpstreamSet) and spec == "upstream" and t.path == UPSTREAM / "gpt_distil_mpc_dataset.json"
+    rows, card = mpc_rows(t, rag_k=2)
+    assert card["rows"] == len(rows) == 150 and card["distinct_instructions"] == 83
+    assert card["per_behaviour"] == {"other": 90, "centerline": 30, "reverse": 30}
+    assert card["names_dropped"]["qadv"] == 131 and card["names_dropped"]["dv_max"] == 90
+    first = rows[0]
+    user, answer = first["messages"][1]["content"], first["messages"][2]["content"]
+    assert user.endswith("Human instruction: Finish a lap around the track as quickly as you can.")
+    assert user.count("\n- ") >= 2  # rxr's retrieved memories are in the prompt
+    # GPT-4o's own dict, read by rxr's parser: boundary_inflation renamed, qadv/ddelta/dv dropped
+    assert first["params"] == {"qv": 1.9, "qn": 93.8, "qalpha": 74.0, "v_min": -1.7, "v_max": 8.2,
+                               "track_safety_margin": 0.0}
+    assert answer.startswith("<reasoning>To finish a lap as quickly as possible, I maximized")
+    assert parse_mpc(answer).params == first["params"] and "Explanation:" not in answer
+    for r in rows:  # every row's answer parses back to its own parameters, inside rxr's ranges
+        assert parse_mpc(r["messages"][-1]["content"]).params == r["params"]
+        assert all(BY_NAME[k].low <= v <= BY_NAME[k].high for k, v in r["params"].items())
+    short, _ = mpc_rows(t, rag_k=0, reasoning=False)
+    assert short[0]["messages"][-1]["content"].startswith("<answer>new_mpc_params = {'qv': 1.9")
+
+
+def test_upstream_teacher_drops_held_out_phrasings_and_refuses_a_set_without_answers(tmp_path):
+    from robotxr1_cli.datagen.upstream import UpstreamSet, mpc_rows
+    from robotxr1_cli.errors import BadConfig, BadData
+
+    held = load_set("B'")[0].prompt
+    conv = lambda inst: {"conversations": [  # noqa: E731
+        {"from": "human", "value": f"## Context\n1. **Scenario**: {inst}\n"},
+        {"from": "gpt", "value": "new_mpc_params = {'qv': 3, 'boundary_inflation': 0.5}\n\nExplanation: safer."}]}
+    f = tmp_path / "set.json"
+    f.write_text(json.dumps([conv(held), conv("Drive gently around the track.")]))
+    rows, card = mpc_rows(UpstreamSet("mpc", f), rag_k=0)
+    assert card["dropped"]["held_out"] == 1 and len(rows) == 1
+    assert rows[0]["params"] == {"qv": 3.0, "track_safety_margin": 0.5} and rows[0]["behaviour"] == "smooth"
+    assert rows[0]["messages"][-1]["content"].startswith("<reasoning>safer.</reasoning>")
+    f.write_text(json.dumps([conv(held)]))
+    with pytest.raises(BadData, match="no MPC answer"):
+        mpc_rows(UpstreamSet("mpc", f), rag_k=0)
+    with pytest.raises(BadConfig, match="not found; pass --teacher upstream:FILE"):
+        UpstreamSet("mpc", tmp_path / "missing.json")
+
+
+def test_upstream_teacher_maps_decision_actions_to_rxr_labels():
+    from robotxr1_cli.datagen.upstream import UpstreamSet, decision_answer_of, decision_rows
+
+    rows, card = decision_rows(UpstreamSet("decision"))
+    assert card["rows"] == 626 and (card["true"], card["false"]) == (199, 427)
+    for r in rows:
+        assert parse_decision(r["messages"][-1]["content"]).answer is r["label"]
+        assert r["messages"][1]["content"]  # upstream's own prompt, its state text
+    assert decision_answer_of("State Recap: on the line.\nAction: a) Continue: all good")[1] is True
+    text, label = decision_answer_of("State Recap: too fast.\n\nAction: Correct: slow below 6.6 m/s.")
+    assert label is False and "<reasoning>too fast.</reasoning>" in text
+    assert "<explanation>Correct: slow below 6.6 m/s.</explanation>" in text
+    assert decision_answer_of("State Recap: no decision here.") is None

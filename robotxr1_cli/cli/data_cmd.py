@@ -117,7 +117,7 @@ def oracle(
 
 def generate_sft_dataset(
     role: str = typer.Option("mpc", "--role", help="mpc (instruction -> parameters) or decision (state window -> True/False)."),
-    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE], memories[:varied] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: fake:SCRIPT.json (default: oracle / rules)."),
+    teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE], memories[:varied] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: upstream[:FILE] (the paper's own GPT-4o answers, shipped in datasets/upstream_sft) or fake:SCRIPT.json (default: oracle / rules)."),
     out: Path = typer.Option(..., "--out", help="Output chat JSONL; a dataset card (.card.json, .card.md) is written beside it."),
     per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
     answers_only: bool = typer.Option(False, "--answers-only", help="mpc, oracle teacher: the <answer> alone, no reasoning (the first stage for a model trained from scratch)."),
@@ -134,10 +134,16 @@ def generate_sft_dataset(
     from robotxr1_cli.files import write_jsonl
     from robotxr1_cli.sources import OracleParams
 
+    from robotxr1_cli.datagen.upstream import UpstreamSet, decision_rows, mpc_rows
+
     t, teacher = resolve_teacher(role, teacher, track, rag_k, rag_dir, timeout)
     if isinstance(t, OracleParams):
         say_oracle(t)
-    if role == "mpc":
+    if isinstance(t, UpstreamSet):
+        with progress_bar(f"converting {t.path.name}", total=0) as bar:
+            rows, card = (mpc_rows(t, rag_k, rag_dir, reasoning=not answers_only, progress=bar.advance_to)
+                          if role == "mpc" else decision_rows(t, progress=bar.advance_to))
+    elif role == "mpc":
         with progress_bar("writing answers", total=per_behaviour * 4) as bar:
             rows, card = build_mpc(t, per_behaviour, seed, rag_k, rag_dir, progress=bar.advance_to,
                                    verify_track=track if verify and teacher.startswith(DISTIL_PREFIXES) else None,

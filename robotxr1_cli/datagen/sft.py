@@ -179,11 +179,16 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
     """The teacher a ``--teacher`` spec names for a role, and the spec with its default filled in.
 
     mpc: ``oracle[:FILE]`` (the simulation-grounded teacher) or ``openai:MODEL[@URL]`` (distillation);
-    decision: ``rules`` (the label rules' own reasoning) or ``openai:MODEL[@URL]``.
+    decision: ``rules`` (the label rules' own reasoning) or ``openai:MODEL[@URL]``; either: ``upstream[:FILE]``
+    (the paper's own GPT-4o sets, ``datagen.upstream``).
     """
     if role not in ("mpc", "decision"):
         raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
     spec = spec or ("oracle" if role == "mpc" else "rules")
+    if spec == "upstream" or spec.startswith("upstream:"):
+        from robotxr1_cli.datagen.upstream import UpstreamSet
+
+        return UpstreamSet(role, spec[len("upstream:"):] or None), spec
     opts = LLMOptions(rag_k=rag_k, rag_dir=rag_dir, timeout=timeout, max_new_tokens=750 if role == "mpc" else 400)
     if role == "mpc":
         if spec == "oracle" or spec.startswith("oracle:"):
@@ -192,12 +197,12 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
             return MemoriesTeacher(rag_dir=rag_dir, varied=spec.endswith(":varied")), spec
         if spec.startswith(DISTIL_PREFIXES):
             return MPCTuner(load_backend(spec, opts), opts), spec
-        raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE], memories[:varied] or openai:MODEL[@URL]")
+        raise BadConfig(f"--teacher '{spec}' does not apply to the mpc role; use oracle[:FILE], memories[:varied], upstream[:FILE] or openai:MODEL[@URL]")
     if spec == "rules":
         return None, spec
     if spec.startswith(DISTIL_PREFIXES):
         return DecisionJudge(load_backend(spec, opts), opts), spec
-    raise BadConfig(f"--teacher '{spec}' does not apply to the decision role; use rules or openai:MODEL[@URL]")
+    raise BadConfig(f"--teacher '{spec}' does not apply to the decision role; use rules, upstream[:FILE] or openai:MODEL[@URL]")
 
 
 def build_mpc(teacher: OracleParams | MPCTuner | MemoriesTeacher, per_behaviour: int = 100, seed: int = 0, rag_k: int = 5,
