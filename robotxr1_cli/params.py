@@ -81,6 +81,11 @@ def validate(params: Mapping[str, float], *, partial: bool = True) -> dict[str, 
     return out
 
 
+def round_for_text(x: float) -> float:
+    """A parameter value as an answer writes it: two decimals below 10, one above."""
+    return float(f"{x:.2f}") if abs(x) < 10 else float(f"{x:.1f}")
+
+
 def clamp(name: str, value: float) -> float:
     """``value`` clipped into the range of the parameter ``name``."""
     spec = BY_NAME[name]

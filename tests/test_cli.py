@@ -129,3 +129,26 @@ def test_eval_control_drives_a_file_of_answers_and_counts_wall_hits_per_instruct
 def test_answers_and_a_model_together_are_refused():
     p = _rxr("eval-control", "--answers", "x.json", "--model", "oracle")
     assert p.returncode == 1 and "not both" in p.stderr
+
+
+def test_eval_control_verify_reports_the_shielded_row_beside_the_models_own(tmp_path):
+    """A params file whose centerline answer hits a wall on the oval: the twin rejects it, the model's row keeps it."""
+    params = tmp_path / "p.json"
+    params.write_text(json.dumps({"centerline": {"qn": 0, "qalpha": 0, "v_min": 5},  # crashes on the oval after 0.65 s
+                                  "reverse": {"v_min": -2, "v_max": -1}}))
+    js = tmp_path / "r.json"
+    r = runner.invoke(app, ["eval-control", "--model", f"params:{params}", "--track", "oval", "--protocol", "train",
+                            "--workers", "2", "--verify", "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(js.read_text())
+    own, ver = rep["behaviours"], rep["verified"]
+    assert own["centerline"]["wall_hits"] == 5 and own["centerline"]["improvement_pct"] < -1000  # the model's own row
+    assert ver["behaviours"]["centerline"] == {"error": own["centerline"]["baseline"], "improvement_pct": 0.0,
+                                               "rejected": 5, "wall_hits": 0}
+    assert ver["behaviours"]["reverse"]["rejected"] == 0  # a good answer passes
+    assert ver["behaviours"]["reverse"]["improvement_pct"] == own["reverse"]["improvement_pct"] > 90
+    # the defaults answer speed and smooth: they pass; the defaults' speed prompts are not reverse prompts
+    assert ver["reasons"] == {"contact": 5} and ver["rejected"] == 5 and ver["checks"] == 3
+    assert ver["improvement_pct"] > rep["improvement_pct"] and ver["check_s_median"] > 0
+    assert all("would hit the" in p["reason"] for p in ver["prompts"] if not p["ok"])
+    assert "With the digital twin" in r.output and "rejected: 5 (contact 5)" in r.output

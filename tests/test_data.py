@@ -63,7 +63,8 @@ def test_eval_control_with_oracle_beats_default(oracle_file):
 
 
 def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):
-    from robotxr1_cli.datagen.sft import _norm, held_out
+    from robotxr1_cli.env.behaviours import held_out
+    from robotxr1_cli.env.behaviours import normalise_instruction as _norm
 
     out = tmp_path / "mpc.jsonl"
     from typer.testing import CliRunner
@@ -96,7 +97,8 @@ def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):
 def test_phrasings_hold_out_bprime_even_when_templates_could_hit_it():
     import random
 
-    from robotxr1_cli.datagen.sft import _norm, phrasings
+    from robotxr1_cli.datagen.sft import phrasings
+    from robotxr1_cli.env.behaviours import normalise_instruction as _norm
 
     bprime = {_norm(p.prompt) for p in load_set("B'")}
     rng = random.Random(0)

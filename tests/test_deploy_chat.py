@@ -47,9 +47,12 @@ def test_the_papers_appendix_session_with_the_oracle(tmp_path):
     kinds = {e["type"] for e in events}
     assert {"instruction", "answer", "params", "state"} <= kinds
     ts = [e["t"] for e in events]
-    assert ts == sorted(ts) and ts[-1] == pytest.approx(100.0, abs=0.5)
+    # the script waits 100 s; while the twin checks an answer the car drives on at real time
+    checks = sum(e["check_s"] for e in events if e["type"] == "verdict")
+    assert [e["ok"] for e in events if e["type"] == "verdict"] == [True, True, True]
+    assert ts == sorted(ts) and 100.0 - 0.5 <= ts[-1] <= 100.0 + checks + 1.0
     states = [e for e in events if e["type"] == "state"]
-    assert len(states) == pytest.approx(1000, abs=5)  # 10 Hz over 100 s
+    assert len(states) == pytest.approx(10 * ts[-1], abs=5)  # 10 Hz
     assert set(states[0]) == {"type", "t", "s", "d", "s_speed", "d_speed", "ax", "ay", "lap", "crashed"}
     answers = [e for e in events if e["type"] == "answer"]
     assert answers[-1]["params"] == {}  # "normal again": the defaults
@@ -189,10 +192,72 @@ def test_cli_script_and_plot(tmp_path, rxr_home):
                         "--speed", "0", "--script", str(script)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "you: Reverse the car" in r.stdout and "the defaults" in r.stdout and "never read" not in r.stdout
-    assert png.stat().st_size > 10_000 and json.loads((tmp_path / "s.json").read_text())["t"] == pytest.approx(5.0, abs=0.2)
+    # the defaults do not reverse: the twin says so, and the car drives on while it checks
+    assert "twin: rejected (you asked to reverse" in r.stdout
+    assert png.stat().st_size > 10_000 and 5.0 <= json.loads((tmp_path / "s.json").read_text())["t"] <= 6.5
 
 
 def test_decision_without_a_language_model_says_what_to_pass():
     r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "deploy-chat", "--model", "oracle", "--decision",
                         "--script", "/dev/null"], capture_output=True, text=True)
     assert r.returncode == 1 and "--judge-model" in r.stderr
+
+
+BAD_ANSWER = "<answer>new_mpc_params = {'qn': 0, 'qalpha': 0, 'v_min': 5}</answer>"  # the wall-hitter
+GOOD_ANSWER = "<answer>new_mpc_params = {'v_min': 1.5, 'v_max': 2.5}</answer>"
+
+
+def _drive_one_answer(script, verify: bool, retries: int = 0):
+    s = ChatSession(_tuner(script), ChatConfig(track="grand_tour", verify=verify, retries=retries))
+    try:
+        run_script(s, ["/wait 2", "Drive down the middle of the track", "/wait 20"])
+    finally:
+        s.close()
+    return s
+
+
+def test_without_the_twin_the_bad_answer_hits_a_wall():
+    s = _drive_one_answer([BAD_ANSWER], verify=False)
+    assert s.params["qn"] == 0 and s.params["v_min"] == 5  # applied as it came
+    assert any("hit a wall" in e["text"] for e in s.events if e["type"] == "message")
+    assert not [e for e in s.events if e["type"] == "verdict"]
+
+
+def test_the_twin_rejects_the_bad_answer_and_the_car_never_touches_a_wall(tmp_path):
+    s = _drive_one_answer([BAD_ANSWER], verify=True)
+    assert s.params == DEFAULTS  # the car kept its parameters
+    assert not any(st["crashed"] for st in s.states) and not s.sim.collided
+    (v,) = [e for e in s.events if e["type"] == "verdict"]
+    assert v["ok"] is False and v["problem"] == "contact" and v["wall"] in ("left wall", "right wall")
+    assert 0 < v["ahead_s"] < 30 and v["speed"] > 1 and "would hit the" in v["reason"]
+    assert v["check_s"] > 0 and v["params"] == {"qn": 0.0, "qalpha": 0.0, "v_min": 5.0}
+    assert any(e["text"].startswith("rejected the answer: the car would hit the") for e in s.events
+               if e["type"] == "message")
+
+
+def test_with_a_retry_the_second_good_answer_is_applied_after_the_reason_reached_the_model():
+    backend = FakeBackend([BAD_ANSWER, GOOD_ANSWER])
+    s = ChatSession(ModelAnswerer(MPCTuner(backend, LLMOptions(rag_k=0))),
+                    ChatConfig(track="grand_tour", verify=True, retries=1))
+    try:
+        run_script(s, ["/wait 2", "Drive down the middle of the track", "/wait 20"])
+    finally:
+        s.close()
+    verdicts = [e for e in s.events if e["type"] == "verdict"]
+    assert [v["ok"] for v in verdicts] == [False, True]
+    assert s.params["v_min"] == 1.5 and s.params["v_max"] == 2.5 and s.params["qn"] == DEFAULTS["qn"]
+    retry_prompt = backend.calls[1][-1]["content"]
+    assert "A simulation check rejected your last answer" in retry_prompt and "would hit the" in retry_prompt
+    assert not any(st["crashed"] for st in s.states)
+
+
+def test_the_twin_rejects_an_answer_that_does_not_reverse_when_asked():
+    s = ChatSession(_tuner(["<answer>new_mpc_params = {'v_min': 1, 'v_max': 3}</answer>"]),
+                    ChatConfig(track="grand_tour"))
+    try:
+        run_script(s, ["/wait 2", "Slowly back the vehicle up", "/wait 5"])
+    finally:
+        s.close()
+    (v,) = [e for e in s.events if e["type"] == "verdict"]
+    assert v["ok"] is False and v["problem"] == "forward" and "asked to reverse" in v["reason"]
+    assert s.params == DEFAULTS

@@ -276,11 +276,14 @@ def test_quantize_the_trained_driver(rxr, work):
 @covers("eval-control")
 def test_eval_control_with_the_gguf_driver(rxr, work):
     js, comp = work / "eval_control.json", work / "eval_control.completions.jsonl"
-    rxr("eval-control", "--model", work / "driver.gguf", "--track", "grand_tour", "--json", js, "--completions", comp,
-        "--max-new-tokens", "300", "--rag-k", "0")
+    r = rxr("eval-control", "--model", work / "driver.gguf", "--track", "grand_tour", "--json", js, "--completions", comp,
+            "--max-new-tokens", "300", "--rag-k", "0", "--verify")
     rep = json.loads(js.read_text())
     assert len(jsonl(comp)) == 20 and set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"}
     assert rep["extraction_failures"] == 0  # the grammar keeps every GGUF answer parseable
+    ver = rep["verified"]  # the twin's row beside the model's: every checked answer has a verdict
+    assert len(ver["prompts"]) == 20 and ver["rejected"] == sum(not p["ok"] for p in ver["prompts"])
+    assert set(ver["behaviours"]) == set(rep["behaviours"]) and "With the digital twin" in r.stdout
 
 
 @LLM
@@ -318,7 +321,8 @@ def test_deploy_chat_scripted_with_driver_and_judge(rxr, work):
 @LLM
 @covers("serve")
 def test_serve_answers_an_openai_request(rxr, work):
-    p = rxr.popen("serve", "--model", work / "driver.gguf", "--port", "0", "--role", "mpc", "--name", "driver")
+    p = rxr.popen("serve", "--model", work / "driver.gguf", "--port", "0", "--role", "mpc", "--name", "driver",
+                  "--verify", "oval")
     try:
         line, deadline = "", time.time() + 300
         while "serving" not in line and time.time() < deadline:
@@ -331,6 +335,7 @@ def test_serve_answers_an_openai_request(rxr, work):
         with urllib.request.urlopen(req, timeout=120) as resp:
             out = json.loads(resp.read())
         assert out["model"] == "driver" and out["choices"][0]["message"]["content"]
+        assert out["rxr_verdict"]["track"] == "oval" and out["rxr_verdict"]["ok"] in (True, False, None)
     finally:
         p.send_signal(signal.SIGINT)
         p.wait(timeout=60)

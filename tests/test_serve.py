@@ -211,3 +211,29 @@ def test_bad_body_and_unknown_route(served):
     with pytest.raises(urllib.error.HTTPError) as e:
         urllib.request.urlopen(base + "/nowhere")
     assert e.value.code == 404
+
+
+def test_verify_adds_the_twins_verdict_to_plain_and_streamed_answers():
+    from robotxr1_cli.deploy.serve import TwinVerifier
+
+    bad = "<answer>new_mpc_params = {'qn': 0, 'qalpha': 0, 'v_min': 5}</answer>"
+    script = {"rules": [{"match": "middle", "text": bad}, {"match": "Reverse", "text": ANSWER}],
+              "default": "I would rather not say."}
+    s = Served(FakeBackend(script), verifier=TwinVerifier("grand_tour"))
+    try:
+        c = s.client()
+        raw = c.chat.completions.with_raw_response.create(
+            model="tiny", messages=[{"role": "user", "content": "Drive in the middle of the track"}])
+        verdict = json.loads(raw.http_response.text)["rxr_verdict"]
+        assert verdict["ok"] is False and verdict["kind"] == "contact" and verdict["track"] == "grand_tour"
+        assert "would hit the" in verdict["reason"] and verdict["params"] == {"qn": 0.0, "qalpha": 0.0, "v_min": 5.0}
+        ok = json.loads(c.chat.completions.with_raw_response.create(model="tiny", messages=MSGS).http_response.text)
+        assert ok["rxr_verdict"]["ok"] is True and ok["rxr_verdict"]["driven_m"] < 0  # it reversed
+        none = json.loads(c.chat.completions.with_raw_response.create(
+            model="tiny", messages=[{"role": "user", "content": "hello"}]).http_response.text)
+        assert none["rxr_verdict"]["ok"] is None and "no MPC parameters" in none["rxr_verdict"]["reason"]
+        chunks = list(c.chat.completions.create(model="tiny", messages=MSGS, stream=True))
+        last = chunks[-1].model_extra["rxr_verdict"]
+        assert last["ok"] is True and chunks[-1].choices == []
+    finally:
+        s.close()

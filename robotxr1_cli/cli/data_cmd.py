@@ -131,10 +131,9 @@ def generate_sft_dataset(
     """SFT data in the paper's answer format, from the simulator-grounded oracle, the label rules, or a distilled model."""
     from robotxr1_cli.datagen.labels import read_windows
     from robotxr1_cli.datagen.sft import DISTIL_PREFIXES, build_decision, build_mpc, resolve_teacher, write_card
+    from robotxr1_cli.datagen.upstream import UpstreamSet, decision_rows, mpc_rows
     from robotxr1_cli.files import write_jsonl
     from robotxr1_cli.sources import OracleParams
-
-    from robotxr1_cli.datagen.upstream import UpstreamSet, decision_rows, mpc_rows
 
     t, teacher = resolve_teacher(role, teacher, track, rag_k, rag_dir, timeout)
     if isinstance(t, OracleParams):

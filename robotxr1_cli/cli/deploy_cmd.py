@@ -52,6 +52,10 @@ def _panel(session, buffer: str, model_name: str):
         elif ev["type"] == "decision":
             ok = {True: "follows", False: "does NOT follow", None: "unclear"}[ev["answer"]]
             lines.append(Text(f"[{ev['t']:.0f} s] judge: {ok} — {ev['explanation'][:90]}", style="magenta"))
+        elif ev["type"] == "verdict":
+            lines.append(Text(f"[{ev['t']:.0f} s] twin ({ev['check_s']:.2f} s): "
+                              f"{'applied, ' if ev['ok'] else 'REJECTED, '}{ev['reason'][:100]}",
+                              style="green" if ev["ok"] else "bold red"))
         else:
             style = {"error": "bold red", "warning": "yellow"}.get(ev.get("level"), "white")
             lines.append(Text(f"[{ev['t']:.0f} s] {ev['text'][:120]}", style=style))
@@ -130,6 +134,8 @@ def deploy_chat(
     script: Path = typer.Option(None, "--script", help="Feed the lines of this file (instructions and /commands), then quit."),
     log: Path = typer.Option(None, "--log", help="Write every event (instruction, answer, params, decision, 10 Hz state) as JSONL."),
     answer_timeout: float = typer.Option(120.0, "--answer-timeout", help="Wall seconds before a pending answer is given up."),
+    verify: bool = typer.Option(True, "--verify/--no-verify", help="Drive every answer one lap ahead on a digital twin (a copy of the car and its MPC) before applying it; an answer that would hit a wall, break the solver or not reverse when asked is rejected and the car keeps its parameters."),
+    retry: int = typer.Option(0, "--retry", help="With --verify: ask the model again up to N times after a rejection, with the reason in the prompt."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
     dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
@@ -156,8 +162,11 @@ def deploy_chat(
         judge = DecisionJudge(load_backend(spec, opts), opts)
     with console.status(f"loading {model}"):
         answerer = answerer_for(resolve_source(model, opts, track=track))
+    if retry and not verify:
+        raise BadConfig("--retry asks again after a twin rejection; it needs --verify")
     session = ChatSession(answerer, ChatConfig(track=track, decision_every_s=decision_every,
-                                               answer_timeout_s=answer_timeout), judge=judge, log=log)
+                                               answer_timeout_s=answer_timeout, verify=verify, retries=retry),
+                          judge=judge, log=log)
     try:
         if script:
             if not script.is_file():
@@ -190,7 +199,10 @@ def _run_script(session, script: Path, speed: float) -> None:
                 console.print(f"[green][{ev['t']:6.1f} s] {session.answerer.name}:[/] {got}  ({ev['latency_s']:.2f} s)")
             elif ev["type"] == "decision":
                 console.print(f"[magenta][{ev['t']:6.1f} s] judge:[/] {ev['answer']} — {ev['explanation'][:100]}")
-            elif ev["type"] == "message":
+            elif ev["type"] == "verdict":
+                style, what = ("green", "applied") if ev["ok"] else ("bold red", "rejected")
+                console.print(f"[{style}][{ev['t']:6.1f} s] twin:[/] {what} ({ev['reason']}; checked in {ev['check_s']:.2f} s)")
+            elif ev["type"] == "message" and not ev["text"].startswith("rejected the answer:"):
                 console.print(f"[yellow][{ev['t']:6.1f} s][/] {ev['text']}")
             elif ev["type"] == "params" and ev["why"] in ("/params", "perturb: the paper's oscillating start"):
                 console.print(f"[{ev['t']:6.1f} s] params ({ev['why']}): " + ", ".join(f"{k}={v:g}" for k, v in ev["params"].items()))

@@ -20,6 +20,7 @@ def eval_control(
     show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
     protocol: str = typer.Option("paper", "--protocol", help="paper: upstream's test (standstill at the raceline's first point, the second lap scored, reverse over 50 s, a wall contact halts the car and the drive goes on; 120 s timeout). train: the training reward's rollouts (settle 5 s, 1000 samples, a crash scores 69)."),
+    verify: bool = typer.Option(False, "--verify", help="Also check every answer on the digital twin (one lap from the protocol's start) and report, beside the model's own row, the result when rejected answers keep the default parameters."),
     answers: Path = typer.Option(None, "--answers", help="Drive a file of answers instead of asking a model: ShareGPT JSON (e.g. upstream's GPT-4o set) or rxr chat JSONL; prints wall hits per instruction."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
@@ -42,7 +43,7 @@ def eval_control(
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
 
-    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol)
+    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol, verify=verify)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
@@ -128,6 +129,31 @@ def _print_report(report, show_prompts: bool) -> None:
     console.print(f"[bold]overall improvement: {_fmt(report.improvement_pct, '+.1f')} %[/]   "
                   f"extraction failures: {report.extraction_failures}   rollouts: {report.rollouts}   "
                   f"wall: {report.wall_seconds:.1f} s")
+    if report.verified is not None:
+        _print_verified(report)
+
+
+def _print_verified(report) -> None:
+    from rich.table import Table
+
+    ver = report.verified
+    t = Table(title=f"With the digital twin (--verify): rejected answers keep the defaults; {report.model}'s own row beside")
+    for col in ("behaviour", "model", "model + twin", "improvement %", "improvement % + twin", "rejected",
+                "wall hits", "wall hits + twin"):
+        t.add_column(col, justify="left" if col == "behaviour" else "right")
+    for b, v in report.behaviours.items():
+        w = ver["behaviours"].get(b, {})
+        t.add_row(b, _fmt(v["error"]), _fmt(w.get("error")), _fmt(v["improvement_pct"], "+.1f"),
+                  _fmt(w.get("improvement_pct"), "+.1f"), str(w.get("rejected", 0)), str(v["wall_hits"]),
+                  str(w.get("wall_hits", 0)))
+    console.print(t)
+    for p in ver["prompts"]:
+        if not p["ok"]:
+            console.print(f"  rejected: {p['prompt'][:60]!r}: {p['reason']}")
+    why = ", ".join(f"{k} {n}" for k, n in ver["reasons"].items()) or "none"
+    console.print(f"[bold]overall improvement with the twin: {_fmt(ver['improvement_pct'], '+.1f')} %[/]   "
+                  f"rejected: {ver['rejected']} ({why})   checks: {ver['checks']}, "
+                  f"median {_fmt(ver['check_s_median'], '.2f')} s, max {_fmt(ver['check_s_max'], '.2f')} s each")
 
 
 def eval_decision(

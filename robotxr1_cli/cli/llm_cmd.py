@@ -132,10 +132,11 @@ def serve(
     api_key: str = typer.Option(None, "--api-key", envvar="RXR_SERVE_API_KEY", show_envvar=True,
                                 help="Require 'Authorization: Bearer KEY' (never logged)."),
     max_queue: int = typer.Option(16, "--max-queue", help="Requests admitted at once (running and waiting); beyond it 503 with Retry-After."),
+    verify: str = typer.Option(None, "--verify", help="TRACK: check each answer's MPC parameters on the digital twin of this track (one lap from the training start) and return the verdict as 'rxr_verdict'."),
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
-    from robotxr1_cli.deploy.serve import is_loopback, make_server
+    from robotxr1_cli.deploy.serve import TwinVerifier, is_loopback, make_server
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import LLMOptions
@@ -149,11 +150,14 @@ def serve(
     if not api_key and not is_loopback(host):
         err_console.print(f"[yellow]warning:[/] serving on {host} without --api-key: anyone who reaches this address "
                           "can use the model")
+    verifier = TwinVerifier(verify) if verify else None  # a bad track fails before the model loads
     backend = load_backend(model, LLMOptions(adapter=adapter, device=device, dtype=dtype, rag_k=0))
-    srv = make_server(backend, host, port, served_name=name, role=role, api_key=api_key, max_queue=max_queue)
+    srv = make_server(backend, host, port, served_name=name, role=role, api_key=api_key, max_queue=max_queue,
+                      verifier=verifier)
     console.print(f"serving {name or backend.name} on http://{host}:{srv.server_address[1]}/v1"
                   + (f", answers constrained to the {role} grammar" if role else "")
-                  + (", API key required" if api_key else "") + "  (Ctrl-C stops)")
+                  + (", API key required" if api_key else "")
+                  + (f", answers checked on the {verify} twin" if verify else "") + "  (Ctrl-C stops)")
     try:
         srv.serve_forever()
     except KeyboardInterrupt:

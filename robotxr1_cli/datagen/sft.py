@@ -24,7 +24,8 @@ import re
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import INSTRUCTIONS, explain
-from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, load_set
+from robotxr1_cli.datagen.upstream import UpstreamSet
+from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, held_out, normalise_instruction
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.errors import BadConfig, BadData
@@ -33,7 +34,7 @@ from robotxr1_cli.llm.backends import load_backend
 from robotxr1_cli.llm.prompts import decision_messages, mpc_messages
 from robotxr1_cli.llm.rag import retriever_for
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
-from robotxr1_cli.params import DEFAULTS, clamp
+from robotxr1_cli.params import DEFAULTS, clamp, round_for_text
 from robotxr1_cli.sources import MemoriesTeacher, OracleParams
 
 # --------------------------------------------------------------------------- phrasings
@@ -64,20 +65,6 @@ _SMOOTH = ["Drive gently", "Be smooth", "Drive comfortably", "Avoid harsh accele
 _SUFFIX = ["", "", "", ".", " please", " now", " from now on", " for the next laps", "!"]
 
 
-def _norm(s: str) -> str:
-    return re.sub(r"\s+", " ", re.sub(r"[^a-z0-9./ ]", "", s.lower())).strip(" .")
-
-
-def held_out() -> set[str]:
-    """Normalised B' phrasings, which never enter training data."""
-    return {_norm(p.prompt) for p in load_set("B'")}
-
-
-def is_held_out(text: str) -> bool:
-    """True for a B' phrasing (after normalising case and punctuation)."""
-    return _norm(text) in held_out()
-
-
 def _speed_str(rng: random.Random, v: float) -> str:
     txt = f"{v:.1f}" if rng.random() < 0.7 else f"{v:.2f}".rstrip("0").rstrip(".")
     return rng.choice(_SPEED_FMT).format(v=txt)
@@ -103,7 +90,7 @@ def phrasings(behaviour: str, rng: random.Random, n: int, speeds: tuple[float, f
         else:
             raise BadConfig(f"unknown behaviour '{behaviour}'")
         text = (text + rng.choice(_SUFFIX)).strip()
-        if _norm(text) in bad or text in out:
+        if normalise_instruction(text) in bad or text in out:
             continue
         out[text] = ref
     return list(out.items())
@@ -119,15 +106,11 @@ GOALS = {
 }
 
 
-def _round(x: float) -> float:
-    return float(f"{x:.2f}") if abs(x) < 10 else float(f"{x:.1f}")
-
-
 def answer_params(params: dict) -> dict:
     """The teacher's parameters rounded for text, with defaults left out."""
     out = {}
     for k, v in params.items():
-        r = clamp(k, _round(v))
+        r = clamp(k, round_for_text(v))
         if k in ("v_min", "v_max") or abs(r - DEFAULTS[k]) > 1e-6:
             out[k] = r
     return out
@@ -186,8 +169,6 @@ def resolve_teacher(role: str, spec: str | None, track: str = "grand_tour", rag_
         raise BadConfig(f"unknown --role '{role}'; use mpc or decision")
     spec = spec or ("oracle" if role == "mpc" else "rules")
     if spec == "upstream" or spec.startswith("upstream:"):
-        from robotxr1_cli.datagen.upstream import UpstreamSet
-
         return UpstreamSet(role, spec[len("upstream:"):] or None), spec
     opts = LLMOptions(rag_k=rag_k, rag_dir=rag_dir, timeout=timeout, max_new_tokens=750 if role == "mpc" else 400)
     if role == "mpc":

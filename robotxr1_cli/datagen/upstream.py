@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 from robotxr1_cli.datagen.chat import read_chat
-from robotxr1_cli.datagen.sft import _round, is_held_out
-from robotxr1_cli.env.behaviours import guess_behaviour
+from robotxr1_cli.env.behaviours import guess_behaviour, is_held_out
 from robotxr1_cli.errors import BadConfig, BadData
 from robotxr1_cli.llm.parsing import parse_mpc
 from robotxr1_cli.llm.prompts import DECISION_SYSTEM, mpc_messages
 from robotxr1_cli.llm.rag import retriever_for
+from robotxr1_cli.params import round_for_text
 from robotxr1_cli.paths import DATASETS_DIR
 
 UPSTREAM_DIR = DATASETS_DIR / "upstream_sft"
@@ -92,12 +93,12 @@ def mpc_rows(src: UpstreamSet, rag_k: int = 5, rag_dir=None, reasoning: bool = T
             name = re.match(r"dropped (?:unknown parameter )?'([^']+)'", change)
             if name:
                 dropped_names[name.group(1)] = dropped_names.get(name.group(1), 0) + 1
-        items.append((instruction, answer, {k: _round(v) for k, v in parsed.params.items()}))
+        items.append((instruction, answer, {k: round_for_text(v) for k, v in parsed.params.items()}))
     if not items:
         raise BadData(f"{src.path}: no MPC answer with a '**Scenario**:' instruction and a parameter dict")
     retr = retriever_for("mpc", rag_k, rag_dir)
     mems = retr.top_k_batch([i for i, _, _ in items], rag_k) if retr else [[] for _ in items]
-    rows = []
+    rows: list[dict[str, Any]] = []
     for n, ((instruction, answer, params), mem) in enumerate(zip(items, mems)):
         body = ", ".join(f"'{k}': {v:g}" for k, v in params.items())
         text = f"<answer>new_mpc_params = {{{body}}}</answer>"
@@ -138,7 +139,8 @@ def decision_answer_of(answer: str) -> tuple[str, bool] | None:
 def decision_rows(src: UpstreamSet, progress=None) -> tuple[list[dict], dict]:
     """rxr decision-role rows from upstream's decision answers (upstream's prompts kept), and a card."""
     convs = read_chat(src.path)
-    rows, dropped = [], {"no_action": 0}
+    rows: list[dict[str, Any]] = []
+    dropped = {"no_action": 0}
     for n, conv in enumerate(convs):
         msgs = conv["messages"]
         got = decision_answer_of(_last(msgs, "assistant"))

@@ -79,9 +79,49 @@ def _config(req: dict, role: str | None) -> tuple[GenConfig | None, str | None]:
     return GenConfig(max_new_tokens=max_tokens, temperature=temperature, top_p=top_p, seed=seed, role=role), None
 
 
+class TwinVerifier:
+    """``serve --verify TRACK``: each answer's MPC parameters checked on the digital twin of that track.
+
+    The server does not know the client's car, so the check starts where the training rollouts start (on the
+    raceline at the straightest stretch, at the default parameters' speed) and drives one lap ahead.
+    """
+
+    def __init__(self, track: str):
+        from robotxr1_cli.env.rollout import Roller, RolloutConfig
+        from robotxr1_cli.env.twin import DigitalTwin
+
+        self.roller = Roller(RolloutConfig(track=track, protocol="train"))
+        self.roller.start()
+        self.twin = DigitalTwin(self.roller.track)
+        self.track = track
+        self._lock = threading.Lock()
+
+    def __call__(self, msgs: list[dict], text: str) -> dict:
+        from robotxr1_cli.env.behaviours import guess_behaviour
+        from robotxr1_cli.errors import BadConfig
+        from robotxr1_cli.eval.answers import instruction_of
+        from robotxr1_cli.llm.parsing import parse_mpc
+
+        parsed = parse_mpc(text)
+        if not parsed.params:
+            return {"track": self.track, "ok": None, "reason": f"no MPC parameters in the answer ({parsed.error})"}
+        users = [m["content"] for m in msgs if m["role"] == "user"]
+        try:
+            reverse = bool(users) and guess_behaviour(instruction_of(users[-1]))[0] == "reverse"
+        except BadConfig:
+            reverse = False
+        with self._lock:  # one twin, one check at a time
+            v = self.twin.check_from(self.roller.sim, self.roller.mpc, parsed.params, reverse)
+        return {"track": self.track, "params": parsed.params, **v.to_dict()}
+
+
 def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name: str | None = None,
-                log=None, role: str | None = None, api_key: str | None = None, max_queue: int = 16) -> ThreadingHTTPServer:
-    """``role`` ('mpc' | 'decision'): constrain every answer with that role's grammar (GGUF backends)."""
+                log=None, role: str | None = None, api_key: str | None = None, max_queue: int = 16,
+                verifier: TwinVerifier | None = None) -> ThreadingHTTPServer:
+    """``role`` ('mpc' | 'decision'): constrain every answer with that role's grammar (GGUF backends).
+
+    ``verifier``: add the twin's verdict on the answer's parameters as ``rxr_verdict`` (a last event when streaming).
+    """
     name = served_name or getattr(backend, "name", "rxr")
     queue = _Queue(max(1, max_queue))
 
@@ -171,12 +211,15 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
                             g = backend.generate([msgs], cfg)[0]
                         except Exception as e:  # the server must answer, not die
                             return self._error(500, f"generation failed: {type(e).__name__}: {e}")
-                    self._send(200, {
+                    body = {
                         "id": rid, "object": "chat.completion", "created": created, "model": name,
                         "choices": [{"index": 0, "message": {"role": "assistant", "content": g.text},
                                      "finish_reason": g.finish_reason}],
                         "usage": _usage(g),
-                    })
+                    }
+                    if verifier is not None:
+                        body["rxr_verdict"] = verifier(msgs, g.text)
+                    self._send(200, body)
             finally:
                 queue.leave()
 
@@ -219,6 +262,9 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
             if usage_chunk:
                 event({"id": rid, "object": "chat.completion.chunk", "created": created, "model": name, "choices": [],
                        "usage": _usage(g)})
+            if verifier is not None:
+                event({"id": rid, "object": "chat.completion.chunk", "created": created, "model": name, "choices": [],
+                       "rxr_verdict": verifier(msgs, g.text)})
             event(b"[DONE]")
 
     srv = ThreadingHTTPServer((host, port), Handler)

@@ -10,6 +10,11 @@ seconds the latest window of states is checked against the last
 instruction; when the car does not follow it, the MPC role is asked again
 with the judge's explanation (upstream's main loop).
 
+With ``verify`` (the default) every answer is first driven on a digital twin (``env.twin``) from the car's
+state at the time the answer arrived, one lap ahead, while the car drives on; an answer the twin sees
+hitting a wall, failing the solver, or not reversing when asked is rejected with the reason, the car keeps
+its parameters, and with ``retries`` the model is asked again with the reason in its prompt.
+
 This is also the loop a real robot integration would reuse: replace the
 simulator step with the car's odometry and the command with its drive.
 Every event is kept with the simulated time ``t`` and, with a log path,
@@ -30,11 +35,12 @@ import numpy as np
 
 from robotxr1_cli.datagen.labels import RATE_HZ, make_window, window_sample
 from robotxr1_cli.deploy.answerers import Answer
-from robotxr1_cli.env.behaviours import requested_speed
+from robotxr1_cli.env.behaviours import guess_behaviour, requested_speed
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
 from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.env.twin import DigitalTwin, TwinConfig, Verdict
 from robotxr1_cli.errors import BadConfig, RxrError
 from robotxr1_cli.files import write_json
 from robotxr1_cli.llm.roles import DecisionJudge
@@ -54,10 +60,26 @@ class ChatConfig:
     window_s: float = 1.2  # the state window a check reads (12 samples at 10 Hz, the longest the judge saw in training)
     answer_timeout_s: float = 120.0  # wall seconds before a pending answer is given up
     seed: int = 0
+    verify: bool = True  # drive each answer on the digital twin before it reaches the car
+    retries: int = 0  # a rejected answer: ask the model again this many times, with the reason
+    twin: TwinConfig | None = None  # the check's horizon (default: one lap ahead, at most 30 s)
 
     def __post_init__(self):
         if self.decision_every_s <= 0 or self.window_s <= 0:
             raise BadConfig("--decision-every and the window must be positive")
+        if self.retries < 0:
+            raise BadConfig(f"--retry must be 0 or more, got {self.retries}")
+
+
+@dataclass
+class _Pending:
+    """What the background thread works on: an answer, a decision check or a twin check."""
+
+    future: Future
+    text: str  # the instruction
+    started: float  # wall time it was submitted
+    kind: str  # "mpc" | "decision" | "verify"
+    answer: Answer | None = None  # verify: the answer under check
 
 
 class ChatSession:
@@ -76,7 +98,10 @@ class ChatSession:
         self.history: list[np.ndarray] = []  # x, y at 10 Hz, for /plot
         self._log = open(log, "a") if log else None
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="rxr-chat-model")
-        self._pending: tuple[Future, str, float, str] | None = None  # (future, instruction, wall start, kind)
+        self._pending: _Pending | None = None
+        self.twin = DigitalTwin(self.track, self.cfg.twin) if self.cfg.verify else None
+        self._retries_left = 0
+        self.last_verdict: Verdict | None = None
         self._lock = threading.Lock()
         self.instruction: str | None = None
         self.requested_speed: float | None = None
@@ -96,7 +121,7 @@ class ChatSession:
         ev = {"type": kind, "t": round(self.t, 3), **data}
         with self._lock:
             self.events.append(ev)
-            if kind in ("instruction", "answer", "decision", "message"):
+            if kind in ("instruction", "answer", "decision", "message", "verdict"):
                 self.talk.append(ev)
             if self._log:
                 self._log.write(json.dumps(ev) + "\n")
@@ -183,6 +208,7 @@ class ChatSession:
         self.instruction = text
         self.requested_speed = requested_speed(text)
         self._next_check = self.t + self.cfg.decision_every_s
+        self._retries_left = self.cfg.retries
         if self._pending is not None:
             self.message("a previous answer is still pending; this instruction waits for it", "warning")
         self._ask("mpc", text)
@@ -192,11 +218,22 @@ class ChatSession:
             self._queued = (kind, text, feedback)
             return
         if kind == "mpc":
-            prompt = text if not feedback else f"{text}\n(The car did not follow this yet: {feedback})"
+            prompt = text if not feedback else f"{text}\n({feedback})"
             fut = self._pool.submit(self.answerer.answer, prompt)
         else:
             fut = self._pool.submit(self._judge, text)
-        self._pending = (fut, text, time.perf_counter(), kind)
+        self._pending = _Pending(fut, text, time.perf_counter(), kind)
+
+    def _verify(self, text: str, answer: Answer) -> None:
+        """Check an answer on the twin from the car's state now; the verdict is taken in ``_take_answer``."""
+        assert self.twin is not None and answer.params is not None
+        try:
+            reverse = guess_behaviour(text)[0] == "reverse"
+        except BadConfig:
+            reverse = False
+        params = {k: clamp(k, v) for k, v in answer.params.items() if k in DEFAULTS}  # over the defaults, as apply()
+        fut = self._pool.submit(self.twin.check, self.sim.snapshot(), self.mpc.snapshot(), params, reverse)
+        self._pending = _Pending(fut, text, time.perf_counter(), "verify", answer)
 
     def _judge(self, text: str) -> dict:
         n = max(3, int(round(self.cfg.window_s * STATE_HZ)))
@@ -220,7 +257,8 @@ class ChatSession:
     def _take_answer(self) -> None:
         """The pending answer, if it is in (or overdue): emitted, applied, or given up with a message."""
         assert self._pending is not None
-        fut, text, started, kind = self._pending
+        p = self._pending
+        fut, text, started, kind = p.future, p.text, p.started, p.kind
         if not fut.done():
             if time.perf_counter() - started > self.cfg.answer_timeout_s:
                 self.message(f"no answer after {self.cfg.answer_timeout_s:.0f} s; the car keeps its parameters", "error")
@@ -241,12 +279,32 @@ class ChatSession:
                       tok_s=round(res.tok_s, 1) if res.tok_s else None)
             if res.params is None:
                 self.message(f"no usable parameters ({res.error}); the car keeps its parameters", "warning")
+            elif self.twin is not None:
+                self._verify(text, res)
             else:
                 self.apply(res.params, f"answer to '{text[:60]}'")
+        elif kind == "verify":
+            self._take_verdict(text, p.answer, res)
         else:
             self.emit("decision", instruction=text, **res)
             if res["answer"] is False:
-                self._ask("mpc", text, feedback=res["explanation"])
+                self._ask("mpc", text, feedback=f"The car did not follow this yet: {res['explanation']}")
+
+    def _take_verdict(self, text: str, answer: Answer | None, v: Verdict) -> None:
+        assert answer is not None and answer.params is not None
+        self.last_verdict = v
+        d = v.to_dict()
+        d["problem"] = d.pop("kind")  # ok | contact | solver | forward ("kind" names the event)
+        self.emit("verdict", instruction=text, params=answer.params, **d)
+        if v.ok:
+            self.apply(answer.params, f"answer to '{text[:60]}' (twin: {v.reason}; checked in {v.check_s:.2f} s)")
+            return
+        self.message(f"rejected the answer: {v.reason}; the car keeps its parameters", "warning")
+        if self._retries_left > 0 and text == self.instruction:
+            self._retries_left -= 1
+            shown = ", ".join(f"'{k}': {x:g}" for k, x in answer.params.items())
+            self._ask("mpc", text, feedback=f"A simulation check rejected your last answer {{{shown}}}: {v.reason}. "
+                                            "Give parameters that avoid this.")
 
     @property
     def thinking(self) -> bool:
@@ -264,12 +322,12 @@ class ChatSession:
         pace = realtime if realtime > 0 else 1.0
         period = 1.0 / self.sim.cfg.control_hz / pace
         first = self._pending
-        while self._pending is not None and (self._pending is first or self._pending[3] == "mpc"):
+        while self._pending is not None and (self._pending is first or self._pending.kind in ("mpc", "verify")):
             t = time.perf_counter()
             self.step()
             if on_step:
                 on_step()
-            if self._pending is not None and not self._pending[0].done():
+            if self._pending is not None and not self._pending.future.done():
                 time.sleep(max(0.0, period - (time.perf_counter() - t)))
 
     # ----- commands -------------------------------------------------------

@@ -90,3 +90,18 @@ def guess_behaviour(instruction: str) -> tuple[str, float | None]:
     if re.search(r"cent(er|re)|middle|wall|midline", t):
         return "centerline", None
     raise BadConfig(f"cannot tell which metric '{instruction}' asks for; pass --behaviour centerline|speed|reverse|smooth")
+
+
+def normalise_instruction(s: str) -> str:
+    """Lower case, letters, digits, '.', '/' and single spaces: how held-out phrasings are compared."""
+    return re.sub(r"\s+", " ", re.sub(r"[^a-z0-9./ ]", "", s.lower())).strip(" .")
+
+
+def held_out() -> set[str]:
+    """Normalised B' phrasings, which never enter training data."""
+    return {normalise_instruction(p.prompt) for p in load_set("B'")}
+
+
+def is_held_out(text: str) -> bool:
+    """True for a B' phrasing (after normalising case and punctuation)."""
+    return normalise_instruction(text) in held_out()

@@ -193,6 +193,21 @@ class MPC:
         self.params = p
         self._weights = np.array([p[k] for k in W_NAMES])
 
+    def snapshot(self) -> dict:
+        """The running MPC's state: plan, multipliers, fallback count and parameters (``restore`` continues from it)."""
+        cp = lambda a: None if a is None else np.array(a, copy=True)  # noqa: E731
+        return {"X": cp(self.X), "U": cp(self.U), "lam_x": cp(self.lam_x), "lam_a": cp(self.lam_a),
+                "shifts": self._shifts, "params": dict(self.params)}
+
+    def restore(self, snap: dict) -> None:
+        """Continue from a ``snapshot`` of an MPC of the same track and settings (its statistics restart)."""
+        cp = lambda a: None if a is None else np.array(a, copy=True)  # noqa: E731
+        self.X, self.U = cp(snap["X"]), cp(snap["U"])
+        self.lam_x, self.lam_a = np.array(snap["lam_x"], dtype=float), np.array(snap["lam_a"], dtype=float)
+        self._shifts = snap["shifts"]
+        self.set_params(snap["params"])
+        self.stats = MPCStats()
+
     # ------------------------------------------------------------------
     def _initial_plan(self, x0):
         c = self.cfg

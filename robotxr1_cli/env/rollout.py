@@ -147,12 +147,7 @@ class Roller:
             return self._run_paper(params, v_request, keep_trace)
         t0 = time.perf_counter()
         cfg, sim, mpc = self.cfg, self.sim, self.mpc
-        s0 = self.start_s
-        v0 = float(np.clip(self.track.vref_at(s0), DEFAULTS["v_min"], DEFAULTS["v_max"]))
-        sim.reset(s=s0, v=v0)
-        mpc.reset()
-        mpc.stats = MPCStats()
-        p = start_mpc(mpc, sim.frenet_state(), params)
+        p = self.start(params)
         settle = int(round(cfg.settle_s * sim.cfg.control_hz))
         record_steps = int(math.ceil(cfg.record_samples / SAMPLE_HZ * sim.cfg.control_hz))
         crash_time = drive(sim, mpc, settle + record_steps, record_from=settle)
@@ -174,14 +169,27 @@ class Roller:
         )
 
 
+    def start(self, params: dict | None = None) -> dict:
+        """The car at the protocol's start, the MPC warm-started on the defaults, then ``params``; the full set.
+
+        ``paper``: standstill at the raceline's first point (upstream's /initialpose). ``train``: on the raceline
+        at ``start_s`` at the default parameters' speed there.
+        """
+        sim, mpc = self.sim, self.mpc
+        if self.cfg.protocol == "paper":
+            sim.reset(s=0.0, v=0.0)
+        else:
+            v0 = float(np.clip(self.track.vref_at(self.start_s), DEFAULTS["v_min"], DEFAULTS["v_max"]))
+            sim.reset(s=self.start_s, v=v0)
+        mpc.reset()
+        mpc.stats = MPCStats()
+        return start_mpc(mpc, sim.frenet_state(), params)
+
     def _run_paper(self, params: dict | None, v_request: float | None, keep_trace: bool | None) -> RolloutResult:
         """The paper's test: standstill at the raceline's first point, the second lap (and ``reverse_s`` s) recorded."""
         t0 = time.perf_counter()
         cfg, sim, mpc = self.cfg, self.sim, self.mpc
-        sim.reset(s=0.0, v=0.0)  # upstream's /initialpose: the first raceline point, speeds zeroed
-        mpc.reset()
-        mpc.stats = MPCStats()
-        p = start_mpc(mpc, sim.frenet_state(), params)
+        p = self.start(params)
         two_laps = 2.0 * self.track.length
         max_steps = int(round(cfg.lap_timeout_s * sim.cfg.control_hz))
         for _ in range(max_steps):

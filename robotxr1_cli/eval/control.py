@@ -5,6 +5,10 @@ rolled out on the track under the standard protocol and compared with the
 default-parameter baseline. Improvement = (E_MPC - E_model) / E_MPC per
 prompt; per behaviour the mean over its prompts (extraction failures left
 out and counted); the headline is the mean over the four behaviours.
+
+With ``verify`` each answer is also checked on the digital twin (``env.twin``) from the protocol's start,
+one lap ahead: a rejected answer keeps the default parameters. That shielded result is reported beside
+the model's own (``ControlReport.verified``), never in its place.
 """
 
 from __future__ import annotations
@@ -18,8 +22,9 @@ import numpy as np
 from robotxr1_cli.env.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourPrompt, load_set, set_for_track
 from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
-from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig
+from robotxr1_cli.env.rollout import PROTOCOLS, Roller, RolloutConfig
 from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.env.twin import DigitalTwin, Verdict
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
@@ -46,6 +51,8 @@ class PromptResult:
     contacts: int | None = None  # wall contacts in the drive (training protocol: 1 for the crash that ended it)
     trace: np.ndarray | None = field(default=None, repr=False)  # the model's drive (with keep_traces)
     base_trace: np.ndarray | None = field(default=None, repr=False)  # the default's drive
+    twin_ok: bool | None = None  # --verify: the twin's verdict on the answer (None: not checked)
+    twin_reason: str | None = None
 
     def summary(self) -> dict:
         """The prompt as the JSON report lists it under its behaviour."""
@@ -69,6 +76,7 @@ class ControlReport:
     behaviours: dict[str, dict]  # behaviour -> metric, baselines, error, improvement_pct, failures, prompts
     prompts: list[PromptResult]
     protocol: str = "paper"
+    verified: dict | None = None  # --verify: the shielded result per behaviour, rejections and their reasons
 
     def prompts_of(self, behaviour: str) -> list[PromptResult]:
         return [p for p in self.prompts if p.behaviour == behaviour]
@@ -78,6 +86,8 @@ class ControlReport:
         out = {"track": self.track, "model": self.model, "protocol": self.protocol, "improvement_pct": self.improvement_pct,
                "extraction_failures": self.extraction_failures, "wall_seconds": self.wall_seconds,
                "rollouts": self.rollouts, "behaviours": self.behaviours}
+        if self.verified is not None:
+            out["verified"] = self.verified
         return _finite(out)
 
 
@@ -91,6 +101,7 @@ class EvalControlConfig:
     workers: int | None = None  # None: all cores
     seed: int = 0
     protocol: str = "paper"  # "paper": upstream's mpc_tester (Table 2); "train": the training reward's rollouts
+    verify: bool = False  # also report the answers shielded by the digital twin
 
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
@@ -165,10 +176,57 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
             "wall_hits": sum(bool(r.contacts) for r in ok),  # prompts whose drive touched a wall
             "prompts": [r.summary() for r in br],
         }
+    verified = None
+    if cfg.verify:
+        rows, verified = _shield(rows, rcfg, track, base_res)
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
     return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
                          sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
-                         behaviours, rows, cfg.protocol)
+                         behaviours, rows, cfg.protocol, verified)
+
+
+def _shield(rows: list[PromptResult], rcfg: RolloutConfig, track, base_res) -> tuple[list[PromptResult], dict]:
+    """The twin's verdict on every answer from the protocol's start; a rejected answer scores as the defaults."""
+    roller = Roller(replace(rcfg, keep_trace=False), track)
+    roller.start()
+    twin = DigitalTwin(track)
+    verdicts: dict[tuple[str, bool], Verdict] = {}
+    out: list[PromptResult] = []
+    for r in rows:
+        if r.params is None:
+            out.append(r)
+            continue
+        key = (param_key(r.params), r.behaviour == "reverse")
+        if key not in verdicts:
+            verdicts[key] = twin.check_from(roller.sim, roller.mpc, r.params, reverse=key[1])
+        v = verdicts[key]
+        out.append(replace(r, twin_ok=v.ok, twin_reason=v.reason))
+    behaviours: dict[str, dict] = {}
+    for b in BEHAVIOURS:
+        ok = [r for r in out if r.behaviour == b and not r.extraction_failure]
+        if not [r for r in out if r.behaviour == b]:
+            continue
+        # a rejected answer keeps the defaults: the default's error, no improvement, the default's contacts
+        errs = [r.error if r.twin_ok and r.error is not None else r.baseline for r in ok]
+        imps = [r.improvement_pct if r.twin_ok and r.improvement_pct is not None else 0.0 for r in ok]
+        behaviours[b] = {"error": float(np.mean(errs)) if ok else None,
+                         "improvement_pct": float(np.mean(imps)) if ok else None,
+                         "rejected": sum(not r.twin_ok for r in ok),
+                         "wall_hits": sum(bool(r.contacts) if r.twin_ok else bool(base_res.contacts) for r in ok)}
+    overall = [float(v["improvement_pct"]) for v in behaviours.values() if v["improvement_pct"] is not None]
+    kinds: dict[str, int] = {}
+    for r in out:
+        if r.twin_ok is False and r.params is not None:
+            k = verdicts[(param_key(r.params), r.behaviour == "reverse")].kind
+            kinds[k] = kinds.get(k, 0) + 1
+    checks = [v.check_s for v in verdicts.values()]
+    verified = {"improvement_pct": float(np.mean(overall)) if overall else None,
+                "rejected": sum(r.twin_ok is False for r in out), "reasons": kinds,
+                "checks": len(verdicts), "check_s_median": float(np.median(checks)) if checks else None,
+                "check_s_max": float(np.max(checks)) if checks else None, "behaviours": behaviours,
+                "prompts": [{"prompt": r.prompt, "ok": r.twin_ok, "reason": r.twin_reason} for r in out
+                            if r.twin_ok is not None]}
+    return out, verified
 
 
 def _finite(x):

@@ -18,8 +18,8 @@ import random
 
 from robotxr1_cli.datagen.chat import read_chat
 from robotxr1_cli.datagen.labels import INSTRUCTIONS, read_windows
-from robotxr1_cli.datagen.sft import is_held_out, phrasings
-from robotxr1_cli.env.behaviours import BEHAVIOURS, default_reference, load_set
+from robotxr1_cli.datagen.sft import phrasings
+from robotxr1_cli.env.behaviours import BEHAVIOURS, default_reference, is_held_out, load_set
 from robotxr1_cli.errors import BadData
 from robotxr1_cli.llm.prompts import decision_messages
 from robotxr1_cli.llm.rag import retriever_for

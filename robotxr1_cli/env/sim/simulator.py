@@ -88,6 +88,24 @@ class Simulator:
         self.samples: list[np.ndarray] = []
         self._steer_queue = [0.0] * self.steer_delay_steps
 
+    _STATE = ("x", "t_chunks", "s", "n", "progress", "collided", "contacts", "contact_s", "_touching", "_steer_queue")
+
+    def snapshot(self) -> dict:
+        """The car's whole dynamic state (no samples): ``restore`` on a simulator of the same track drives on from it."""
+        snap = {k: getattr(self, k) for k in self._STATE}
+        snap["x"], snap["_steer_queue"] = self.x.copy(), list(self._steer_queue)
+        snap["rng"] = self.rng.bit_generator.state
+        return snap
+
+    def restore(self, snap: dict) -> None:
+        """Continue from a ``snapshot`` (of this or another simulator of the same track and vehicle); no samples."""
+        for k in self._STATE:
+            setattr(self, k, snap[k])
+        self.x, self._steer_queue = np.array(snap["x"], dtype=float), list(snap["_steer_queue"])
+        self.rng = np.random.default_rng()
+        self.rng.bit_generator.state = snap["rng"]
+        self.samples = []
+
     @property
     def time(self) -> float:
         return self.t_chunks * CHUNK_S

@@ -1,0 +1,124 @@
+"""A digital twin that checks an answer's parameters before they reach the car.
+
+The twin is a second simulator and MPC of the same track and vehicle. A check copies the car's state
+(``Simulator.snapshot``) and the running MPC's state (its plan and multipliers, ``MPC.snapshot``), switches
+the copy to the answer's parameters, and drives ahead, as fast as the machine allows, for one lap from
+where the car is (``TwinConfig.laps``), at most ``max_s`` simulated seconds. It rejects the answer when
+
+- the copy touches a wall (where, at what speed, which wall, how many seconds ahead),
+- the MPC cannot solve with the parameters (it fell back to a stop command) or the simulation blows up,
+- the instruction asks to reverse and the copy drives forward instead.
+
+The twin is the same model as the simulator the car drives in; on a real car it would be only as good as
+the simulator is to that car (``docs/environment.md`` gives the fidelity).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from robotxr1_cli.env.mpc import MPC
+from robotxr1_cli.env.rollout import make_mpc
+from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
+from robotxr1_cli.params import DEFAULTS
+
+
+@dataclass
+class TwinConfig:
+    """How far a check drives ahead (laps from the car's position, capped in simulated s) and the reverse rule."""
+
+    laps: float = 1.0
+    max_s: float = 30.0
+    brake: float = 3.0  # [m/s^2] the speed loop's braking: asked to reverse, the car gets v0 / brake + 1 s to stop
+    reverse_forward_speed: float = 0.2  # [m/s] still this fast forward after that rejects the answer
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """A check's outcome, with the reason in a driver's words and where the problem showed.
+
+    ``kind``: ok | contact | solver | forward (asked to reverse, drove forward). ``ahead_s`` is how many
+    simulated seconds after the answer the problem showed, ``check_s`` the wall time the check took.
+    """
+
+    ok: bool
+    kind: str
+    reason: str
+    ahead_s: float | None = None
+    s: float | None = None
+    speed: float | None = None
+    wall: str | None = None
+    driven_s: float = 0.0
+    driven_m: float = 0.0
+    check_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+
+class DigitalTwin:
+    """One track's twin: built once (its QP and plant compile once), checked many times."""
+
+    def __init__(self, track, cfg: TwinConfig | None = None, vehicle: str = "nuc2"):
+        self.track = track
+        self.cfg = cfg or TwinConfig()
+        self.sim = Simulator(track, SimConfig(vehicle=vehicle, contact="stop"))
+        self.mpc: MPC = make_mpc(track, self.sim.vp)
+
+    def check_from(self, sim: Simulator, mpc: MPC, params: dict, reverse: bool = False) -> Verdict:
+        """Check ``params`` from a live simulator and MPC (their state is copied, never changed)."""
+        return self.check(sim.snapshot(), mpc.snapshot(), params, reverse)
+
+    def check(self, car: dict, controller: dict, params: dict, reverse: bool = False) -> Verdict:
+        """Drive ``params`` ahead from the snapshots ``car`` (Simulator) and ``controller`` (MPC)."""
+        t0 = time.perf_counter()
+        sim, mpc, tr, cfg = self.sim, self.mpc, self.track, self.cfg
+        sim.restore(car)
+        sim.collided = False
+        mpc.restore(controller)
+        mpc.set_params(dict(DEFAULTS) | dict(params))
+        start_t, start_p = sim.time, sim.progress
+        steps = int(round(cfg.max_s * sim.cfg.control_hz))
+        dt = 1.0 / sim.cfg.control_hz
+        grace = float(np.hypot(sim.x[3], sim.x[4])) / cfg.brake + 1.0
+        verdict: tuple[str, str | None] | None = None
+        for _ in range(steps):
+            before = sim.progress
+            speed = float(np.hypot(sim.x[3], sim.x[4]))
+            cmd = mpc.solve(sim.frenet_state())
+            if mpc.stats.fallbacks_brake:
+                verdict = ("solver", f"the controller cannot solve with these parameters "
+                                     f"({mpc.stats.failures} failed solves in a row); it would brake to a stop")
+                break
+            if not sim.step(cmd.speed, cmd.steer, cmd.accel, record=False):
+                if not np.all(np.isfinite(sim.x[:3])):
+                    verdict = ("solver", "the simulation of these parameters becomes unstable")
+                else:
+                    verdict = ("contact", None)
+                break
+            driven = sim.progress - start_p
+            if reverse and sim.time - start_t >= grace:
+                grace = np.inf  # the rule is checked once
+                s_speed = (sim.progress - before) / dt
+                if s_speed > cfg.reverse_forward_speed:
+                    verdict = ("forward", f"you asked to reverse, but with these parameters the car still drives "
+                                          f"forward at {s_speed:.1f} m/s after {sim.time - start_t:.1f} s")
+                    break
+            if abs(driven) >= cfg.laps * tr.length:
+                break
+        ahead = sim.time - start_t
+        driven_m, check_s = sim.progress - start_p, time.perf_counter() - t0
+        if verdict is None:
+            return Verdict(True, "ok", f"safe for {ahead:.1f} s ahead ({abs(driven_m):.0f} m)",
+                           driven_s=ahead, driven_m=driven_m, check_s=check_s)
+        kind, reason = verdict
+        s = float(tr.wrap(sim.s))
+        wall = None
+        if kind == "contact":
+            wall = "left wall" if sim.n > 0 else "right wall"
+            reason = f"the car would hit the {wall} {ahead:.1f} s ahead, at s = {s:.1f} m and {speed:.1f} m/s"
+        return Verdict(False, kind, reason or kind, ahead, s, speed, wall, driven_s=ahead, driven_m=driven_m,
+                       check_s=check_s)

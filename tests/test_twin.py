@@ -1,0 +1,63 @@
+"""The digital twin: snapshots continue exactly, and its verdicts on answers known to be good or bad."""
+
+import numpy as np
+import pytest
+
+from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
+from robotxr1_cli.env.sim.simulator import Simulator
+from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.env.twin import DigitalTwin
+
+
+@pytest.fixture(scope="module")
+def grand_tour():
+    return load_track("grand_tour")
+
+
+@pytest.fixture(scope="module")
+def car(grand_tour):
+    """A car that has driven 5 s on the default parameters from the straightest stretch."""
+    sim = Simulator(grand_tour)
+    mpc = make_mpc(grand_tour, sim.vp)
+    s0 = grand_tour.straight_start()
+    sim.reset(s=s0, v=float(grand_tour.vref_at(s0)))
+    start_mpc(mpc, sim.frenet_state(), {})
+    drive(sim, mpc, 100)
+    return sim, mpc
+
+
+def test_a_restored_snapshot_drives_on_exactly_as_the_original(grand_tour, car):
+    sim, mpc = car
+    snap_car, snap_mpc = sim.snapshot(), mpc.snapshot()
+    other_sim = Simulator(grand_tour)
+    other_mpc = make_mpc(grand_tour, other_sim.vp)
+    other_sim.restore(snap_car)
+    other_mpc.restore(snap_mpc)
+    a_sim, a_mpc = Simulator(grand_tour), make_mpc(grand_tour, other_sim.vp)
+    a_sim.restore(snap_car)
+    a_mpc.restore(snap_mpc)
+    drive(a_sim, a_mpc, 60)
+    drive(other_sim, other_mpc, 60)
+    assert np.array_equal(a_sim.x, other_sim.x) and a_sim.progress == other_sim.progress
+    assert a_sim.time == pytest.approx(sim.time + 3.0)
+    assert not np.array_equal(a_sim.x, sim.x)  # and they really moved on from the snapshot
+    assert a_mpc.X is not mpc.X and not np.shares_memory(a_mpc.X, mpc.X)
+
+
+def test_twin_verdicts(grand_tour, car):
+    sim, mpc = car
+    x_before, t_before, plan_before = sim.x.copy(), sim.time, mpc.X.copy()
+    twin = DigitalTwin(grand_tour)
+    ok = twin.check_from(sim, mpc, {})
+    assert ok.ok and ok.kind == "ok" and ok.driven_m == pytest.approx(grand_tour.length, abs=1.0)
+    assert ok.driven_s < 30 and ok.check_s > 0
+    bad = twin.check_from(sim, mpc, {"qn": 0, "qalpha": 0, "v_min": 5})
+    assert not bad.ok and bad.kind == "contact" and bad.wall in ("left wall", "right wall")
+    assert 0 < bad.ahead_s < ok.driven_s and bad.speed > 2 and f"s = {bad.s:.1f} m" in bad.reason
+    fwd = twin.check_from(sim, mpc, {"a_max": 20, "v_min": 1, "v_max": 12}, reverse=True)
+    assert not fwd.ok and fwd.kind == "forward"
+    assert twin.check_from(sim, mpc, {"a_max": 20, "v_min": 1, "v_max": 12}).ok  # fine when nobody asked to reverse
+    back = twin.check_from(sim, mpc, {"v_min": -2, "v_max": -1}, reverse=True)
+    assert back.ok and back.driven_m < 0 and back.driven_s == pytest.approx(30.0)  # reversing the whole horizon
+    # the live car and its MPC are untouched by all of this
+    assert np.array_equal(sim.x, x_before) and sim.time == t_before and np.array_equal(mpc.X, plan_before)
