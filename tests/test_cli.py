@@ -96,6 +96,8 @@ def test_bench_sim_json(tmp_path, grand_tour):
     for k in ("mpc_solve_ms_median", "mpc_solve_ms_p95", "solver_failures", "realtime_factor", "rollout_wall_s", "rollouts_per_s", "workers"):
         assert k in b
     assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], rel=0.01)
+    assert b["twin_lap_sim_s"] > 10 and b["twin_lap_check_s"] > 0  # a lap of the Grand Tour ahead, and its wall time
+    assert 0 < b["twin_reject_ahead_s"] < b["twin_lap_sim_s"] and b["twin_reject_check_s"] < b["twin_lap_check_s"]
 
 
 def test_eval_control_drives_a_file_of_answers_and_counts_wall_hits_per_instruction(tmp_path):
@@ -124,6 +126,17 @@ def test_eval_control_drives_a_file_of_answers_and_counts_wall_hits_per_instruct
     assert "qadv" not in json.dumps(rep["driven"][0]["params"])  # upstream-only names dropped by the parser
     assert rep["driven"][3]["params"] is None and rep["driven"][3]["parse_error"]
     assert (tmp_path / "driven.csv").read_text().count("\n") == 5
+    # --verify: the twin rejects the crashing answer; with the defaults in its place no answer hits a wall
+    r = runner.invoke(app, ["eval-control", "--answers", str(f), "--track", "oval", "--protocol", "train", "--workers", "1",
+                            "--verify", "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(js.read_text())
+    assert (rep["wall_hits"], rep["rejected"], rep["wall_hits_with_twin"]) == (1, 1, 0)
+    walls = next(x for x in rep["per_instruction"] if x["instruction"] == "Steer clear of the walls.")
+    assert (walls["rejected"], walls["wall_hits_with_twin"]) == (1, 0)
+    assert rep["driven"][0]["twin_ok"] is False and "would hit the" in rep["driven"][0]["twin_reason"]
+    assert rep["driven"][2]["twin_ok"] is True and rep["driven"][3]["twin_ok"] is None  # reversed; unparsed
+    assert "with the twin: 1 rejected, wall hits 0 of 4" in r.output
 
 
 def test_answers_and_a_model_together_are_refused():

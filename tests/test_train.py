@@ -195,7 +195,8 @@ def test_tiny_defaults_apply_only_where_nothing_was_given(tiny_dir):
 
 @pytest.mark.parametrize("flags, match", [
     ({"load_in_4bit": True}, "--load-in-4bit needs a CUDA GPU"),
-    ({"use_vllm": True}, "--use-vllm needs a CUDA GPU"),
+    ({"vllm": "colocate"}, "--vllm colocate needs a CUDA GPU"),
+    ({"vllm": "server:http://gpu2:8000"}, "--vllm server:http://gpu2:8000 needs a CUDA GPU"),
     ({"device": "cuda"}, "no CUDA device"),
 ])
 def test_what_this_machine_lacks_is_a_clear_error(flags, match):
@@ -216,3 +217,58 @@ def test_hub_model_offline_is_a_clear_error(tmp_path):
     err = " ".join(r.stderr.split())
     assert r.returncode == 1 and "could not load 'Qwen/Qwen2.5-3B-Instruct'" in err and "rxr init-tiny" in err
     assert "Traceback" not in r.stderr
+
+
+def test_vllm_modes_map_to_trls_fields_and_bad_ones_fail_before_any_model():
+    from robotxr1_cli.train.config import vllm_mode
+
+    assert vllm_mode(None) is None and vllm_mode("colocate") == ("colocate", None)
+    assert vllm_mode("server") == ("server", None) and vllm_mode("server:http://gpu2:8000") == ("server", "http://gpu2:8000")
+    with pytest.raises(BadConfig, match="unknown --vllm 'fast'; use colocate, server or server:URL"):
+        build_config(GRPOMPCConfig, vllm="fast")
+    with pytest.raises(BadConfig, match="needs an http"):
+        build_config(GRPODecisionConfig, vllm="server:gpu2:8000")
+    import torch
+
+    if torch.cuda.is_available():
+        return  # the CPU-only error below needs a machine without CUDA
+    r = subprocess.run([sys.executable, "-m", "robotxr1_cli", "grpo-mpc", "--model", "qwen2.5-3b", "--vllm", "colocate",
+                        "--out", "/nonexistent/never"], capture_output=True, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    # one error line, before any model is looked up (offline, qwen2.5-3b would fail with another message)
+    assert r.returncode == 1 and r.stderr.count("error:") == 1
+    assert r.stderr.strip().splitlines()[-1].startswith("error: --vllm colocate needs a CUDA GPU")
+
+
+def test_default_rollout_workers_share_the_cores_between_local_ranks(monkeypatch):
+    from robotxr1_cli.env.pool import default_workers
+
+    cores = os.cpu_count() or 1
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    assert default_workers() == cores
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")
+    assert default_workers() == max(1, cores // 2)
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", str(4 * cores))
+    assert default_workers() == 1  # never none
+
+
+@pytest.mark.slow
+def test_grpo_mpc_runs_as_two_processes_under_accelerate_launch(tiny_dir, tmp_path):
+    """accelerate launch --num_processes 2 on this CPU (gloo): both ranks train, log, and share the cores."""
+    accelerate = Path(sys.executable).with_name("accelerate")
+    out = tmp_path / "two"
+    cmd = [str(accelerate), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
+           "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "robotxr1_cli", "grpo-mpc",
+           "--model", str(tiny_dir), "--track", "oval", "--max-steps", "2", "--eval-steps", "0", "--rag-k", "0",
+           "--num-generations", "2", "--max-completion-length", "24", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr[-3000:]
+    ranks = [json.loads((out / "ranks" / f"{k}.json").read_text()) for k in (0, 1)]
+    assert [x["world_size"] for x in ranks] == [2, 2] and [x["steps"] for x in ranks] == [2, 2]
+    assert sum(x["rollout_workers"] for x in ranks) <= (os.cpu_count() or 1)  # two ranks, never more workers than cores
+    for name in ("metrics.jsonl", "metrics.rank1.jsonl"):  # both ranks log every step
+        assert [json.loads(x)["step"] for x in (out / name).read_text().splitlines()] == [1, 2], name
+    for name in ("completions.jsonl", "completions.rank1.jsonl"):  # each rank scored its own shard of answers
+        recs = [json.loads(x) for x in (out / name).read_text().splitlines()]
+        assert recs and {x["step"] for x in recs} == {1, 2}, name
+    summary = json.loads((out / "rxr_train.json").read_text())
+    assert summary["world_size"] == 2 and summary["rank"] == 0 and (out / "adapter_config.json").is_file()

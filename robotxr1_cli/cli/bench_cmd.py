@@ -31,7 +31,7 @@ def sim(
     workers: int = typer.Option(None, "--workers", help="Worker processes for rollouts/s (default: all cores)."),
     json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
 ):
-    """MPC solve time, solver failures, real-time factor of one 25 s rollout, rollouts/s with all workers."""
+    """MPC solve time, solver failures, real-time factor of one 25 s rollout, rollouts/s with all workers, the twin's check time."""
     from robotxr1_cli.eval.bench import bench_sim
 
     with console.status("benchmarking simulator + MPC ..."):

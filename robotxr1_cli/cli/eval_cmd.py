@@ -20,7 +20,7 @@ def eval_control(
     show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
     protocol: str = typer.Option("paper", "--protocol", help="paper: upstream's test (standstill at the raceline's first point, the second lap scored, reverse over 50 s, a wall contact halts the car and the drive goes on; 120 s timeout). train: the training reward's rollouts (settle 5 s, 1000 samples, a crash scores 69)."),
-    verify: bool = typer.Option(False, "--verify", help="Also check every answer on the digital twin (one lap from the protocol's start) and report, beside the model's own row, the result when rejected answers keep the default parameters."),
+    verify: bool = typer.Option(False, "--verify", help="Also check every answer on the digital twin (one lap from the protocol's start) and report, beside the model's own row, the result when rejected answers keep the default parameters (with --answers: wall hits with the twin, per instruction)."),
     answers: Path = typer.Option(None, "--answers", help="Drive a file of answers instead of asking a model: ShareGPT JSON (e.g. upstream's GPT-4o set) or rxr chat JSONL; prints wall hits per instruction."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
@@ -38,7 +38,7 @@ def eval_control(
     if answers is not None:
         if model != "default":
             raise BadConfig("pass --answers FILE or --model, not both: --answers drives the file's own answers")
-        return _drive_answers(answers, track, workers, json_out, csv_out, protocol)
+        return _drive_answers(answers, track, workers, json_out, csv_out, protocol, verify)
     from robotxr1_cli.files import write_csv, write_json
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
@@ -73,7 +73,7 @@ def eval_control(
 
 
 def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path | None, csv_out: Path | None,
-                   protocol: str) -> None:
+                   protocol: str, verify: bool = False) -> None:
     from rich.table import Table
 
     from robotxr1_cli.env.tracks import load_track
@@ -83,17 +83,25 @@ def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path |
     load_track(track)  # fail fast on a bad --track before reading the file
     with progress_bar("rollouts", total=1) as bar:
         rep = drive_answers(path, track, workers, progress=lambda n, t: bar.advance_to(n, t, "rollouts"),
-                            protocol=protocol)
+                            protocol=protocol, verify=verify)
     t = Table(title=f"{rep['answers']} answers from {path.name} on {track} ({rep['protocol']} protocol)")
-    for col in ("instruction", "behaviour", "answers", "parsed", "wall hits", "contacts", "mean improvement %"):
+    cols = ["instruction", "behaviour", "answers", "parsed", "wall hits", "contacts", "mean improvement %"]
+    cols += ["rejected by twin", "wall hits with twin"] if verify else []
+    for col in cols:
         t.add_column(col, justify="left" if col in ("instruction", "behaviour") else "right", overflow="fold")
     for r in rep["per_instruction"]:
-        t.add_row(r["instruction"], r["behaviour"] or "-", str(r["answers"]), str(r["parsed"]),
-                  (f"[red]{r['wall_hits']}[/]" if r["wall_hits"] else "0"), str(r["contacts"]),
-                  _fmt(r["mean_improvement_pct"], "+.1f"))
+        cells = [r["instruction"], r["behaviour"] or "-", str(r["answers"]), str(r["parsed"]),
+                 (f"[red]{r['wall_hits']}[/]" if r["wall_hits"] else "0"), str(r["contacts"]),
+                 _fmt(r["mean_improvement_pct"], "+.1f")]
+        if verify:
+            cells += [str(r["rejected"]), f"[red]{r['wall_hits_with_twin']}[/]" if r["wall_hits_with_twin"] else "0"]
+        t.add_row(*cells)
     console.print(t)
     console.print(f"[bold]wall hits: {rep['wall_hits']} of {rep['answers']}[/]   unparsed: {rep['unparsed']}   "
                   f"rollouts: {rep['rollouts']}   wall: {rep['wall_seconds']:.1f} s")
+    if verify:
+        console.print(f"[bold]with the twin: {rep['rejected']} rejected, wall hits {rep['wall_hits_with_twin']} "
+                      f"of {rep['answers']}[/] (a rejected answer keeps the default parameters)")
     if json_out:
         write_json(json_out, rep)
         console.print(f"wrote {json_out}")

@@ -77,8 +77,17 @@ def _run_job(job: Job, keep_trace: bool) -> RolloutResult:
 
 
 def default_workers() -> int:
-    """The default number of rollout workers: one per CPU core, at least one."""
-    return max(1, os.cpu_count() or 1)
+    """The default number of rollout workers: one per CPU core, at least one.
+
+    Under a launcher with several processes on this machine (``accelerate launch``, ``torchrun``: they set
+    ``LOCAL_WORLD_SIZE``) each process gets its share of the cores, so N trainer ranks never start more
+    rollout workers together than the machine has cores.
+    """
+    try:
+        local = max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    except ValueError:
+        local = 1
+    return max(1, (os.cpu_count() or 1) // local)
 
 
 def _context():

@@ -16,12 +16,15 @@ the simulator is to that car (``docs/environment.md`` gives the fidelity).
 from __future__ import annotations
 
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
+from typing import Sequence
 
 import numpy as np
 
 from robotxr1_cli.env.mpc import MPC
-from robotxr1_cli.env.rollout import make_mpc
+from robotxr1_cli.env.pool import _context, default_workers
+from robotxr1_cli.env.rollout import Roller, RolloutConfig, make_mpc
 from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
 from robotxr1_cli.params import DEFAULTS
 
@@ -122,3 +125,32 @@ class DigitalTwin:
             reason = f"the car would hit the {wall} {ahead:.1f} s ahead, at s = {s:.1f} m and {speed:.1f} m/s"
         return Verdict(False, kind, reason or kind, ahead, s, speed, wall, driven_s=ahead, driven_m=driven_m,
                        check_s=check_s)
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(rcfg: RolloutConfig) -> None:
+    roller = Roller(rcfg)
+    roller.start()
+    _WORKER["roller"], _WORKER["twin"] = roller, DigitalTwin(roller.track, vehicle=rcfg.vehicle)
+
+
+def _check_job(job: tuple[dict, bool]) -> Verdict:
+    roller = _WORKER["roller"]
+    return _WORKER["twin"].check_from(roller.sim, roller.mpc, job[0], job[1])
+
+
+def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict, bool]], workers: int | None = None) -> list[Verdict]:
+    """Verdicts on ``(params, reverse)`` jobs, each checked from the protocol's start (``Roller.start``), in order.
+
+    What eval-control --verify and --answers --verify use: a worker process per core, each with its own twin.
+    """
+    if not jobs:
+        return []
+    workers = min(workers or default_workers(), len(jobs))
+    if workers == 1:
+        _init_worker(rcfg)
+        return [_check_job(j) for j in jobs]
+    with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker, initargs=(rcfg,)) as ex:
+        return list(ex.map(_check_job, jobs))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from robotxr1_cli.datagen.chat import read_chat
@@ -21,6 +21,7 @@ from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.env.tracks import load_track
+from robotxr1_cli.env.twin import check_from_start
 from robotxr1_cli.errors import BadConfig, BadData
 from robotxr1_cli.eval.control import distinct_jobs
 from robotxr1_cli.llm.parsing import parse_mpc
@@ -67,6 +68,8 @@ class DrivenAnswer:
     baseline: float | None  # the default parameters' error on that metric
     error: float | None
     improvement_pct: float | None
+    twin_ok: bool | None = None  # --verify: the twin's verdict (None: not checked)
+    twin_reason: str | None = None
 
 
 def _behaviour(instruction: str) -> tuple[str | None, float | None]:
@@ -77,8 +80,12 @@ def _behaviour(instruction: str) -> tuple[str | None, float | None]:
 
 
 def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | None = None, progress=None,
-                  protocol: str = "paper") -> dict:
-    """Drive every answer in ``path`` on ``track`` under ``protocol``; the answers and a summary per instruction."""
+                  protocol: str = "paper", verify: bool = False) -> dict:
+    """Drive every answer in ``path`` on ``track`` under ``protocol``; the answers and a summary per instruction.
+
+    ``verify``: each answer is also checked on the digital twin from the protocol's start, one lap ahead, and
+    ``wall_hits_with_twin`` counts the hits left when rejected answers keep the default parameters.
+    """
     t0 = time.perf_counter()
     rows = read_answers(path)
     if not rows:
@@ -104,22 +111,55 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
             scored = (base_err, err, improvement(base_err, err))
         driven.append(DrivenAnswer(instruction, p.params, None, res.crashed, res.crash_time, res.contacts, res.contact_s,
                                    b, METRIC_OF[b] if b else None, *scored))
-    return {"file": str(path), "track": track, "protocol": protocol, "answers": len(driven),
-            "unparsed": sum(d.params is None for d in driven), "wall_hits": sum(bool(d.crashed) for d in driven),
-            "rollouts": len(jobs), "wall_seconds": round(time.perf_counter() - t0, 2),
-            "per_instruction": per_instruction(driven), "driven": [asdict(d) for d in driven]}
+    out = {"file": str(path), "track": track, "protocol": protocol, "answers": len(driven),
+           "unparsed": sum(d.params is None for d in driven), "wall_hits": sum(bool(d.crashed) for d in driven)}
+    if verify:
+        driven = _verified(driven, RolloutConfig(track=track, protocol=protocol), workers)
+        out |= {"rejected": sum(d.twin_ok is False for d in driven),
+                "wall_hits_with_twin": sum(_hit_with_twin(d, base.crashed) for d in driven)}
+    return out | {"rollouts": len(jobs), "wall_seconds": round(time.perf_counter() - t0, 2),
+                  "per_instruction": per_instruction(driven, base.crashed if verify else None),
+                  "driven": [asdict(d) for d in driven]}
 
 
-def per_instruction(driven: list[DrivenAnswer]) -> list[dict]:
-    """Answers, parsed answers, wall hits and mean improvement (where a metric applies) per instruction, most hits first."""
+def _verified(driven: list[DrivenAnswer], rcfg: RolloutConfig, workers: int | None) -> list[DrivenAnswer]:
+    jobs: dict[tuple[str, bool], tuple[dict, bool]] = {}
+    for d in driven:
+        if d.params is not None:
+            jobs.setdefault((param_key(d.params), d.behaviour == "reverse"), (d.params, d.behaviour == "reverse"))
+    verdicts = dict(zip(jobs, check_from_start(rcfg, list(jobs.values()), workers)))
+    out = []
+    for d in driven:
+        if d.params is not None:
+            v = verdicts[(param_key(d.params), d.behaviour == "reverse")]
+            d = replace(d, twin_ok=v.ok, twin_reason=v.reason)
+        out.append(d)
+    return out
+
+
+def _hit_with_twin(d: DrivenAnswer, default_hits: bool | None) -> bool:
+    """Whether the car touches a wall when a rejected answer keeps the defaults (and an unparsed one too)."""
+    return bool(d.crashed) if d.twin_ok else bool(default_hits)
+
+
+def per_instruction(driven: list[DrivenAnswer], default_hits: bool | None = None) -> list[dict]:
+    """Answers, parsed answers, wall hits and mean improvement (where a metric applies) per instruction, most hits first.
+
+    With ``default_hits`` (whether the default drive touched a wall; the answers were checked on the twin) each row
+    also has ``rejected`` and ``wall_hits_with_twin``.
+    """
     groups: dict[str, list[DrivenAnswer]] = {}
     for d in driven:
         groups.setdefault(d.instruction, []).append(d)
     out = []
     for instruction, ds in groups.items():
         imps = [d.improvement_pct for d in ds if d.improvement_pct is not None]
-        out.append({"instruction": instruction, "behaviour": ds[0].behaviour, "answers": len(ds),
-                    "parsed": sum(d.params is not None for d in ds), "wall_hits": sum(bool(d.crashed) for d in ds),
-                    "contacts": sum(d.contacts or 0 for d in ds),
-                    "mean_improvement_pct": sum(imps) / len(imps) if imps else None})
+        row = {"instruction": instruction, "behaviour": ds[0].behaviour, "answers": len(ds),
+               "parsed": sum(d.params is not None for d in ds), "wall_hits": sum(bool(d.crashed) for d in ds),
+               "contacts": sum(d.contacts or 0 for d in ds),
+               "mean_improvement_pct": sum(imps) / len(imps) if imps else None}
+        if default_hits is not None:
+            row |= {"rejected": sum(d.twin_ok is False for d in ds),
+                    "wall_hits_with_twin": sum(_hit_with_twin(d, default_hits) for d in ds if d.params is not None)}
+        out.append(row)
     return sorted(out, key=lambda r: (-r["wall_hits"], r["instruction"]))

@@ -7,7 +7,8 @@ import time
 import numpy as np
 
 from robotxr1_cli.env.pool import default_workers, rollout_many
-from robotxr1_cli.env.rollout import Roller, RolloutConfig
+from robotxr1_cli.env.rollout import Roller, RolloutConfig, drive
+from robotxr1_cli.env.twin import DigitalTwin
 from robotxr1_cli.params import SCHEMA
 
 
@@ -44,6 +45,7 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     t0 = time.perf_counter()
     rollout_many(cfg, [({}, None)] * n_pool, workers)
     pool_wall = time.perf_counter() - t0
+    twin = bench_twin(roller)
     return {
         "track": track,
         "mpc_solve_ms_median": round(float(np.median(all_ms)), 3),
@@ -59,7 +61,20 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
         "workers": workers,
         "upstream_rollout_wall_s": 25.0,
         "speedup_vs_upstream": round(25.0 / res.wall_s, 1),
+        **twin,
     }
+
+
+def bench_twin(roller: Roller, repeats: int = 3) -> dict:
+    """deploy-chat's --verify latency: answer to verdict for one lap ahead of a driving car, on one core."""
+    roller.start()
+    drive(roller.sim, roller.mpc, 100)  # the car has been driving 5 s
+    twin = DigitalTwin(roller.track)
+    laps = [twin.check_from(roller.sim, roller.mpc, {}) for _ in range(repeats)]
+    wall = twin.check_from(roller.sim, roller.mpc, {"qn": 0.0, "qalpha": 0.0, "v_min": 5.0})  # rejected: a wall
+    return {"twin_lap_sim_s": round(laps[0].driven_s, 2),
+            "twin_lap_check_s": round(float(np.median([v.check_s for v in laps])), 3),
+            "twin_reject_check_s": round(wall.check_s, 3), "twin_reject_ahead_s": wall.ahead_s}
 
 
 def bench_random(n: int = 500, track: str = "grand_tour", workers: int | None = None, seed: int = 0, progress=None) -> dict:

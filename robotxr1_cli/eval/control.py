@@ -22,9 +22,9 @@ import numpy as np
 from robotxr1_cli.env.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourPrompt, load_set, set_for_track
 from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
-from robotxr1_cli.env.rollout import PROTOCOLS, Roller, RolloutConfig
+from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import DigitalTwin, Verdict
+from robotxr1_cli.env.twin import Verdict, check_from_start
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
@@ -178,28 +178,26 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         }
     verified = None
     if cfg.verify:
-        rows, verified = _shield(rows, rcfg, track, base_res)
+        rows, verified = _shield(rows, rcfg, base_res, cfg.workers)
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
     return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
                          sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
                          behaviours, rows, cfg.protocol, verified)
 
 
-def _shield(rows: list[PromptResult], rcfg: RolloutConfig, track, base_res) -> tuple[list[PromptResult], dict]:
+def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: int | None) -> tuple[list[PromptResult], dict]:
     """The twin's verdict on every answer from the protocol's start; a rejected answer scores as the defaults."""
-    roller = Roller(replace(rcfg, keep_trace=False), track)
-    roller.start()
-    twin = DigitalTwin(track)
-    verdicts: dict[tuple[str, bool], Verdict] = {}
+    jobs: dict[tuple[str, bool], tuple[dict, bool]] = {}
+    for r in rows:
+        if r.params is not None:
+            jobs.setdefault((param_key(r.params), r.behaviour == "reverse"), (r.params, r.behaviour == "reverse"))
+    verdicts: dict[tuple[str, bool], Verdict] = dict(zip(jobs, check_from_start(rcfg, list(jobs.values()), workers)))
     out: list[PromptResult] = []
     for r in rows:
         if r.params is None:
             out.append(r)
             continue
-        key = (param_key(r.params), r.behaviour == "reverse")
-        if key not in verdicts:
-            verdicts[key] = twin.check_from(roller.sim, roller.mpc, r.params, reverse=key[1])
-        v = verdicts[key]
+        v = verdicts[(param_key(r.params), r.behaviour == "reverse")]
         out.append(replace(r, twin_ok=v.ok, twin_reason=v.reason))
     behaviours: dict[str, dict] = {}
     for b in BEHAVIOURS:

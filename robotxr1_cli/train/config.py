@@ -26,6 +26,20 @@ def track_list(spec: str) -> tuple[str, ...]:
     return tuple(t.strip() for t in spec.split(","))
 
 
+def vllm_mode(spec: str | None) -> tuple[str, str | None] | None:
+    """``--vllm`` read: None (no vLLM), ("colocate", None) or ("server", URL or None); BadConfig for anything else."""
+    if spec is None:
+        return None
+    if spec == "colocate":
+        return "colocate", None
+    if spec == "server" or spec.startswith("server:"):
+        url = spec[len("server:"):] or None
+        if url is not None and not url.startswith(("http://", "https://")):
+            raise BadConfig(f"--vllm server:URL needs an http(s) URL, got '{url}' (e.g. server:http://gpu2:8000)")
+        return "server", url
+    raise BadConfig(f"unknown --vllm '{spec}'; use colocate, server or server:URL")
+
+
 def opt(default, help: str, flag: str | None = None):
     """A config field that is also a command-line option: its help text (and flag, when not --NAME) live here only.
 
@@ -142,7 +156,9 @@ class GRPORunConfig(TrainCommon):
     max_completion_length: int = opt(750, "Token budget of one answer.")
     temperature: float = 1.0
     beta: float = 0.0  # KL weight (0: no reference model, TRL's default)
-    use_vllm: bool = opt(False, "Generate with vLLM in TRL's colocate mode (CUDA + vllm).", "--use-vllm")
+    vllm: str | None = opt(None, "Generate with vLLM through TRL (CUDA + pip install 'robotxr1-cli[vllm]'): colocate "
+                           "(in the trainer's GPU), or server[:URL] (a `trl vllm-serve` on another GPU; default "
+                           "http://localhost:8000).")
     eval_steps: int = opt(50, "Evaluate every N steps (0: never).")
 
     def check(self) -> None:
@@ -154,6 +170,11 @@ class GRPORunConfig(TrainCommon):
             raise BadConfig(f"prompts_per_step must be at least 1, got {self.prompts_per_step}")
         if self.eval_steps < 0:
             raise BadConfig(f"eval_steps must be 0 (never) or more, got {self.eval_steps}")
+        vllm_mode(self.vllm)  # a bad --vllm fails here, before anything loads
+
+    @property
+    def use_vllm(self) -> bool:
+        return self.vllm is not None
 
 
 @dataclass
@@ -163,7 +184,7 @@ class GRPOMPCConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "track", "eval_track", "eval_steps", "num_generations",
         "max_completion_length", "workers", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device",
-        "load_in_4bit", "merge", "rag_k", "use_vllm")
+        "load_in_4bit", "merge", "rag_k", "vllm")
 
     out: str = "runs/grpo_mpc"
     max_steps: int = 750
@@ -198,7 +219,7 @@ class GRPODecisionConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "dataset", "test_dataset", "eval_steps", "num_generations",
         "max_completion_length", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device", "load_in_4bit",
-        "merge", "rag_k", "use_vllm")
+        "merge", "rag_k", "vllm")
 
     out: str = "runs/grpo_decision"
     max_steps: int = 800

@@ -16,6 +16,7 @@ torch thread pools are running can hang) and die with this process.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -24,10 +25,10 @@ from robotxr1_cli.env.pool import RolloutPool, default_workers
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
-from robotxr1_cli.files import read_jsonl
+from robotxr1_cli.files import read_jsonl, write_json
 from robotxr1_cli.llm.parsing import DECISION_TAGS, MPC_TAGS
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
-from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, GRPORunConfig
+from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, GRPORunConfig, vllm_mode
 from robotxr1_cli.train.data import decision_rows, mpc_prompt_rows, to_dataset
 from robotxr1_cli.train.rewards import AccuracyReward, DriveReward, FormatReward, ParamReward
 from robotxr1_cli.train.runtime import (
@@ -36,6 +37,8 @@ from robotxr1_cli.train.runtime import (
     common_args,
     in_memory_backend,
     load_model,
+    log_name,
+    process_rank,
     quiet,
     quiet_datasets,
     save_final,
@@ -51,8 +54,11 @@ def _grpo_args(cfg: GRPORunConfig, device: str):
               max_completion_length=cfg.max_completion_length, temperature=cfg.temperature, beta=cfg.beta,
               adam_beta1=cfg.adam_beta1, adam_beta2=cfg.adam_beta2, use_vllm=cfg.use_vllm,
               log_completions=False, shuffle_dataset=True)
-    if cfg.use_vllm:
-        kw["vllm_mode"] = "colocate"
+    mode = vllm_mode(cfg.vllm)
+    if mode is not None:
+        kw["vllm_mode"] = mode[0]
+        if mode[1]:
+            kw["vllm_server_base_url"] = mode[1]
     return GRPOConfig(**kw)
 
 
@@ -83,7 +89,7 @@ class _Evaluator:
 
         class _CB(TrainerCallback):
             def on_step_end(self, args, state, control, model=None, **kw):
-                if every and state.global_step % every == 0 and model is not None:
+                if every and state.global_step % every == 0 and model is not None and process_rank()[0] == 0:
                     ev.run(state.global_step, model)
 
         self.out, self.fn, self.timing, self.tok, self.name = out, fn, timing, tok, name
@@ -154,7 +160,7 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
             def on_step_end(self, args, state, control, **kw):
                 recs = drive.stats.records
                 if recs:
-                    append_jsonl(out / "completions.jsonl", [{"step": state.global_step, **r} for r in recs])
+                    append_jsonl(out / log_name("completions.jsonl"), [{"step": state.global_step, **r} for r in recs])
                     timing["rollout_s"] = drive.stats.seconds
                     drive.stats.records = []
 
@@ -167,8 +173,11 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
 
         summary, trainer, tok = _fit(cfg, rows, [FormatReward(MPC_TAGS), ParamReward(), drive], device, resume,
                                      progress, eval_fn, timing, before=[_Records()])
+        rank, world = process_rank()
         summary |= {"prompts": len(rows), "rollout_workers": workers, "infra_failures": pool.infra_failures,
-                    "wall_seconds": round(time.perf_counter() - t0, 1)}
+                    "wall_seconds": round(time.perf_counter() - t0, 1), "rank": rank, "world_size": world}
+        write_json(out / "ranks" / f"{rank}.json", {"rank": rank, "world_size": world, "rollout_workers": workers,
+                                                    "cpu_count": os.cpu_count(), "steps": summary["steps"]})
         return save_final(trainer, tok, cfg, summary) | summary
 
 

@@ -33,7 +33,7 @@ os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 
 
 def check_hardware(cfg) -> str:
-    """The training device, after the checks that ``--load-in-4bit`` and ``--use-vllm`` need."""
+    """The training device, after the checks that ``--load-in-4bit`` and ``--vllm`` need."""
     import torch
 
     cuda = torch.cuda.is_available()
@@ -45,11 +45,12 @@ def check_hardware(cfg) -> str:
             raise BadConfig("--load-in-4bit needs a CUDA GPU (bitsandbytes 4-bit kernels); on a CPU train without it")
         if importlib.util.find_spec("bitsandbytes") is None:
             raise BadConfig("--load-in-4bit needs bitsandbytes: pip install bitsandbytes")
-    if getattr(cfg, "use_vllm", False):
+    if getattr(cfg, "vllm", None):
         if not cuda:
-            raise BadConfig("--use-vllm needs a CUDA GPU; on a CPU generation runs in transformers (drop --use-vllm)")
+            raise BadConfig(f"--vllm {cfg.vllm} needs a CUDA GPU; on a CPU generation runs in transformers (drop --vllm)")
         if importlib.util.find_spec("vllm") is None:
-            raise BadConfig("--use-vllm needs vLLM: pip install vllm (a version your TRL supports), or drop --use-vllm")
+            raise BadConfig(f"--vllm {cfg.vllm} needs vLLM: pip install 'robotxr1-cli[vllm]' (the version rxr's TRL "
+                            "supports), or drop --vllm")
     return device
 
 
@@ -108,15 +109,32 @@ def checkpoint_to_resume(cfg) -> str | None:
     return None
 
 
+def process_rank() -> tuple[int, int]:
+    """(rank, world size) of this trainer process: (0, 1) unless a launcher (accelerate, torchrun) started several."""
+    try:
+        return int(os.environ.get("RANK", "0")), max(1, int(os.environ.get("WORLD_SIZE", "1")))
+    except ValueError:
+        return 0, 1
+
+
+def log_name(name: str, rank: int | None = None) -> str:
+    """A log's file name for a rank: ``metrics.jsonl`` on rank 0, ``metrics.rank1.jsonl`` on rank 1, ..."""
+    rank = process_rank()[0] if rank is None else rank
+    if rank == 0:
+        return name
+    stem, dot, ext = name.partition(".")
+    return f"{stem}.rank{rank}{dot}{ext}"
+
+
 def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str | None, Path]:
     """(device, checkpoint to resume, run folder): the hardware checks, the resume rule, and the logs cut back
-    to the resumed step (a resumed run logs the later steps again)."""
+    to the resumed step (a resumed run logs the later steps again). Each rank has its own logs (``log_name``)."""
     device = check_hardware(cfg)
     resume = checkpoint_to_resume(cfg)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in logs:
-        truncate_log(out / name, step_of(resume))
+        truncate_log(out / log_name(name), step_of(resume))
     return device, resume, out
 
 
@@ -157,7 +175,7 @@ class StepLog:
     def __init__(self, out: Path, max_steps: int, timing: dict | None = None, progress=None):
         from transformers import TrainerCallback
 
-        self.path = out / "metrics.jsonl"
+        self.path = out / log_name("metrics.jsonl")
         self.max_steps = max_steps
         self.timing = timing if timing is not None else {}
         self.progress = progress
@@ -216,17 +234,20 @@ class StepLog:
 
 
 def save_final(trainer, tok, cfg, summary: dict) -> dict:
-    """The trained adapter (or model) and tokenizer in ``out``; ``out/merged`` with ``--merge``."""
+    """The trained adapter (or model) and tokenizer in ``out``; ``out/merged`` with ``--merge``. Rank 0 writes."""
+    from peft import PeftModel
+
     out = Path(cfg.out)
     model = trainer.model
+    saved = {"out": str(out), "kind": "adapter" if isinstance(model, PeftModel) else "model"}
+    rank, world = process_rank()
+    if rank != 0:  # the other ranks hold the same weights; rank 0 writes them
+        return saved | {"rank": rank, "world_size": world}
     model.save_pretrained(str(out))
     tok.save_pretrained(str(out))
     src_marker = Path(cfg.model) / "rxr_tiny.json"
     if src_marker.is_file():
         shutil.copyfile(src_marker, out / "rxr_tiny.json")
-    from peft import PeftModel
-
-    saved = {"out": str(out), "kind": "adapter" if isinstance(model, PeftModel) else "model"}
     if cfg.merge:
         merged_dir = out / "merged"
         merged = model.merge_and_unload() if saved["kind"] == "adapter" else model
