@@ -8,7 +8,7 @@ SHARED_TRACKS := ../shared/data/tracks
 install:
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[test,ray]'
 
 # ruff (unused and undefined names, import order) and mypy (missing imported names, wrong attributes and call
 # signatures, inside functions too; settings in pyproject.toml)

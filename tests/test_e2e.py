@@ -174,7 +174,7 @@ def test_oracle_with_a_tiny_budget_feeds_the_oracle_model(rxr, user):
 
 
 @ENV
-@covers("bench sim", "bench random")
+@covers("bench sim", "bench random", "bench rollouts")
 def test_benches_print_their_figures(rxr, user):
     js = user / "bench_sim.json"
     rxr("bench", "sim", "--track", "oval", "--workers", "1", "--json", js)
@@ -184,6 +184,10 @@ def test_benches_print_their_figures(rxr, user):
     rxr("bench", "random", "--n", "3", "--track", "oval", "--workers", "1", "--json", js)
     b = json.loads(js.read_text())
     assert b["rollouts"] == 3 and b["finite_metrics"] == 3
+    js = user / "bench_rollouts.json"
+    rxr("bench", "rollouts", "--n", "2", "--track", "oval", "--workers", "1", "--engine", "local", "--json", js)
+    b = json.loads(js.read_text())
+    assert b["local_rollouts_per_s"] > 0 and b["local_abstained"] == 0 and "ray_rollouts_per_s" not in b
 
 
 # ------------------------------------------------ the paper's pipeline on the tiny model, chained

@@ -40,6 +40,27 @@ def sim(
 
 
 @app.command()
+def rollouts(
+    n: int = typer.Option(16, "--n", help="Rollouts per engine (distinct parameter sets, training protocol)."),
+    track: str = typer.Option("grand_tour", "--track"),
+    workers: int = typer.Option(None, "--workers", help="Worker processes / Ray actors (default: all cores)."),
+    engine: list[str] = typer.Option(["local", "ray"], "--engine", help="local and/or ray; Ray is skipped, and said so, when not installed."),
+    run: Path = typer.Option(None, "--run", help="A grpo-mpc run folder: also print its mean per-step split (generation, rollouts, update)."),
+    json_out: Path = typer.Option(None, "--json"),
+):
+    """Rollouts per second on the local process pool and on Ray actors, in one run, with their ratio."""
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.eval.bench import bench_rollouts
+
+    bad = [e for e in engine if e not in ("local", "ray")]
+    if bad:
+        raise BadConfig(f"unknown --engine '{bad[0]}'; use local or ray")
+    with console.status("benchmarking rollout engines ..."):
+        out = bench_rollouts(n, track, workers, tuple(engine), str(run) if run else None)
+    _show(f"rxr bench rollouts ({track})", out, json_out)
+
+
+@app.command()
 def random(
     n: int = typer.Option(500, "--n", help="Number of random parameter sets."),
     track: str = typer.Option("grand_tour", "--track"),

@@ -96,3 +96,56 @@ def bench_random(n: int = 500, track: str = "grand_tour", workers: int | None = 
         "wall_s": round(wall, 1),
         "rollouts_per_s": round(n / wall, 2),
     }
+
+
+def bench_rollouts(n: int = 16, track: str = "grand_tour", workers: int | None = None, engines=("local", "ray"),
+                   run_dir: str | None = None) -> dict:
+    """Rollouts per second (training protocol, distinct parameter sets) for each engine, in one run, and the ratio.
+
+    ``ray`` is measured when Ray is installed (a local Ray instance with ``workers`` CPUs; its start-up is timed
+    apart). ``run_dir``: also the mean per-step split grpo-mpc logged there (generation, rollouts, update).
+    """
+    import importlib.util
+
+    from robotxr1_cli.env.ray_pool import make_pool
+
+    workers = workers or default_workers()
+    cfg = RolloutConfig(track=track)
+    jobs = [({"v_max": 2.0 + 0.25 * i}, None) for i in range(n)]
+    out: dict = {"track": track, "rollouts": n, "workers": workers}
+    for engine in engines:
+        if engine == "ray" and importlib.util.find_spec("ray") is None:
+            out["ray"] = "not installed (pip install 'robotxr1-cli[ray]')"
+            continue
+        t0 = time.perf_counter()
+        with make_pool(engine, cfg, workers) as pool:
+            pool.map([({}, None)] * workers)  # start the workers and build their MPCs
+            ready = time.perf_counter()
+            res = pool.map_safe(jobs, timeout=600)
+            wall = time.perf_counter() - ready
+        out[f"{engine}_start_s"] = round(ready - t0, 2)
+        out[f"{engine}_rollouts_per_s"] = round(sum(r is not None for r in res) / wall, 3)
+        out[f"{engine}_abstained"] = sum(r is None for r in res)
+    if "local_rollouts_per_s" in out and "ray_rollouts_per_s" in out:
+        out["ray_over_local"] = round(out["ray_rollouts_per_s"] / out["local_rollouts_per_s"], 3)
+    if run_dir:
+        out |= step_split(run_dir)
+    return out
+
+
+def step_split(run_dir: str) -> dict:
+    """The mean seconds per step grpo-mpc logged in ``run_dir/metrics.jsonl``: generation, rollouts, update."""
+    import json
+    from pathlib import Path
+
+    from robotxr1_cli.errors import BadData
+
+    path = Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        raise BadData(f"{path} not found; pass --run the folder of a grpo-mpc run")
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    out: dict = {"run_steps": len(rows)}
+    for k in ("step_seconds", "generation_seconds", "rollout_seconds", "update_seconds", "rollout_share"):
+        vals = [r[k] for r in rows if isinstance(r.get(k), (int, float))]
+        out[f"run_{k}_mean"] = round(float(np.mean(vals)), 3) if vals else None
+    return out

@@ -184,7 +184,7 @@ class GRPOMPCConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "track", "eval_track", "eval_steps", "num_generations",
         "max_completion_length", "workers", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device",
-        "load_in_4bit", "merge", "rag_k", "vllm")
+        "load_in_4bit", "merge", "rag_k", "vllm", "rollouts")
 
     out: str = "runs/grpo_mpc"
     max_steps: int = 750
@@ -192,7 +192,10 @@ class GRPOMPCConfig(GRPORunConfig):
                      "(circle,oval): every prompt once per track, each rewarded against that track's default drive.")
     eval_track: str = opt("grand_tour", "Track of the B' evaluation every --eval-steps (paper: grand_tour).")
     phrasings: int = 50  # generated phrasings per behaviour, beside B (never B')
-    workers: int | None = opt(None, "Rollout worker processes (default: all cores).")
+    workers: int | None = opt(None, "Rollout worker processes (default: all cores, shared between the ranks of a "
+                              "multi-process launch).")
+    rollouts: str = opt("local", "Where rollouts run: local (worker processes here) or ray[:ADDRESS] (Ray actors; "
+                        "ADDRESS auto or HOST:PORT joins a cluster; pip install 'robotxr1-cli[ray]').")
     rollout_timeout: float = 120.0  # seconds for one batch of rollouts before it counts as an infrastructure failure
     drive_floor: float = -4.0  # R_drive = max(improvement, floor); also what an unparseable answer scores
 
@@ -210,6 +213,10 @@ class GRPOMPCConfig(GRPORunConfig):
                             "(e.g. circle,oval)")
         for t in self.tracks + (self.eval_track,):
             find_track_file(t)  # an unknown track fails here, before a model loads, naming the known ones
+        from robotxr1_cli.env.ray_pool import require_ray, rollouts_spec
+
+        if rollouts_spec(self.rollouts)[0] == "ray":
+            require_ray()
 
 
 @dataclass

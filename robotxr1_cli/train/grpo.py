@@ -21,7 +21,8 @@ import time
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import spread
-from robotxr1_cli.env.pool import RolloutPool, default_workers
+from robotxr1_cli.env.pool import default_workers
+from robotxr1_cli.env.ray_pool import make_pool
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
@@ -147,7 +148,7 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
     rows = mpc_prompt_rows(cfg.phrasings, cfg.seed, cfg.rag_k, cfg.rag_dir, cfg.tracks)
     workers = cfg.workers or default_workers()
     # the pool starts before torch loads the model, and lives for the whole run
-    with RolloutPool(RolloutConfig(track=cfg.tracks[0], seed=cfg.seed), workers) as pool:
+    with make_pool(cfg.rollouts, RolloutConfig(track=cfg.tracks[0], seed=cfg.seed), workers) as pool:
         if workers > 1:  # warm the workers (each track's MPC build) before training starts
             pool.map([({}, None, t) for t in cfg.tracks for _ in range(workers)])
         drive = DriveReward(pool, floor=cfg.drive_floor, timeout=cfg.rollout_timeout)

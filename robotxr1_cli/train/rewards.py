@@ -34,6 +34,7 @@ import numpy as np
 from robotxr1_cli.env.behaviours import METRIC_OF
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.pool import RolloutPool
+from robotxr1_cli.env.ray_pool import RayRolloutPool
 from robotxr1_cli.env.sim.simulator import COL
 from robotxr1_cli.llm.parsing import MPC_TAGS, format_score, parse_decision, parse_mpc
 from robotxr1_cli.params import param_key
@@ -125,7 +126,7 @@ class DriveReward:
 
     __name__ = "r_drive"
 
-    def __init__(self, pool: RolloutPool, floor: float = -4.0, timeout: float | None = 120.0, cache: int = 4096):
+    def __init__(self, pool: RolloutPool | RayRolloutPool, floor: float = -4.0, timeout: float | None = 120.0, cache: int = 4096):
         self.pool = pool
         self.floor = floor
         self.timeout = timeout
