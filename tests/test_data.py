@@ -400,3 +400,18 @@ def test_upstream_teacher_maps_decision_actions_to_rxr_labels():
     assert label is False and "<reasoning>too fast.</reasoning>" in text
     assert "<explanation>Correct: slow below 6.6 m/s.</explanation>" in text
     assert decision_answer_of("State Recap: no decision here.") is None
+
+
+def test_the_pipelines_upstream_teacher_writes_gpt4o_rows_in_both_sft_stages(tmp_path):
+    from robotxr1_cli.files import read_jsonl
+    from robotxr1_cli.recipes.config import PipelineConfig
+    from robotxr1_cli.recipes.pipeline import _data
+
+    cfg = PipelineConfig.for_budget("smoke", teacher="upstream", out=str(tmp_path))
+    card = _data(cfg, None, tmp_path)
+    short, real = read_jsonl(tmp_path / "sft_short.jsonl"), read_jsonl(tmp_path / "sft_real.jsonl")
+    assert card["rows"] == 150 and card["source"].endswith("gpt_distil_mpc_dataset.json")
+    assert len(short) == 150 and all(r["messages"][-1]["content"].startswith("<answer>") for r in short)
+    mpc = [r for r in real if r["role"] == "mpc"]
+    assert len(mpc) == 150 and mpc[0]["messages"][-1]["content"].startswith("<reasoning>To finish a lap")
+    assert len(real) - len(mpc) == cfg.decision_windows * 8  # the decision rows stay the rules'

@@ -17,7 +17,7 @@ def tiny_pipeline(
     grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed. [full: 60]"),
     sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage). [full: 500]"),
     grpo_tracks: str = typer.Option(None, "--grpo-tracks", help="grpo-mpc training tracks, comma-separated (the paper: circle alone; Circle's steady default drive ranks smoothing answers below doing nothing). [full: circle,oval]"),
-    teacher: str = typer.Option(None, "--teacher", help="MPC SFT teacher: memories (the middles of the ranges the memories give), memories:varied (each value drawn inside its range) or oracle. [full: memories]"),
+    teacher: str = typer.Option(None, "--teacher", help="MPC SFT teacher: memories (the middles of the ranges the memories give), memories:varied (each value drawn inside its range), oracle, or upstream (the paper's own GPT-4o answers, shipped in datasets/upstream_sft; no teacher row on B'). [full: memories]"),
 ):
     """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
     from robotxr1_cli.errors import BadConfig

@@ -26,7 +26,8 @@ class PipelineConfig:
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
     grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
-    teacher: str = "memories"  # the ranges' middles; "memories:varied" draws each value inside its range
+    teacher: str = "memories"  # the ranges' middles; "memories:varied" draws each value inside its range; "upstream":
+    # the paper's own MPC SFT data (GPT-4o's 150 answers; the decision data stays the rules')
     grpo_tracks: str = "circle,oval"  # Circle alone ranks smoothing answers below doing nothing
     check_per_behaviour: int = 5  # training-track check: generated phrasings per behaviour (greedy; the training objective)
     eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from robotxr1_cli.datagen.labels import read_windows
 from robotxr1_cli.datagen.sft import build_decision, build_mpc, phrasings
+from robotxr1_cli.datagen.upstream import UpstreamSet, mpc_rows
 from robotxr1_cli.deploy.quantize import run_quantize
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, default_reference
 from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
@@ -98,9 +99,17 @@ def _decision(spec: str, windows: list[dict], opts: LLMOptions, name: str) -> di
 
 
 def _data(cfg: PipelineConfig, teacher, out: Path) -> dict:
-    """SFT sets: the answer format on short prompts, then the real prompt for both roles; returns the MPC card."""
-    short, _ = build_mpc(teacher, cfg.per_behaviour, seed=0, rag_k=0, reasoning=False)
-    real, card = build_mpc(teacher, cfg.per_behaviour, seed=1, rag_k=cfg.rag_k)
+    """SFT sets: the answer format on short prompts, then the real prompt for both roles; returns the MPC card.
+
+    ``teacher`` None: the paper's own MPC data (``--teacher upstream``, GPT-4o's 150 answers in rxr's format).
+    """
+    if teacher is None:
+        src = UpstreamSet("mpc")
+        short, _ = mpc_rows(src, rag_k=0, reasoning=False)
+        real, card = mpc_rows(src, rag_k=cfg.rag_k)
+    else:
+        short, _ = build_mpc(teacher, cfg.per_behaviour, seed=0, rag_k=0, reasoning=False)
+        real, card = build_mpc(teacher, cfg.per_behaviour, seed=1, rag_k=cfg.rag_k)
     wins = read_windows(TRAIN_WINDOWS, cfg.decision_windows)
     dec, _ = build_decision(wins, None, rag_k=cfg.rag_k, seed=0)
     write_jsonl(out / "sft_short.jsonl", short)
@@ -145,7 +154,7 @@ def _evaluate(cfg: PipelineConfig, teacher, out: Path, models: dict) -> dict:
     sft, grpo_mpc, q_grpo = models["sft"], models["grpo_mpc"], models["q_grpo"]
     control = [_control(resolve_source("default", track="grand_tour"), "default MPC", cfg.eval_protocol),
                _control(resolve_source("oracle", track="grand_tour"), "oracle (ceiling)", cfg.eval_protocol),
-               _control(teacher, f"{teacher.name} teacher", cfg.eval_protocol),
+               *([_control(teacher, f"{teacher.name} teacher", cfg.eval_protocol)] if teacher is not None else []),
                _control(tuner(models["tiny"]), "tiny untrained", cfg.eval_protocol),
                _control(tuner(sft), "tiny SFT", cfg.eval_protocol)]
     control += [_control(tuner(p), f"tiny SFT+GRPO seed {s}", cfg.eval_protocol) for s, p in grpo_mpc.items()]
@@ -175,7 +184,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     with _stage(times, "init-tiny"):
         build_tiny(models["tiny"], force=True)
     say(f"data: the {cfg.teacher} teacher (MPC) and the rules (decision)")
-    teacher = resolve_source(cfg.teacher)
+    teacher = None if cfg.teacher == "upstream" else resolve_source(cfg.teacher)  # upstream: a data set, no B' answers
     with _stage(times, "data"):
         card = _data(cfg, teacher, out)
     say("sft: the answer format on short prompts, then the real prompt")
