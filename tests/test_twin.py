@@ -49,8 +49,9 @@ def test_twin_verdicts(grand_tour, car):
     x_before, t_before, plan_before = sim.x.copy(), sim.time, mpc.X.copy()
     twin = DigitalTwin(grand_tour)
     ok = twin.check_from(sim, mpc, {})
-    assert ok.ok and ok.kind == "ok" and ok.driven_m == pytest.approx(grand_tour.length, abs=1.0)
-    assert ok.driven_s < 30 and ok.check_s > 0
+    to_the_end_of_the_next_lap = (grand_tour.length - float(grand_tour.wrap(sim.s))) + grand_tour.length
+    assert ok.ok and ok.kind == "ok" and ok.check_s > 0
+    assert ok.driven_m == pytest.approx(to_the_end_of_the_next_lap, abs=1.0) or ok.driven_s == pytest.approx(30.0)
     bad = twin.check_from(sim, mpc, {"qn": 0, "qalpha": 0, "v_min": 5})
     assert not bad.ok and bad.kind == "contact" and bad.wall in ("left wall", "right wall")
     assert 0 < bad.ahead_s < ok.driven_s and bad.speed > 2 and f"s = {bad.s:.1f} m" in bad.reason

@@ -2,8 +2,9 @@
 
 The twin is a second simulator and MPC of the same track and vehicle. A check copies the car's state
 (``Simulator.snapshot``) and the running MPC's state (its plan and multipliers, ``MPC.snapshot``), switches
-the copy to the answer's parameters, and drives ahead, as fast as the machine allows, for one lap from
-where the car is (``TwinConfig.laps``), at most ``max_s`` simulated seconds. It rejects the answer when
+the copy to the answer's parameters, and drives ahead, as fast as the machine allows, to the end of the
+next full lap (the rest of the current lap, then ``TwinConfig.laps`` whole laps), at most ``max_s``
+simulated seconds. It rejects the answer when
 
 - the copy touches a wall (where, at what speed, which wall, how many seconds ahead),
 - the MPC cannot solve with the parameters (it fell back to a stop command) or the simulation blows up,
@@ -31,12 +32,12 @@ from robotxr1_cli.params import DEFAULTS
 
 @dataclass
 class TwinConfig:
-    """How far a check drives ahead (laps from the car's position, capped in simulated s) and the reverse rule."""
+    """How far a check drives ahead (whole laps after the current one, capped in simulated s) and the reverse rule."""
 
     laps: float = 1.0
     max_s: float = 30.0
     brake: float = 3.0  # [m/s^2] the speed loop's braking: asked to reverse, the car gets v0 / brake + 1 s to stop
-    reverse_forward_speed: float = 0.2  # [m/s] still this fast forward after that rejects the answer
+    reverse_forward_m: float = 2.0  # [m] after that, this much further forward rejects the answer (so does ending ahead)
 
 
 @dataclass(frozen=True)
@@ -84,12 +85,14 @@ class DigitalTwin:
         mpc.restore(controller)
         mpc.set_params(dict(DEFAULTS) | dict(params))
         start_t, start_p = sim.time, sim.progress
+        s0 = float(tr.wrap(sim.s))
+        # to the lap line (behind the car when it reverses), then whole laps
+        ahead_m = ((s0 if reverse else tr.length - s0) or tr.length) + cfg.laps * tr.length
         steps = int(round(cfg.max_s * sim.cfg.control_hz))
-        dt = 1.0 / sim.cfg.control_hz
         grace = float(np.hypot(sim.x[3], sim.x[4])) / cfg.brake + 1.0
+        at_grace: float | None = None  # progress when the grace ran out
         verdict: tuple[str, str | None] | None = None
         for _ in range(steps):
-            before = sim.progress
             speed = float(np.hypot(sim.x[3], sim.x[4]))
             cmd = mpc.solve(sim.frenet_state())
             if mpc.stats.fallbacks_brake:
@@ -103,17 +106,19 @@ class DigitalTwin:
                     verdict = ("contact", None)
                 break
             driven = sim.progress - start_p
-            if reverse and sim.time - start_t >= grace:
-                grace = np.inf  # the rule is checked once
-                s_speed = (sim.progress - before) / dt
-                if s_speed > cfg.reverse_forward_speed:
-                    verdict = ("forward", f"you asked to reverse, but with these parameters the car still drives "
-                                          f"forward at {s_speed:.1f} m/s after {sim.time - start_t:.1f} s")
-                    break
-            if abs(driven) >= cfg.laps * tr.length:
+            if reverse and at_grace is None and sim.time - start_t >= grace:
+                at_grace = max(driven, 0.0)
+            if reverse and at_grace is not None and driven > at_grace + cfg.reverse_forward_m:
+                verdict = ("forward", f"you asked to reverse, but with these parameters the car keeps driving "
+                                      f"forward ({driven:.1f} m in {sim.time - start_t:.1f} s)")
+                break
+            if abs(driven) >= ahead_m:
                 break
         ahead = sim.time - start_t
         driven_m, check_s = sim.progress - start_p, time.perf_counter() - t0
+        if verdict is None and reverse and driven_m > 0:
+            verdict = ("forward", f"you asked to reverse, but with these parameters the car ends {driven_m:.1f} m "
+                                  f"ahead of where it started after {ahead:.1f} s")
         if verdict is None:
             return Verdict(True, "ok", f"safe for {ahead:.1f} s ahead ({abs(driven_m):.0f} m)",
                            driven_s=ahead, driven_m=driven_m, check_s=check_s)

@@ -66,14 +66,17 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
 
 
 def bench_twin(roller: Roller, repeats: int = 3) -> dict:
-    """deploy-chat's --verify latency: answer to verdict for one lap ahead of a driving car, on one core."""
+    """deploy-chat's --verify latency on one core: answer to verdict for a driving car (to the end of the next
+    lap, at most 30 s ahead), the same per lap of the track, and for an answer rejected at a wall."""
     roller.start()
     drive(roller.sim, roller.mpc, 100)  # the car has been driving 5 s
     twin = DigitalTwin(roller.track)
-    laps = [twin.check_from(roller.sim, roller.mpc, {}) for _ in range(repeats)]
+    checks = [twin.check_from(roller.sim, roller.mpc, {}) for _ in range(repeats)]
     wall = twin.check_from(roller.sim, roller.mpc, {"qn": 0.0, "qalpha": 0.0, "v_min": 5.0})  # rejected: a wall
-    return {"twin_lap_sim_s": round(laps[0].driven_s, 2),
-            "twin_lap_check_s": round(float(np.median([v.check_s for v in laps])), 3),
+    check_s = float(np.median([v.check_s for v in checks]))
+    return {"twin_check_sim_s": round(checks[0].driven_s, 2), "twin_check_m": round(checks[0].driven_m, 1),
+            "twin_check_s": round(check_s, 3),
+            "twin_check_s_per_lap": round(check_s * roller.track.length / max(checks[0].driven_m, 1e-6), 3),
             "twin_reject_check_s": round(wall.check_s, 3), "twin_reject_ahead_s": wall.ahead_s}
 
 
