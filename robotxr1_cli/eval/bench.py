@@ -77,7 +77,8 @@ def bench_twin(roller: Roller, repeats: int = 3) -> dict:
     return {"twin_check_sim_s": round(checks[0].driven_s, 2), "twin_check_m": round(checks[0].driven_m, 1),
             "twin_check_s": round(check_s, 3),
             "twin_check_s_per_lap": round(check_s * roller.track.length / max(checks[0].driven_m, 1e-6), 3),
-            "twin_reject_check_s": round(wall.check_s, 3), "twin_reject_ahead_s": wall.ahead_s}
+            "twin_reject_check_s": round(wall.check_s, 3),
+            "twin_reject_ahead_s": None if wall.ahead_s is None else round(wall.ahead_s, 2)}
 
 
 def bench_random(n: int = 500, track: str = "grand_tour", workers: int | None = None, seed: int = 0, progress=None) -> dict:
