@@ -156,7 +156,7 @@ class GRPORunConfig(TrainCommon):
     max_completion_length: int = opt(750, "Token budget of one answer.")
     temperature: float = 1.0
     beta: float = 0.0  # KL weight (0: no reference model, TRL's default)
-    vllm: str | None = opt(None, "Generate with vLLM through TRL (CUDA + pip install 'robotxr1-cli[vllm]'): colocate "
+    vllm: str | None = opt(None, "Generate with vLLM through TRL (CUDA + pip install 'robotxr1-cli\\[vllm]'): colocate "
                            "(in the trainer's GPU), or server[:URL] (a `trl vllm-serve` on another GPU; default "
                            "http://localhost:8000).")
     eval_steps: int = opt(50, "Evaluate every N steps (0: never).")
@@ -195,7 +195,7 @@ class GRPOMPCConfig(GRPORunConfig):
     workers: int | None = opt(None, "Rollout worker processes (default: all cores, shared between the ranks of a "
                               "multi-process launch).")
     rollouts: str = opt("local", "Where rollouts run: local (worker processes here) or ray[:ADDRESS] (Ray actors; "
-                        "ADDRESS auto or HOST:PORT joins a cluster; pip install 'robotxr1-cli[ray]').")
+                        "ADDRESS auto or HOST:PORT joins a cluster; pip install 'robotxr1-cli\\[ray]').")
     rollout_timeout: float = 120.0  # seconds for one batch of rollouts before it counts as an infrastructure failure
     drive_floor: float = -4.0  # R_drive = max(improvement, floor); also what an unparseable answer scores
 
