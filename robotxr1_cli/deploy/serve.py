@@ -87,12 +87,10 @@ class TwinVerifier:
     """
 
     def __init__(self, track: str):
-        from robotxr1_cli.env.rollout import Roller, RolloutConfig
-        from robotxr1_cli.env.twin import DigitalTwin
+        from robotxr1_cli.env.rollout import RolloutConfig
+        from robotxr1_cli.env.twin import twin_at_start
 
-        self.roller = Roller(RolloutConfig(track=track, protocol="train"))
-        self.roller.start()
-        self.twin = DigitalTwin(self.roller.track)
+        self.roller, self.twin = twin_at_start(RolloutConfig(track=track, protocol="train"))
         self.track = track
         self._lock = threading.Lock()
 

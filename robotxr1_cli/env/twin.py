@@ -27,7 +27,7 @@ from robotxr1_cli.env.mpc import MPC
 from robotxr1_cli.env.pool import _context, default_workers
 from robotxr1_cli.env.rollout import Roller, RolloutConfig, make_mpc
 from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
-from robotxr1_cli.params import DEFAULTS
+from robotxr1_cli.params import DEFAULTS, param_key
 
 
 @dataclass
@@ -135,10 +135,15 @@ class DigitalTwin:
 _WORKER: dict = {}
 
 
-def _init_worker(rcfg: RolloutConfig) -> None:
+def twin_at_start(rcfg: RolloutConfig) -> tuple[Roller, DigitalTwin]:
+    """A car standing at the protocol's start (``Roller.start``) and a twin of its track, to check answers from there."""
     roller = Roller(rcfg)
     roller.start()
-    _WORKER["roller"], _WORKER["twin"] = roller, DigitalTwin(roller.track, vehicle=rcfg.vehicle)
+    return roller, DigitalTwin(roller.track, vehicle=rcfg.vehicle)
+
+
+def _init_worker(rcfg: RolloutConfig) -> None:
+    _WORKER["roller"], _WORKER["twin"] = twin_at_start(rcfg)
 
 
 def _check_job(job: tuple[dict, bool]) -> Verdict:
@@ -146,16 +151,26 @@ def _check_job(job: tuple[dict, bool]) -> Verdict:
     return _WORKER["twin"].check_from(roller.sim, roller.mpc, job[0], job[1])
 
 
-def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict, bool]], workers: int | None = None) -> list[Verdict]:
+def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, bool]],
+                     workers: int | None = None) -> list[Verdict | None]:
     """Verdicts on ``(params, reverse)`` jobs, each checked from the protocol's start (``Roller.start``), in order.
 
-    What eval-control --verify and --answers --verify use: a worker process per core, each with its own twin.
+    A job without parameters gets None; equal jobs are checked once and share one Verdict. What eval-control
+    --verify and --answers --verify use: a worker process per core, each with its own twin.
     """
-    if not jobs:
-        return []
-    workers = min(workers or default_workers(), len(jobs))
-    if workers == 1:
+    distinct: dict[tuple[str, bool], tuple[dict, bool]] = {}
+    for params, reverse in jobs:
+        if params is not None:
+            distinct.setdefault((param_key(params), reverse), (params, reverse))
+    todo = list(distinct.values())
+    workers = min(workers or default_workers(), max(1, len(todo)))
+    if not todo:
+        verdicts: list[Verdict] = []
+    elif workers == 1:
         _init_worker(rcfg)
-        return [_check_job(j) for j in jobs]
-    with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker, initargs=(rcfg,)) as ex:
-        return list(ex.map(_check_job, jobs))
+        verdicts = [_check_job(j) for j in todo]
+    else:
+        with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker, initargs=(rcfg,)) as ex:
+            verdicts = list(ex.map(_check_job, todo))
+    by_key = dict(zip(distinct, verdicts))
+    return [None if p is None else by_key[(param_key(p), r)] for p, r in jobs]

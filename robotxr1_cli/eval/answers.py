@@ -123,18 +123,8 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
 
 
 def _verified(driven: list[DrivenAnswer], rcfg: RolloutConfig, workers: int | None) -> list[DrivenAnswer]:
-    jobs: dict[tuple[str, bool], tuple[dict, bool]] = {}
-    for d in driven:
-        if d.params is not None:
-            jobs.setdefault((param_key(d.params), d.behaviour == "reverse"), (d.params, d.behaviour == "reverse"))
-    verdicts = dict(zip(jobs, check_from_start(rcfg, list(jobs.values()), workers)))
-    out = []
-    for d in driven:
-        if d.params is not None:
-            v = verdicts[(param_key(d.params), d.behaviour == "reverse")]
-            d = replace(d, twin_ok=v.ok, twin_reason=v.reason)
-        out.append(d)
-    return out
+    verdicts = check_from_start(rcfg, [(d.params, d.behaviour == "reverse") for d in driven], workers)
+    return [d if v is None else replace(d, twin_ok=v.ok, twin_reason=v.reason) for d, v in zip(driven, verdicts)]
 
 
 def _hit_with_twin(d: DrivenAnswer, default_hits: bool | None) -> bool:

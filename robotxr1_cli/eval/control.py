@@ -187,18 +187,8 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
 
 def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: int | None) -> tuple[list[PromptResult], dict]:
     """The twin's verdict on every answer from the protocol's start; a rejected answer scores as the defaults."""
-    jobs: dict[tuple[str, bool], tuple[dict, bool]] = {}
-    for r in rows:
-        if r.params is not None:
-            jobs.setdefault((param_key(r.params), r.behaviour == "reverse"), (r.params, r.behaviour == "reverse"))
-    verdicts: dict[tuple[str, bool], Verdict] = dict(zip(jobs, check_from_start(rcfg, list(jobs.values()), workers)))
-    out: list[PromptResult] = []
-    for r in rows:
-        if r.params is None:
-            out.append(r)
-            continue
-        v = verdicts[(param_key(r.params), r.behaviour == "reverse")]
-        out.append(replace(r, twin_ok=v.ok, twin_reason=v.reason))
+    verdicts = check_from_start(rcfg, [(r.params, r.behaviour == "reverse") for r in rows], workers)
+    out = [r if v is None else replace(r, twin_ok=v.ok, twin_reason=v.reason) for r, v in zip(rows, verdicts)]
     behaviours: dict[str, dict] = {}
     for b in BEHAVIOURS:
         ok = [r for r in out if r.behaviour == b and not r.extraction_failure]
@@ -213,14 +203,14 @@ def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: in
                          "wall_hits": sum(bool(r.contacts) if r.twin_ok else bool(base_res.contacts) for r in ok)}
     overall = [float(v["improvement_pct"]) for v in behaviours.values() if v["improvement_pct"] is not None]
     kinds: dict[str, int] = {}
-    for r in out:
-        if r.twin_ok is False and r.params is not None:
-            k = verdicts[(param_key(r.params), r.behaviour == "reverse")].kind
-            kinds[k] = kinds.get(k, 0) + 1
-    checks = [v.check_s for v in verdicts.values()]
+    for v in verdicts:
+        if v is not None and not v.ok:
+            kinds[v.kind] = kinds.get(v.kind, 0) + 1
+    distinct: list[Verdict] = list({id(v): v for v in verdicts if v is not None}.values())  # one per check run
+    checks = [v.check_s for v in distinct]
     verified = {"improvement_pct": float(np.mean(overall)) if overall else None,
                 "rejected": sum(r.twin_ok is False for r in out), "reasons": kinds,
-                "checks": len(verdicts), "check_s_median": float(np.median(checks)) if checks else None,
+                "checks": len(distinct), "check_s_median": float(np.median(checks)) if checks else None,
                 "check_s_max": float(np.max(checks)) if checks else None, "behaviours": behaviours,
                 "prompts": [{"prompt": r.prompt, "ok": r.twin_ok, "reason": r.twin_reason} for r in out
                             if r.twin_ok is not None]}
