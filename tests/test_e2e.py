@@ -144,6 +144,12 @@ def test_tracks_generate_import_list_show(rxr, user):
     assert (user / "mine.png").read_bytes()[:4] == b"\x89PNG"
     bad = rxr("tracks", "show", "nowhere", ok=False)
     assert bad.returncode == 1 and "rxr tracks import" in bad.stderr
+    r = rxr("tracks", "generate", "--family", "chicanes", "--count", "2", "--start", "7", "--plot", user / "fam")
+    assert "chicanes-7" in r.stdout and "family:chicanes:2:7" in r.stdout
+    assert (rxr.home / "tracks" / "chicanes-8" / "global_waypoints.json").is_file()
+    assert (user / "fam" / "chicanes-8.png").read_bytes()[:4] == b"\x89PNG"
+    bad = rxr("tracks", "generate", "--family", "nope", ok=False)
+    assert bad.returncode == 1 and "unknown track family 'nope'" in bad.stderr
 
 
 @ENV

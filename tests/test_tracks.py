@@ -168,3 +168,70 @@ def test_speed_scaling_sits_beside_the_waypoints(tmp_path, grand_tour, circle, o
     (d / "speed_scaling.yaml").write_text("speed_scaling: fast\n")
     with pytest.raises(BadTrack, match="speed_scaling"):
         read_waypoints_file(d / "global_waypoints.json")
+
+
+# ----- generated track families -------------------------------------------------------------------------------
+
+
+def test_a_filleted_square_has_the_length_of_its_straights_and_arcs():
+    from robotxr1_cli.env.families import STEP, filleted_centerline
+
+    side, r = 10.0, 2.0
+    sq = np.array([[0, 0], [side, 0], [side, side], [0, side]], float)
+    c = filleted_centerline(sq, np.full(4, r))
+    assert len(c) * STEP == pytest.approx(4 * (side - 2 * r) + 2 * np.pi * r, abs=0.05)
+    dist = np.linalg.norm(c - [side / 2, side / 2], axis=1)  # from the square's middle
+    assert dist.min() == pytest.approx(side / 2, abs=1e-2)  # the middles of the edges
+    assert dist.max() == pytest.approx((side / 2 - r) * np.sqrt(2) + r, abs=1e-2)  # the middles of the arcs
+    assert filleted_centerline(sq, np.full(4, 5.0)) is None  # two 5 m fillets do not fit on a 10 m edge
+
+
+def test_family_tracks_are_deterministic_distinct_and_valid():
+    from robotxr1_cli.env.families import FAMILIES, STEP, generate, walls_clear
+
+    for fam, spec in FAMILIES.items():
+        a, b = generate(fam, 0), generate(fam, 0)
+        assert a == b  # a (family, index) pair is one track everywhere
+        c = generate(fam, 1)
+        assert c["centerline_waypoints"] != a["centerline_waypoints"]
+        for d in (a, c):
+            cl = d["centerline_waypoints"]["wpnts"]
+            xy = np.array([[w["x_m"], w["y_m"]] for w in cl])
+            width = cl[0]["d_left"] + cl[0]["d_right"]
+            assert spec.width[0] <= width <= spec.width[1]
+            assert spec.length[0] <= len(xy) * STEP <= spec.length[1]
+            gaps = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
+            assert gaps.max() < 1.5 * STEP  # closed and evenly spaced, the last point next to the first
+            assert walls_clear(xy, width, spec.clearance)
+            race = d["global_traj_wpnts_iqp"]["wpnts"]
+            assert min(min(w["d_left"], w["d_right"]) for w in race) >= 0.35 - 1e-6  # the raceline keeps its margin
+            assert max(abs(w["kappa_radpm"]) for w in race) < 1.0 / (width / 2 + 0.3)  # the inner wall keeps a radius
+
+
+def test_family_specs_expand_and_bad_ones_say_why():
+    from robotxr1_cli.env.families import expand, parse_name
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.train.config import track_list
+
+    assert expand("family:mixed:3:5") == ("mixed-5", "mixed-6", "mixed-7")
+    assert track_list("circle, family:hairpins:2") == ("circle", "hairpins-0", "hairpins-1")
+    assert parse_name("chicanes-12") == ("chicanes", 12) and parse_name("grand_tour") is None
+    for bad in ("family:mixed", "family:mixed:0", "family:mixed:x", "family:nope:2", "family:mixed:2:1:1"):
+        with pytest.raises(BadConfig):
+            expand(bad)
+
+
+def test_a_family_is_written_on_first_use_and_punishes_what_the_grand_tour_punishes(tmp_path, monkeypatch):
+    from robotxr1_cli.env.pool import rollout_many
+    from robotxr1_cli.env.rollout import RolloutConfig
+    from robotxr1_cli.train.config import GRPOMPCConfig
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path))
+    cfg = GRPOMPCConfig(track="family:hairpins:1,family:chicanes:1")
+    cfg.check()  # writes them
+    assert (tmp_path / "tracks" / "hairpins-0" / "global_waypoints.json").is_file()
+    assert load_track("chicanes-0").length > 25
+    # the default drives them; an answer that drops the lateral weights (it hits the Grand Tour's walls) does not
+    res = rollout_many(RolloutConfig(track="hairpins-0"), [({}, None, "hairpins-0"), ({}, None, "chicanes-0"),
+                                                            ({"qn": 0, "qalpha": 0, "v_min": 5}, None, "hairpins-0")])
+    assert [r.crashed for r in res] == [False, False, True]

@@ -31,9 +31,12 @@ def eval_control(
     A language model answers every prompt (with retrieved memories); its answers are parsed, rolled out under the
     standard protocol, and scored against the default parameters. Unparseable answers count as extraction failures.
     """
+    from robotxr1_cli.env.families import ensure
     from robotxr1_cli.env.tracks import load_track
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
+
+    ensure([track])  # a generated family's track (mixed-3) is written on first use
 
     if answers is not None:
         if model != "default":

@@ -63,19 +63,46 @@ def import_(
 
 @app.command()
 def generate(
-    name: str = typer.Option("oval", "--name"),
-    straight: float = typer.Option(8.0, help="Length of each straight [m]."),
-    radius: float = typer.Option(3.0, help="Centerline radius of the turns [m]."),
-    width: float = typer.Option(2.6, help="Track width [m]."),
-    v_top: float = typer.Option(8.0, help="Top speed of the raceline's speed profile [m/s]."),
-    a_lat: float = typer.Option(7.0, help="Lateral acceleration of the speed profile [m/s^2]."),
+    name: str = typer.Option("oval", "--name", help="The oval's name (without --family)."),
+    straight: float = typer.Option(8.0, help="Oval: length of each straight [m]."),
+    radius: float = typer.Option(3.0, help="Oval: centerline radius of the turns [m]."),
+    width: float = typer.Option(2.6, help="Oval: track width [m]."),
+    v_top: float = typer.Option(8.0, help="Oval: top speed of the raceline's speed profile [m/s]."),
+    a_lat: float = typer.Option(7.0, help="Oval: lateral acceleration of the speed profile [m/s^2]."),
+    family: str = typer.Option(None, "--family", help="Generate COUNT closed tracks of a family instead of an oval: "
+                               "hairpins, chicanes, sweepers or mixed (each drawn from its own seed, NAME-i)."),
+    count: int = typer.Option(4, "--count", min=1, help="With --family: how many tracks."),
+    start: int = typer.Option(0, "--start", min=0, help="With --family: the first index (a held-out set starts high)."),
+    plot: Path = typer.Option(None, "--plot", help="With --family: a folder for a PNG of each track."),
+    force: bool = typer.Option(False, "--force", help="With --family: write tracks that exist already again."),
     out: Path = typer.Option(None, "--out", help="Tracks folder (default: ~/.rxr/tracks)."),
 ):
-    """Generate an oval with a minimum-curvature raceline computed by rxr."""
-    from robotxr1_cli.env.trackgen import OvalSpec, generate_oval, write_generated
+    """Generate tracks with a minimum-curvature raceline computed by rxr: an oval, or a family of circuits."""
     from robotxr1_cli.env.tracks import read_waypoints_file, user_tracks_dir
 
-    spec = OvalSpec(straight=straight, radius=radius, width=width, v_top=v_top, a_lat=a_lat)
-    path = write_generated(generate_oval(spec), (out or user_tracks_dir()) / name)
-    t = read_waypoints_file(path, name).summary()
-    console.print(f"wrote {path}: raceline {t['raceline_m']} m, centerline {t['centerline_m']} m")
+    if family is None:
+        from robotxr1_cli.env.trackgen import OvalSpec, generate_oval, write_generated
+
+        spec = OvalSpec(straight=straight, radius=radius, width=width, v_top=v_top, a_lat=a_lat)
+        path = write_generated(generate_oval(spec), (out or user_tracks_dir()) / name)
+        t = read_waypoints_file(path, name).summary()
+        console.print(f"wrote {path}: raceline {t['raceline_m']} m, centerline {t['centerline_m']} m")
+        return
+    from rich.table import Table
+
+    from robotxr1_cli.env.families import write_family
+
+    table = Table(title=f"family {family}, tracks {start}-{start + count - 1}")
+    for col in ("name", "raceline [m]", "width [m]", "tightest turn [1/m]", "raceline speed [m/s]", "file"):
+        table.add_column(col)
+    for path in write_family(family, count, start, out, force):
+        tr = read_waypoints_file(path)
+        t = tr.summary()
+        table.add_row(tr.name, f"{t['raceline_m']:.1f}", f"{t['width_min_m']:.2f}", f"{t['kappa_max']:.2f}",
+                      f"{t['v_min_mps']:.1f}-{t['v_max_mps']:.1f}", str(path))
+        if plot:
+            from robotxr1_cli.eval.plots import plot_track
+
+            plot_track(tr, plot / f"{tr.name}.png")
+    console.print(table)
+    console.print(f"train on them with `rxr grpo-mpc --track family:{family}:{count}" + (f":{start}`" if start else "`"))

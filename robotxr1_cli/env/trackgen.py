@@ -118,8 +118,16 @@ def speed_profile(kappa: np.ndarray, ds: np.ndarray, spec: OvalSpec) -> np.ndarr
 
 def generate_oval(spec: OvalSpec) -> dict:
     """The global_waypoints.json contents of an oval: its centerline and a minimum-curvature raceline with speeds."""
-    center = oval_centerline(spec)
-    half = spec.width / 2
+    return waypoints_of(oval_centerline(spec), spec.width, spec, f"rxr generated oval {json.dumps(asdict(spec))}")
+
+
+def waypoints_of(center: np.ndarray, width: float, spec: OvalSpec, info: str) -> dict:
+    """The global_waypoints.json contents of a closed, evenly spaced centerline of constant ``width``.
+
+    The raceline is the minimum-curvature line within the width less ``spec.margin``; its speeds come from
+    ``spec``'s limits (``speed_profile``).
+    """
+    half = width / 2
     alpha = min_curvature_offsets(center, half, spec.margin)
     race = center + alpha[:, None] * _normals(center)
     seg = np.linalg.norm(np.roll(race, -1, axis=0) - race, axis=1)
@@ -128,6 +136,8 @@ def generate_oval(spec: OvalSpec) -> dict:
     v = speed_profile(kappa, seg, spec)
     acc = np.gradient(v) * v / np.maximum(seg, 1e-6)
     cpsi, ckappa = _heading_curvature(center)
+    cseg = np.linalg.norm(np.roll(center, -1, axis=0) - center, axis=1)
+    cs = np.concatenate([[0.0], np.cumsum(cseg)[:-1]])
 
     def wp(i, pt, s_i, dl, dr, ps, k, vx, ax):
         return {"id": i, "s_m": float(s_i), "d_m": 0.0, "x_m": float(pt[0]), "y_m": float(pt[1]),
@@ -136,10 +146,9 @@ def generate_oval(spec: OvalSpec) -> dict:
 
     raceline = [wp(i, race[i], s[i], half - alpha[i], half + alpha[i], psi[i], kappa[i], v[i], acc[i]) for i in range(len(race))]
     raceline.append(dict(raceline[0], id=len(race), s_m=float(s[-1] + seg[-1])))  # closed, as the race stack writes it
-    cs = np.linspace(0.0, 2 * spec.straight + 2 * np.pi * spec.radius, len(center), endpoint=False)
     centerline = [wp(i, center[i], cs[i], half, half, cpsi[i], ckappa[i], 0.0, 0.0) for i in range(len(center))]
     return {
-        "map_info_str": {"data": f"rxr generated oval {json.dumps(asdict(spec))}"},
+        "map_info_str": {"data": info},
         CENTERLINE_KEY: {"wpnts": centerline},
         RACELINE_KEY: {"wpnts": raceline},
     }

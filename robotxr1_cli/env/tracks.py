@@ -314,7 +314,7 @@ def find_track_file(name: str, extra=None) -> Path:
     raise TrackNotFound(
         f"track '{name}' not found (known: {known}); import it with "
         f"`rxr tracks import path/to/global_waypoints.json --name {name}`, "
-        f"generate one with `rxr tracks generate`, or point RXR_TRACK_PATH at a folder of tracks"
+        f"generate one with `rxr tracks generate [--family mixed]`, or point RXR_TRACK_PATH at a folder of tracks"
     )
 
 

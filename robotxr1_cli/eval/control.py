@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from robotxr1_cli.env.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourPrompt, load_set, set_for_track
+from robotxr1_cli.env.families import ensure
 from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig
@@ -131,6 +132,7 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
                      keep_traces: bool = False, gen_progress=None) -> ControlReport:
     """``progress(done, total)`` follows the rollouts, ``gen_progress(done, total)`` the source's answers."""
     t0 = time.perf_counter()
+    ensure([cfg.track])  # a generated family's track (mixed-3) is written on first use
     model = model or resolve_source(cfg.model, track=cfg.track)
     prompts: list[BehaviourPrompt] = load_set(cfg.prompts) if cfg.prompts else set_for_track(cfg.track)
     chosen: list[dict | None] = []  # None marks an extraction failure

@@ -22,8 +22,11 @@ GRPO_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", 
 
 
 def track_list(spec: str) -> tuple[str, ...]:
-    """``"circle, oval"`` -> ``("circle", "oval")``: the comma-separated training tracks of grpo-mpc."""
-    return tuple(t.strip() for t in spec.split(","))
+    """``"circle, oval"`` -> ``("circle", "oval")``: the comma-separated training tracks of grpo-mpc; an item
+    ``family:NAME:K[:START]`` stands for K generated tracks of a family (``env.families``)."""
+    from robotxr1_cli.env.families import expand
+
+    return tuple(name for t in spec.split(",") for name in expand(t.strip()))
 
 
 def vllm_mode(spec: str | None) -> tuple[str, str | None] | None:
@@ -189,7 +192,8 @@ class GRPOMPCConfig(GRPORunConfig):
     out: str = "runs/grpo_mpc"
     max_steps: int = 750
     track: str = opt("circle", "Track the training prompts drive on (paper: circle), or several comma-separated "
-                     "(circle,oval): every prompt once per track, each rewarded against that track's default drive.")
+                     "(circle,oval): every prompt once per track, each rewarded against that track's default drive; "
+                     "family:NAME:K adds K generated tracks of a family (hairpins, chicanes, sweepers, mixed).")
     eval_track: str = opt("grand_tour", "Track of the B' evaluation every --eval-steps (paper: grand_tour).")
     phrasings: int = 50  # generated phrasings per behaviour, beside B (never B')
     workers: int | None = opt(None, "Rollout worker processes (default: all cores, shared between the ranks of a "
@@ -205,12 +209,14 @@ class GRPOMPCConfig(GRPORunConfig):
 
     def check(self) -> None:
         """The GRPO checks, plus distinct training tracks; every training and evaluation track must be found."""
+        from robotxr1_cli.env.families import ensure
         from robotxr1_cli.env.tracks import find_track_file
 
         super().check()
         if any(not t for t in self.tracks) or len(set(self.tracks)) != len(self.tracks):
             raise BadConfig(f"--track '{self.track}' must name one track or several distinct ones, comma-separated "
-                            "(e.g. circle,oval)")
+                            "(e.g. circle,oval or circle,family:mixed:4)")
+        ensure(self.tracks + (self.eval_track,))  # generated family tracks are written on first use
         for t in self.tracks + (self.eval_track,):
             find_track_file(t)  # an unknown track fails here, before a model loads, naming the known ones
         from robotxr1_cli.env.ray_pool import require_ray, rollouts_spec
