@@ -180,7 +180,7 @@ def test_oracle_with_a_tiny_budget_feeds_the_oracle_model(rxr, user):
 
 
 @ENV
-@covers("bench sim", "bench random", "bench rollouts")
+@covers("bench sim", "bench random", "bench rollouts", "bench smooth-reward")
 def test_benches_print_their_figures(rxr, user):
     js = user / "bench_sim.json"
     rxr("bench", "sim", "--track", "oval", "--workers", "1", "--json", js)
@@ -194,6 +194,11 @@ def test_benches_print_their_figures(rxr, user):
     rxr("bench", "rollouts", "--n", "2", "--track", "oval", "--workers", "1", "--engine", "local", "--json", js)
     b = json.loads(js.read_text())
     assert b["local_rollouts_per_s"] > 0 and b["local_abstained"] == 0 and "ray_rollouts_per_s" not in b
+    js = user / "bench_smooth.json"
+    r = rxr("bench", "smooth-reward", "--track", "circle", "--track", "family:hairpins:1", "--workers", "1", "--json", js)
+    b = json.loads(js.read_text())
+    # Circle: only the raw IMU ranks the smoothing answer above doing nothing; the hairpin track: every convention
+    assert b["tracks_ranked_like_a_driver"] == {"E_S_lat": 1, "E_S_imu": 2, "E_S_ax": 1} and "E_S_imu 2/2" in r.stdout
 
 
 # ------------------------------------------------ the paper's pipeline on the tiny model, chained

@@ -7,6 +7,7 @@ import pytest
 
 from robotxr1_cli.env.pool import RolloutPool
 from robotxr1_cli.env.rollout import RolloutConfig
+from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.train.rewards import AccuracyReward, DriveReward, FormatReward, ParamReward, completion_text
 
 
@@ -90,6 +91,11 @@ def test_drive_reward_speed_prompt_uses_its_requested_speed(pool):
     assert r.stats.rollouts == 0 and out[1] < again[0] < out[0]  # the run's cache: deterministic drives are reused
 
 
+def test_drive_reward_names_an_unknown_smoothness_metric(pool):
+    with pytest.raises(BadConfig, match="E_S_imu"):
+        DriveReward(pool, smooth="E_Z")
+
+
 def test_drive_reward_abstains_on_infrastructure_failure():
     with RolloutPool(RolloutConfig(track="oval", settle_s=0.5, record_samples=50), 2) as pool:
         r = DriveReward(pool)
@@ -121,3 +127,11 @@ def test_drive_reward_on_two_tracks_scores_each_against_its_own_default_drive():
         assert 0.05 < base["circle"] < 0.3 < 0.8 < base["oval"] < 1.4
         again = r([None], [conv(SMOOTH)], behaviour=["smooth"], reference=[0.0], track=["oval"])
         assert r.stats.rollouts == 0 and again == [out[1]]
+        # the raw IMU (v_x times yaw rate in ay) ranks the same answer above doing nothing on Circle as well,
+        # from the same drives (the convention study of docs/training.md)
+        imu = DriveReward(pool, smooth="E_S_imu")
+        imu.drives = r.drives
+        out_imu = imu([None] * 2, [conv(SMOOTH)] * 2, behaviour=["smooth"] * 2, reference=[0.0] * 2,
+                      track=["circle", "oval"])
+        assert imu.stats.rollouts == 0 and 0.2 < out_imu[0] and 0.3 < out_imu[1]
+        assert 3.5 < imu.stats.records[0]["baseline"] < 5.0  # Circle's default: centripetal 4.2 m/s^2

@@ -107,3 +107,41 @@ def inference(
     if json_out:
         write_json(json_out, out)
         console.print(f"wrote {json_out}")
+
+
+@app.command("smooth-reward")
+def smooth_reward(
+    track: list[str] = typer.Option(["circle", "oval", "family:mixed:4"], "--track",
+                                    help="Tracks to drive on (repeat it; family:NAME:K adds generated ones)."),
+    workers: int = typer.Option(None, "--workers"),
+    protocol: str = typer.Option("train", "--protocol", help="train (what grpo-mpc scores) or paper."),
+    json_out: Path = typer.Option(None, "--json"),
+):
+    """Which E_S convention ranks "drive smoothly" answers as a driver would, as a training reward, per track."""
+    from rich.table import Table
+
+    from robotxr1_cli.eval.bench import SMOOTH_CONVENTIONS, bench_smooth_reward
+    from robotxr1_cli.files import write_json
+    from robotxr1_cli.train.config import track_list
+
+    tracks = tuple(n for t in track for n in track_list(t))
+    with console.status(f"driving {len(tracks)} tracks ..."):
+        out = bench_smooth_reward(tracks, workers, protocol)
+    t = Table(title=f"smoothing answers' improvement % over the default, per E_S convention ({protocol} protocol)")
+    t.add_column("track")
+    for c in SMOOTH_CONVENTIONS:
+        t.add_column(f"{c}: smoothing / harder / crawl", justify="right")
+    for name in tracks:
+        cells = []
+        for c in SMOOTH_CONVENTIONS:
+            v = next(v for v in out["verdicts"] if v["track"] == name and v["convention"] == c)
+            i = v["improvement_pct"]
+            cells.append(" / ".join("-" if i[a] is None else f"{i[a]:+.0f}" for a in ("smoothing", "harder", "crawl"))
+                         + ("" if v["ranks_like_a_driver"] else " ✗"))
+        t.add_row(name, *cells)
+    console.print(t)
+    console.print("tracks ranked as a driver would (smoothing better than the default, harder not): "
+                  + ", ".join(f"{c} {n}/{len(tracks)}" for c, n in out["tracks_ranked_like_a_driver"].items()))
+    if json_out:
+        write_json(json_out, out)
+        console.print(f"wrote {json_out}")

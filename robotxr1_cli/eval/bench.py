@@ -153,3 +153,44 @@ def step_split(run_dir: str) -> dict:
         vals = [r[k] for r in rows if isinstance(r.get(k), (int, float))]
         out[f"run_{k}_mean"] = round(float(np.mean(vals)), 3) if vals else None
     return out
+
+
+# Answers to "drive smoothly" whose order a driver can tell: a smoothing set (the memories teacher's) should score
+# better than doing nothing, and letting the car accelerate and corner harder should not.
+SMOOTH_ANSWERS: dict[str, dict] = {
+    "default": {},
+    "smoothing": {"alat_max": 3.0, "a_min": -2.0, "v_max": 3.6, "qac": 1.0},
+    "harder": {"a_max": 20.0, "a_min": -20.0, "alat_max": 15.0},
+    "crawl": {"v_min": 1.0, "v_max": 1.5},
+}
+SMOOTH_CONVENTIONS = ("E_S_lat", "E_S_imu", "E_S_ax")
+
+
+def bench_smooth_reward(tracks: tuple[str, ...], workers: int | None = None, protocol: str = "train") -> dict:
+    """Each E_S convention as a training reward: every ``SMOOTH_ANSWERS`` set driven on each track.
+
+    Per track and convention: the improvement of each answer over the default, and whether the convention ranks
+    them as a driver would (smoothing better than the default, harder not better). ``rows`` holds the errors.
+    """
+    from robotxr1_cli.env.families import ensure
+    from robotxr1_cli.env.metrics import CRASH_PENALTY
+
+    ensure(tracks)
+    names = list(SMOOTH_ANSWERS)
+    jobs = [(SMOOTH_ANSWERS[a], None, t) for t in tracks for a in names]
+    res = rollout_many(RolloutConfig(track=tracks[0], protocol=protocol), jobs, workers)
+    rows, verdicts = [], []
+    for i, t in enumerate(tracks):
+        drives = dict(zip(names, res[i * len(names):(i + 1) * len(names)]))
+        for a, r in drives.items():
+            rows.append({"track": t, "answer": a, "crashed": bool(r.crashed), "mean_speed": round(r.metrics["mean_speed"], 3),
+                         **{c: round(r.metrics[c], 4) for c in SMOOTH_CONVENTIONS}})
+        for c in SMOOTH_CONVENTIONS:
+            base = drives["default"].metrics[c]
+            imp = {a: (round(100 * (base - drives[a].metrics[c]) / base, 1) if base < CRASH_PENALTY else None)
+                   for a in names if a != "default"}
+            ok = imp["smoothing"] is not None and imp["smoothing"] > 0 and imp["harder"] is not None and imp["harder"] <= 0
+            verdicts.append({"track": t, "convention": c, "improvement_pct": imp, "ranks_like_a_driver": ok})
+    agree = {c: sum(v["ranks_like_a_driver"] for v in verdicts if v["convention"] == c) for c in SMOOTH_CONVENTIONS}
+    return {"protocol": protocol, "tracks": list(tracks), "answers": SMOOTH_ANSWERS, "rows": rows, "verdicts": verdicts,
+            "tracks_ranked_like_a_driver": agree}

@@ -200,6 +200,9 @@ class GRPOMPCConfig(GRPORunConfig):
                               "multi-process launch).")
     rollouts: str = opt("local", "Where rollouts run: local (worker processes here) or ray[:ADDRESS] (Ray actors; "
                         "ADDRESS auto or HOST:PORT joins a cluster; pip install 'robotxr1-cli\\[ray]').")
+    smooth_metric: str = opt("E_S_imu", "E_S convention that scores smoothing in the training reward: E_S_imu (the "
+                             "raw IMU with v_x times yaw rate, as upstream trained; it ranks a smoothing answer above "
+                             "doing nothing on Circle), or E_S (the evaluation table's), E_S_lat, E_S_ax.")
     rollout_timeout: float = 120.0  # seconds for one batch of rollouts before it counts as an infrastructure failure
     drive_floor: float = -4.0  # R_drive = max(improvement, floor); also what an unparseable answer scores
 
@@ -216,6 +219,10 @@ class GRPOMPCConfig(GRPORunConfig):
         if any(not t for t in self.tracks) or len(set(self.tracks)) != len(self.tracks):
             raise BadConfig(f"--track '{self.track}' must name one track or several distinct ones, comma-separated "
                             "(e.g. circle,oval or circle,family:mixed:4)")
+        from robotxr1_cli.train.rewards import SMOOTH_METRICS
+
+        if self.smooth_metric not in SMOOTH_METRICS:
+            raise BadConfig(f"unknown --smooth-metric '{self.smooth_metric}'; use one of {', '.join(SMOOTH_METRICS)}")
         ensure(self.tracks + (self.eval_track,))  # generated family tracks are written on first use
         for t in self.tracks + (self.eval_track,):
             find_track_file(t)  # an unknown track fails here, before a model loads, naming the known ones

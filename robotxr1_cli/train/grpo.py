@@ -151,7 +151,7 @@ def run_grpo_mpc(cfg: GRPOMPCConfig, progress=None) -> dict:
     with make_pool(cfg.rollouts, RolloutConfig(track=cfg.tracks[0], seed=cfg.seed), workers) as pool:
         if workers > 1:  # warm the workers (each track's MPC build) before training starts
             pool.map([({}, None, t) for t in cfg.tracks for _ in range(workers)])
-        drive = DriveReward(pool, floor=cfg.drive_floor, timeout=cfg.rollout_timeout)
+        drive = DriveReward(pool, floor=cfg.drive_floor, timeout=cfg.rollout_timeout, smooth=cfg.smooth_metric)
 
         timing: dict = {}
 

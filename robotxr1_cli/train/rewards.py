@@ -16,6 +16,9 @@ that each is logged on its own.
   penalty 69); an answer with no parameters scores the floor. An
   infrastructure failure (a dead worker, a timeout) returns None: TRL
   leaves that completion out instead of learning from a fake penalty.
+  Smoothing is scored by the E_S convention ``smooth`` names (grpo-mpc's
+  ``--smooth-metric``: the raw IMU ``E_S_imu`` by default, which ranks
+  smoothing answers above doing nothing on Circle; docs/training.md).
 
 Decision role: ``R_accuracy`` (1 when the True/False answer matches the rule
 label) and ``R_fmt`` over ``reasoning``, ``explanation``, ``answer``.
@@ -36,8 +39,12 @@ from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.pool import RolloutPool
 from robotxr1_cli.env.ray_pool import RayRolloutPool
 from robotxr1_cli.env.sim.simulator import COL
+from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.llm.parsing import MPC_TAGS, format_score, parse_decision, parse_mpc
 from robotxr1_cli.params import param_key
+
+# E_S conventions a training reward may score smoothing by (the rollouts compute them all; env/metrics.py)
+SMOOTH_METRICS = ("E_S", "E_S_imu", "E_S_lat", "E_S_ax")
 
 
 def completion_text(completion) -> str:
@@ -103,11 +110,14 @@ class Drive:
     crashed: bool
     s_speed: np.ndarray
 
-    def error(self, behaviour: str, reference: float) -> float:
-        """The behaviour's error of this drive: its metric, or for speed the s-speed RMSE against ``reference`` (m/s).
+    def error(self, behaviour: str, reference: float, smooth: str = "E_S") -> float:
+        """The behaviour's error of this drive: its metric, or for speed the s-speed RMSE against ``reference`` (m/s);
+        ``smooth`` names the E_S convention that scores smoothing (``E_S``, ``E_S_imu``, ``E_S_lat``, ``E_S_ax``).
 
         A crashed drive scores its metric (the penalty) whatever the behaviour.
         """
+        if behaviour == "smooth":
+            return float(self.metrics[smooth])
         if self.crashed or behaviour != "speed":
             return float(self.metrics[METRIC_OF[behaviour]])
         return rmse(self.s_speed - reference)
@@ -126,8 +136,12 @@ class DriveReward:
 
     __name__ = "r_drive"
 
-    def __init__(self, pool: RolloutPool | RayRolloutPool, floor: float = -4.0, timeout: float | None = 120.0, cache: int = 4096):
+    def __init__(self, pool: RolloutPool | RayRolloutPool, floor: float = -4.0, timeout: float | None = 120.0, cache: int = 4096,
+                 smooth: str = "E_S"):
+        if smooth not in SMOOTH_METRICS:
+            raise BadConfig(f"unknown smoothness metric '{smooth}'; use one of {', '.join(SMOOTH_METRICS)}")
         self.pool = pool
+        self.smooth = smooth
         self.floor = floor
         self.timeout = timeout
         self.cache_size = cache
@@ -163,7 +177,7 @@ class DriveReward:
     def baseline(self, behaviour: str, reference: float, track: str | None = None) -> float | None:
         """The default parameters' error for a behaviour on ``track`` (default: the pool's); None if not driven yet."""
         d = self.drives.get(self._key({}, track or self.pool.cfg.track))
-        return d.error(behaviour, reference) if d else None
+        return d.error(behaviour, reference, self.smooth) if d else None
 
     def __call__(self, prompts, completions, behaviour, reference, track=None, **kw) -> list[float | None]:
         t0 = time.perf_counter()
@@ -192,7 +206,7 @@ class DriveReward:
                     rec["rollout_error"] = "infrastructure failure (worker died or timed out)"
                     r_drive = None
                 else:
-                    err = d.error(b, ref)
+                    err = d.error(b, ref, self.smooth)
                     crashes += int(d.crashed)
                     rec.update(crashed=d.crashed, error=err)
                     r_drive = max((base - err) / base, self.floor) if base > 0 else 0.0
