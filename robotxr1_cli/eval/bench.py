@@ -179,7 +179,8 @@ def bench_smooth_reward(tracks: tuple[str, ...], workers: int | None = None, pro
     names = list(SMOOTH_ANSWERS)
     jobs = [(SMOOTH_ANSWERS[a], None, t) for t in tracks for a in names]
     res = rollout_many(RolloutConfig(track=tracks[0], protocol=protocol), jobs, workers)
-    rows, verdicts = [], []
+    rows: list[dict] = []
+    verdicts: list[dict] = []
     for i, t in enumerate(tracks):
         drives = dict(zip(names, res[i * len(names):(i + 1) * len(names)]))
         for a, r in drives.items():
@@ -191,6 +192,6 @@ def bench_smooth_reward(tracks: tuple[str, ...], workers: int | None = None, pro
                    for a in names if a != "default"}
             ok = imp["smoothing"] is not None and imp["smoothing"] > 0 and imp["harder"] is not None and imp["harder"] <= 0
             verdicts.append({"track": t, "convention": c, "improvement_pct": imp, "ranks_like_a_driver": ok})
-    agree = {c: sum(v["ranks_like_a_driver"] for v in verdicts if v["convention"] == c) for c in SMOOTH_CONVENTIONS}
+    agree = {c: sum(bool(v["ranks_like_a_driver"]) for v in verdicts if v["convention"] == c) for c in SMOOTH_CONVENTIONS}
     return {"protocol": protocol, "tracks": list(tracks), "answers": SMOOTH_ANSWERS, "rows": rows, "verdicts": verdicts,
             "tracks_ranked_like_a_driver": agree}
