@@ -48,6 +48,14 @@ def test_tiny_pipeline_refuses_an_unknown_training_track_before_it_trains(tmp_pa
     p = _rxr("tiny-pipeline", "--out", str(tmp_path / "p"), "--grpo-tracks", "circle,nowhere")
     assert p.returncode == 1 and "track 'nowhere' not found" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "p").exists()  # nothing written, nothing trained
+    for args, says in ((("--grpo-tracks", "circle,grand_tour"), "trains on the Grand Tour or a validation track"),
+                       (("--grpo-tracks", "family:mixed:1:100"), "trains on the Grand Tour or a validation track"),
+                       (("--recipes", "paper,mine"), "use paper, rxr or both"),
+                       (("--seeds", "0,x"), "must be comma-separated integers"),
+                       (("--budget", "week"), "unknown budget 'week'")):
+        p = _rxr("tiny-pipeline", "--out", str(tmp_path / "p"), *args)
+        assert p.returncode == 1 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
+        assert not (tmp_path / "p").exists()
 
 
 def test_bad_params_file(tmp_path):

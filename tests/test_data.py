@@ -407,8 +407,9 @@ def test_the_pipelines_upstream_teacher_writes_gpt4o_rows_in_both_sft_stages(tmp
     from robotxr1_cli.recipes.config import PipelineConfig
     from robotxr1_cli.recipes.pipeline import _data
 
-    cfg = PipelineConfig.for_budget("smoke", teacher="upstream", out=str(tmp_path))
-    card = _data(cfg, None, tmp_path)
+    cfg = PipelineConfig.for_budget("smoke", out=str(tmp_path))
+    assert cfg.recipe("paper").teacher == "upstream" and cfg.recipe("paper").grpo_tracks == "circle"
+    card = _data(cfg, "upstream", tmp_path)
     short, real = read_jsonl(tmp_path / "sft_short.jsonl"), read_jsonl(tmp_path / "sft_real.jsonl")
     assert card["rows"] == 150 and card["source"].endswith("gpt_distil_mpc_dataset.json")
     assert len(short) == 150 and all(r["messages"][-1]["content"].startswith("<answer>") for r in short)

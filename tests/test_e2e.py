@@ -375,18 +375,31 @@ def test_bench_inference(rxr, work):
 def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     from robotxr1_cli.recipes.report import render_from
 
-    out = user / "tiny-pipeline"
-    r = rxr("tiny-pipeline", "--out", out, "--budget", "smoke")
+    out, pub = user / "tiny-pipeline", user / "published"
+    r = rxr("tiny-pipeline", "--out", out, "--budget", "smoke", "--publish", pub)
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
     text = (out / "report.md").read_text()
-    for row in ("default MPC", "oracle (ceiling)", "memories teacher", "tiny untrained", "tiny SFT",
-                "tiny SFT+GRPO seed 0", "tiny SFT Q5_K_M", "tiny SFT+GRPO Q5_K_M seed 0", "Always answering False"):
+    for row in ("default MPC", "oracle (ceiling)", "tiny untrained", "tiny SFT [paper]", "tiny SFT [rxr]",
+                "tiny SFT+GRPO [paper] seed 0", "tiny SFT+GRPO [rxr] seed 0", "tiny SFT Q5_K_M [rxr]",
+                "tiny SFT+GRPO Q5_K_M [rxr] seed 0 + twin", "Always answering False", "## Done when",
+                "## Validation (held-out generated tracks", "mixed-100 %"):
         assert row in text, row
-    assert "What GRPO optimises: the training tracks" in text and "| oval | tiny SFT |" in text
-    assert all(len(json.loads((out / f"{t}_check.json").read_text())["prompts"]) == 4 for t in ("circle", "oval"))
-    rows = jsonl(out / "grpo_mpc_s0" / "completions.jsonl")
-    assert {x["track"] for x in rows} <= {"circle", "oval"} and rows
     assert "| **total** |" in text and render_from(out) == text
-    assert (out / "grpo_mpc_s0" / "plots" / "training.png").is_file()
-    cfg = json.loads((out / "results.json").read_text())["config"]
-    assert cfg["seeds"] == [0] and cfg["sft_steps"] == 2  # the smoke budget, not the full one
+    # each recipe's teacher has its SFT; each recipe trains its own GRPO on its tracks
+    assert (out / "upstream" / "sft" / "config.json").is_file() and (out / "oracle-oval" / "sft" / "config.json").is_file()
+    assert "oracle-oval teacher" in text
+    rows = jsonl(out / "rxr" / "grpo_mpc_s0" / "completions.jsonl")
+    assert {x["track"] for x in rows} <= {"circle", "mixed-0", "mixed-1", "mixed-2", "mixed-3"} and rows
+    assert {x["track"] for x in jsonl(out / "paper" / "grpo_mpc_s0" / "completions.jsonl")} == {"circle"}
+    assert (out / "rxr" / "grpo_mpc_s0" / "plots" / "training.png").is_file()
+    res = json.loads((out / "results.json").read_text())
+    assert res["config"]["seeds"] == [0] and res["config"]["sft_steps"] == 2  # the smoke budget, not the hour
+    assert {r["track"] for r in res["validation"]} == {"mixed-100"}
+    assert (pub / "tiny-pipeline.md").read_text() == text
+    js = json.loads((pub / "tiny-pipeline.json").read_text())
+    assert set(js) >= {"commit", "command", "seconds", "rows", "decision"} and js["command"].startswith("rxr tiny-pipeline")
+    models = {(x["model"], x["recipe"], x["quant"], x["twin"]) for x in js["rows"]}
+    assert {("default", None, None, False), ("sft", "paper", "f32", False), ("sft+grpo", "rxr", "q5_k_m", True)} <= models
+    assert all(set(x) >= {"model", "teacher", "seed", "quant", "improvement", "wall_contacts", "extraction_failures"}
+               for x in js["rows"])
+    assert {(d["model"], d["windows"]) for d in js["decision"]} == {("untrained", 1), ("sft", 2), ("sft+grpo", 2)}

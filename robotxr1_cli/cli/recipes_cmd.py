@@ -1,40 +1,56 @@
-"""rxr tiny-pipeline: the recipe from an untrained model to a quantized driver, with the paper's tables."""
+"""rxr tiny-pipeline: two recipes from an untrained model to quantized drivers, with the paper's tables."""
 
 from __future__ import annotations
 
+import shlex
+import sys
 import time
+from pathlib import Path
 
 import typer
 
 from robotxr1_cli.cli.console import console
 
 
-def tiny_pipeline(
-    out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; report.md is written there."),
-    budget: str = typer.Option("full", "--budget", help="full (the README's report, about 2 h on 2 cores) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
-    seeds: str = typer.Option(None, "--seeds", help="GRPO seeds (comma separated); the report gives mean and spread. [full: 0,1]"),
-    grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per seed. [full: 100]"),
-    grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed. [full: 60]"),
-    sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage). [full: 500]"),
-    grpo_tracks: str = typer.Option(None, "--grpo-tracks", help="grpo-mpc training tracks, comma-separated (the paper: circle alone; Circle's steady default drive ranks smoothing answers below doing nothing). [full: circle,oval]"),
-    teacher: str = typer.Option(None, "--teacher", help="MPC SFT teacher: memories (the middles of the ranges the memories give), memories:varied (each value drawn inside its range), oracle, or upstream (the paper's own GPT-4o answers, shipped in datasets/upstream_sft; no teacher row on B'). [full: memories]"),
-):
-    """From an untrained tiny model to a trained, quantized driver on this CPU, with the paper's tables."""
+def _ints(flag: str, value: str | None) -> tuple[int, ...] | None:
     from robotxr1_cli.errors import BadConfig
+
+    if value is None:
+        return None
+    try:
+        out = tuple(int(s) for s in value.split(",") if s.strip())
+    except ValueError:
+        raise BadConfig(f"{flag} '{value}' must be comma-separated integers, e.g. 0,1,2") from None
+    if not out:
+        raise BadConfig(f"{flag} needs at least one value")
+    return out
+
+
+def tiny_pipeline(
+    out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; results.json and report.md are written there."),
+    budget: str = typer.Option("hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same recipes with about 4x the training: a GPU, or hours on a CPU) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
+    recipes: str = typer.Option(None, "--recipes", help="paper (the paper's own SFT data, GRPO on Circle), rxr (rxr's best, chosen on validation) or both, comma-separated. [paper,rxr]"),
+    seeds: str = typer.Option(None, "--seeds", help="GRPO seeds, comma-separated; the report gives mean ± sd. [0,1,2]"),
+    teacher: str = typer.Option(None, "--teacher", help="Override every recipe's MPC SFT teacher: upstream (GPT-4o's answers, shipped in datasets/upstream_sft), memories, memories:varied or oracle (the oracle of --oracle-track)."),
+    grpo_tracks: str = typer.Option(None, "--grpo-tracks", help="Override every recipe's grpo-mpc tracks, comma-separated; family:NAME:K adds K generated tracks (never the Grand Tour or a validation track)."),
+    oracle_track: str = typer.Option(None, "--oracle-track", help="The oracle teacher's track. [oval]"),
+    validation_tracks: str = typer.Option(None, "--validation-tracks", help="The held-out validation tracks. [family:mixed:2:100]"),
+    grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per recipe and seed."),
+    grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed."),
+    sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+    verify: bool = typer.Option(None, "--verify/--no-verify", help="Drive B' again with the digital twin for the Q5_K_M drivers. [on]"),
+    publish: Path = typer.Option(None, "--publish", help="Also write tiny-pipeline.md and tiny-pipeline.json into this folder (make tiny-pipeline: docs/results)."),
+):
+    """From an untrained tiny model to trained, quantized drivers on this CPU by two recipes, with the paper's tables."""
     from robotxr1_cli.recipes.config import PipelineConfig
     from robotxr1_cli.recipes.pipeline import run_tiny_pipeline
 
-    seed_list = None
-    if seeds is not None:
-        try:
-            seed_list = tuple(int(s) for s in seeds.split(",") if s.strip())
-        except ValueError:
-            raise BadConfig(f"--seeds '{seeds}' must be comma-separated integers, e.g. 0,1") from None
-        if not seed_list:
-            raise BadConfig("--seeds needs at least one seed")
-    cfg = PipelineConfig.for_budget(budget, out=out, seeds=seed_list, grpo_mpc_steps=grpo_mpc_steps,
-                                    grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
-                                    grpo_tracks=grpo_tracks)
+    cfg = PipelineConfig.for_budget(
+        budget, out=out, seeds=_ints("--seeds", seeds),
+        recipes=tuple(r.strip() for r in recipes.split(",") if r.strip()) if recipes is not None else None,
+        grpo_mpc_steps=grpo_mpc_steps, grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
+        grpo_tracks=grpo_tracks, oracle_track=oracle_track, validation_tracks=validation_tracks, verify=verify,
+        publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
     t = time.perf_counter()
     report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
-    console.print(f"wrote {report}")
+    console.print(f"wrote {report}" + (f", {publish}/tiny-pipeline.md and tiny-pipeline.json" if publish else ""))

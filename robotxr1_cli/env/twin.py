@@ -152,15 +152,18 @@ def _check_job(job: tuple[dict, bool]) -> Verdict:
 
 
 def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, bool]],
-                     workers: int | None = None) -> list[Verdict | None]:
+                     workers: int | None = None, cache: dict | None = None) -> list[Verdict | None]:
     """Verdicts on ``(params, reverse)`` jobs, each checked from the protocol's start (``Roller.start``), in order.
 
     A job without parameters gets None; equal jobs are checked once and share one Verdict. What eval-control
-    --verify and --answers --verify use: a worker process per core, each with its own twin.
+    --verify and --answers --verify use: a worker process per core, each with its own twin. ``cache`` keeps
+    verdicts across calls (the check is deterministic): a job found there is not checked again.
     """
+    cache = {} if cache is None else cache
+    scope = repr(rcfg)
     distinct: dict[tuple[str, bool], tuple[dict, bool]] = {}
     for params, reverse in jobs:
-        if params is not None:
+        if params is not None and (scope, param_key(params), reverse) not in cache:
             distinct.setdefault((param_key(params), reverse), (params, reverse))
     todo = list(distinct.values())
     workers = min(workers or default_workers(), max(1, len(todo)))
@@ -172,5 +175,6 @@ def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, bool
     else:
         with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker, initargs=(rcfg,)) as ex:
             verdicts = list(ex.map(_check_job, todo))
-    by_key = dict(zip(distinct, verdicts))
-    return [None if p is None else by_key[(param_key(p), r)] for p, r in jobs]
+    for (k, r), v in zip(distinct, verdicts):
+        cache[(scope, k, r)] = v
+    return [None if p is None else cache[(scope, param_key(p), r)] for p, r in jobs]

@@ -128,9 +128,30 @@ def distinct_jobs(param_sets) -> tuple[list[tuple[dict, None]], dict[str, int]]:
 GEN_BATCH = 4  # prompts per language-model call: batched decoding, and a progress bar that moves
 
 
+class EvalMemo:
+    """Rollouts and twin verdicts kept across evaluations in one process: the simulator is deterministic, so a
+    parameter set another model already gave on the same track and protocol is not driven again."""
+
+    def __init__(self, size: int = 512):
+        self.size = size
+        self.rollouts: dict[tuple[str, str], object] = {}
+        self.verdicts: dict = {}
+
+    def drive(self, rcfg: RolloutConfig, jobs: list[tuple[dict, None]], workers: int | None, progress=None) -> list:
+        scope = repr(rcfg)
+        todo = [j for j in jobs if (scope, param_key(j[0])) not in self.rollouts]
+        for j, r in zip(todo, rollout_many(rcfg, todo, workers, keep_trace=True, progress=progress) if todo else []):
+            self.rollouts[(scope, param_key(j[0]))] = r
+        out = [self.rollouts[(scope, param_key(j[0]))] for j in jobs]
+        while len(self.rollouts) > self.size:
+            self.rollouts.pop(next(iter(self.rollouts)))
+        return out
+
+
 def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, progress=None,
-                     keep_traces: bool = False, gen_progress=None) -> ControlReport:
-    """``progress(done, total)`` follows the rollouts, ``gen_progress(done, total)`` the source's answers."""
+                     keep_traces: bool = False, gen_progress=None, memo: EvalMemo | None = None) -> ControlReport:
+    """``progress(done, total)`` follows the rollouts, ``gen_progress(done, total)`` the source's answers; ``memo``
+    keeps rollouts and verdicts for the next call (the tiny pipeline evaluates many models on one track)."""
     t0 = time.perf_counter()
     ensure([cfg.track])  # a generated family's track (mixed-3) is written on first use
     model = model or resolve_source(cfg.model, track=cfg.track)
@@ -142,7 +163,10 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
             gen_progress(len(chosen), len(prompts))
     rcfg = RolloutConfig(track=cfg.track, seed=cfg.seed, protocol=cfg.protocol)
     jobs, index = distinct_jobs(chosen)
-    results = rollout_many(rcfg, jobs, cfg.workers, keep_trace=True, progress=progress)
+    if memo is None:
+        results = rollout_many(rcfg, jobs, cfg.workers, keep_trace=True, progress=progress)
+    else:
+        results = memo.drive(rcfg, jobs, cfg.workers, progress)
     track = load_track(cfg.track)
 
     base_res = results[0]
@@ -180,16 +204,17 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         }
     verified = None
     if cfg.verify:
-        rows, verified = _shield(rows, rcfg, base_res, cfg.workers)
+        rows, verified = _shield(rows, rcfg, base_res, cfg.workers, memo.verdicts if memo is not None else None)
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
     return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
                          sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
                          behaviours, rows, cfg.protocol, verified)
 
 
-def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: int | None) -> tuple[list[PromptResult], dict]:
+def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: int | None,
+            cache: dict | None = None) -> tuple[list[PromptResult], dict]:
     """The twin's verdict on every answer from the protocol's start; a rejected answer scores as the defaults."""
-    verdicts = check_from_start(rcfg, [(r.params, r.behaviour == "reverse") for r in rows], workers)
+    verdicts = check_from_start(rcfg, [(r.params, r.behaviour == "reverse") for r in rows], workers, cache)
     out = [r if v is None else replace(r, twin_ok=v.ok, twin_reason=v.reason) for r, v in zip(rows, verdicts)]
     behaviours: dict[str, dict] = {}
     for b in BEHAVIOURS:

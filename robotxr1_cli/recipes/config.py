@@ -1,42 +1,92 @@
-"""The tiny pipeline's settings, every one of them in one dataclass, and its named budgets."""
+"""The tiny pipeline's settings, every one of them in one dataclass, its two recipes and its named budgets."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from robotxr1_cli.errors import BadConfig
 
 
+@dataclass(frozen=True)
+class Recipe:
+    """What a recipe trains on: the MPC SFT teacher and the grpo-mpc tracks (the decision data is the rules')."""
+
+    teacher: str  # upstream | memories | memories:varied | oracle[:FILE] (oracle: on oracle_track)
+    grpo_tracks: str  # comma-separated, family:NAME:K for generated ones; never the Grand Tour
+    about: str = ""
+
+
+RECIPES: dict[str, Recipe] = {
+    # the paper's: its own SFT data (GPT-4o's 150 MPC answers) and GRPO on Circle
+    "paper": Recipe("upstream", "circle", "the paper's own SFT data (GPT-4o's answers), GRPO on Circle"),
+    # rxr's best: the teacher chosen on validation (the oval's oracle: +87.7 / +60.4 % and no wall hit on the two
+    # validation tracks, against memories -277.9 / +25.8 and GPT-4o's own answers' 5 hits), GRPO on Circle and 4
+    # generated tracks (docs/results/tiny-pipeline.md)
+    "rxr": Recipe("oracle", "circle,family:mixed:4", "the oval's oracle as teacher, GRPO on Circle and 4 generated tracks"),
+}
+
+
 @dataclass
 class PipelineConfig:
-    """Every setting of ``rxr tiny-pipeline``. How the GRPO settings were chosen (on the training tracks, never on
-    B'): docs/results/tiny-pipeline.md."""
+    """Every setting of ``rxr tiny-pipeline``. Which choices were made on validation (a held-out generated family
+    and generated phrasings, never B'): docs/results/tiny-pipeline.md."""
 
     out: str = "runs/tiny-pipeline"
-    seeds: tuple[int, ...] = (0, 1)
+    recipes: tuple[str, ...] = ("paper", "rxr")
+    seeds: tuple[int, ...] = (0, 1, 2)  # GRPO seeds (each recipe's SFT is one run)
+    teacher: str | None = None  # overrides every recipe's teacher (a validation run of another teacher)
+    grpo_tracks: str | None = None  # overrides every recipe's tracks
     rag_k: int = 2  # memories in the real prompt (the paper's 5 cost the CPU budget prompt length)
-    per_behaviour: int = 100  # MPC SFT instructions per behaviour
+    per_behaviour: int = 100  # MPC SFT instructions per behaviour (memories and oracle teachers)
     decision_windows: int = 60  # decision SFT windows (x 8 instructions)
-    sft_short_steps: int = 300
-    sft_steps: int = 500
+    sft_short_steps: int = 80
+    sft_steps: int = 120
     sft_short_learning_rate: float = 2e-3  # full fine-tuning of a model trained from scratch learns the format fast
     sft_learning_rate: float = 1e-3
-    grpo_mpc_steps: int = 100
-    grpo_decision_steps: int = 60
+    grpo_mpc_steps: int = 10  # what fits the hour on 2 cores (about 25 s a step, two trainers side by side)
+    grpo_decision_steps: int = 8
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
-    grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check
+    grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
-    teacher: str = "memories"  # the ranges' middles; "memories:varied" draws each value inside its range; "upstream":
-    # the paper's own MPC SFT data (GPT-4o's 150 answers; the decision data stays the rules')
-    grpo_tracks: str = "circle,oval"  # Circle alone ranks smoothing answers below doing nothing
-    check_per_behaviour: int = 5  # training-track check: generated phrasings per behaviour (greedy; the training objective)
-    eval_windows: int = 12  # decision test windows per evaluation (x 8 instructions)
-    completion_tokens: int = 160  # the memories teacher's answers run to about 120 tokens
-    eval_protocol: str = "paper"  # eval-control's protocol for B' and the training-track checks (the report's was "train")
+    smooth_metric: str = "E_S_imu"  # the training reward's E_S (rxr bench smooth-reward); evaluation keeps E_S
+    oracle_track: str = "oval"  # the oracle teacher's track (never the Grand Tour)
+    validation_tracks: str = "family:mixed:2:100"  # held out: never trained on, never B'
+    validation_per_behaviour: int = 5  # generated phrasings per behaviour on each validation track
+    eval_windows: int | None = None  # decision test windows (x 8 instructions); None: all of them
+    untrained_windows: int = 12  # the untrained model's decision windows (it writes to the token limit)
+    completion_tokens: int = 256  # GPT-4o's answers with their reasoning: median 168, 90 % under 233 tiny-model tokens
+    eval_protocol: str = "paper"  # eval-control's protocol for B' and validation
+    verify: bool = True  # B' of the Q5_K_M drivers again with the digital twin (its own row)
+    publish: str | None = None  # a folder for tiny-pipeline.md and tiny-pipeline.json (docs/results)
+    command: str = field(default="", repr=False)  # the command line that ran it (for the published files)
+
+    def recipe(self, name: str) -> Recipe:
+        """A recipe with this run's overrides."""
+        r = RECIPES[name]
+        return Recipe(self.teacher or r.teacher, self.grpo_tracks or r.grpo_tracks, r.about)
+
+    def check(self) -> None:
+        """Unknown recipes, empty seeds and tracks that would train on B' fail before anything trains."""
+        from robotxr1_cli.train.config import GRPOMPCConfig, track_list
+
+        if not self.recipes or any(r not in RECIPES for r in self.recipes):
+            raise BadConfig(f"--recipes '{','.join(self.recipes)}': use paper, rxr or both (paper,rxr)")
+        if not self.seeds:
+            raise BadConfig("--seeds needs at least one seed")
+        for name in self.recipes:
+            r = self.recipe(name)
+            tracks = track_list(r.grpo_tracks)
+            if "grand_tour" in tracks or set(tracks) & set(track_list(self.validation_tracks)):
+                raise BadConfig(f"recipe {name}: --grpo-tracks '{r.grpo_tracks}' trains on the Grand Tour or a "
+                                "validation track; B' and validation must stay unseen")
+            GRPOMPCConfig(track=r.grpo_tracks, smooth_metric=self.smooth_metric).check()  # unknown tracks fail now
+            if r.teacher.startswith("oracle") and self.oracle_track == "grand_tour":
+                raise BadConfig("the oracle teacher must not be the Grand Tour's (B'); use --oracle-track oval")
 
     @classmethod
-    def for_budget(cls, budget: str = "full", **fields) -> PipelineConfig:
-        """The defaults of a named budget (``full``: the report's; ``smoke``: every stage in a few minutes), then fields."""
+    def for_budget(cls, budget: str = "hour", **fields) -> PipelineConfig:
+        """The defaults of a named budget (``hour``: within 60 minutes on 2 cores; ``long``: the same recipe with
+        about 4x the training; ``smoke``: every stage in a few minutes), then fields."""
         if budget not in BUDGETS:
             raise BadConfig(f"unknown budget '{budget}'; use one of {', '.join(BUDGETS)}")
         return cls(**{**BUDGETS[budget], **{k: v for k, v in fields.items() if v is not None}})
@@ -44,8 +94,10 @@ class PipelineConfig:
 
 # ``smoke`` runs every stage and writes every table, with numbers that mean nothing: a check that the recipe works
 BUDGETS: dict[str, dict] = {
-    "full": {},
+    "hour": {},
+    "long": {"sft_short_steps": 300, "sft_steps": 600, "grpo_mpc_steps": 200, "grpo_decision_steps": 120},
     "smoke": {"seeds": (0,), "sft_short_steps": 2, "sft_steps": 2, "grpo_mpc_steps": 2, "grpo_decision_steps": 2,
-              "eval_windows": 2, "per_behaviour": 3, "decision_windows": 2, "completion_tokens": 16,
-              "grpo_prompts_per_step": 1, "check_per_behaviour": 1},
+              "eval_windows": 2, "untrained_windows": 1, "per_behaviour": 3, "decision_windows": 2,
+              "completion_tokens": 16, "grpo_prompts_per_step": 1, "validation_tracks": "family:mixed:1:100",
+              "validation_per_behaviour": 1},
 }

@@ -1,23 +1,27 @@
-"""``rxr tiny-pipeline``: from an untrained model to a trained, quantized driver, with the paper's tables.
+"""``rxr tiny-pipeline``: from an untrained model to trained, quantized drivers by two recipes, with the paper's tables.
 
-Stages, each timed: init-tiny -> SFT data (the memories teacher for the
-MPC role: the changes the retrieved memories name, at the middles of the
-ranges their words give, nothing rolled out; the rules for the decision
-role) -> SFT in two steps (the answer format on short prompts first, then
-the real prompt with its memories) -> grpo-mpc on Circle and the project's
-oval (B and generated phrasings on each) and grpo-decision, each with
-several seeds -> Q5_K_M GGUF of the SFT and SFT+GRPO models ->
-eval-control on the Grand Tour (B', never trained on), a greedy check on
-the training tracks of what grpo-mpc optimises, each B' wall hit driven
-again on the training tracks, and eval-decision on the test windows. The
-report (``report.md``) holds the control table in the layout of the
-paper's Table 2, the decision table in the layout of its Table 3, the
-reward trends, the training curves and the wall time of each stage.
+Stages, each timed: init-tiny -> SFT data per teacher (the paper's own
+GPT-4o answers, the memories teacher or the oracle of a training track,
+for the MPC role; the rules for the decision role) -> SFT in two steps
+per teacher (the answer format on short prompts, then the real prompt
+with its memories) -> grpo-mpc per recipe and seed on the recipe's
+tracks (Circle for the paper's recipe; Circle and generated tracks for
+rxr's) -> grpo-decision per seed -> Q5_K_M GGUF of every SFT and SFT+GRPO
+model -> evaluation: the validation set (a held-out generated family,
+generated phrasings) for every model, B' on the Grand Tour (never trained
+on, never used for a choice), B' again with the digital twin for the
+Q5_K_M drivers, every B' wall hit driven again on the training tracks,
+and decision accuracy on the test windows.
+
+``results.json`` holds every number; ``report.md`` the tables; with
+``publish`` the same report and the numbers in the issue's schema go to
+``tiny-pipeline.md`` / ``tiny-pipeline.json`` there.
 """
 
 from __future__ import annotations
 
 import random
+import subprocess
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,7 +31,9 @@ from robotxr1_cli.datagen.sft import build_decision, build_mpc, phrasings
 from robotxr1_cli.datagen.upstream import UpstreamSet, mpc_rows
 from robotxr1_cli.deploy.quantize import run_quantize
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, default_reference
-from robotxr1_cli.eval.control import EvalControlConfig, run_eval_control
+from robotxr1_cli.env.families import ensure
+from robotxr1_cli.env.pool import default_workers
+from robotxr1_cli.eval.control import EvalControlConfig, EvalMemo, run_eval_control
 from robotxr1_cli.eval.decision import run_eval_decision
 from robotxr1_cli.files import atomic_path, write_json, write_jsonl
 from robotxr1_cli.llm.backends import load_backend
@@ -36,10 +42,9 @@ from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.params import param_key
 from robotxr1_cli.paths import TEST_WINDOWS, TRAIN_WINDOWS
 from robotxr1_cli.recipes.config import PipelineConfig
-from robotxr1_cli.recipes.report import render_report
-from robotxr1_cli.sources import resolve_source
-from robotxr1_cli.train.config import GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, build_config, track_list
-from robotxr1_cli.train.grpo import run_grpo_decision, run_grpo_mpc
+from robotxr1_cli.recipes.report import published_json, render_report
+from robotxr1_cli.sources import MemoriesTeacher, OracleParams, resolve_source
+from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
 from robotxr1_cli.train.plots import plot_training
 from robotxr1_cli.train.sft import run_sft
 
@@ -54,13 +59,8 @@ def _stage(times: dict, name: str):
         times[name] = round(time.perf_counter() - t, 1)
 
 
-def _control(source, name: str, protocol: str, track: str = "grand_tour", prompts: str | None = None) -> dict:
-    rep = run_eval_control(EvalControlConfig(track=track, prompts=prompts, protocol=protocol), source)
-    return {"name": name, **rep.to_json()}
-
-
 def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int = 1000) -> Path:
-    """A behaviour set of generated phrasings on a training track (never B'), to score what GRPO optimises, greedily."""
+    """A behaviour set of generated phrasings on a track (never B'), to score answers greedily off B'."""
     rng = random.Random(seed)
     prompts = [{"behaviour": b, "metric": METRIC_OF[b], "prompt": text,
                 "reference": default_reference(b, ref)}
@@ -70,13 +70,14 @@ def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int =
 
 
 def wall_hits_on(control: list[dict], tracks: tuple[str, ...]) -> list[dict]:
-    """Every answer that hit a wall on B', driven again on each training track: does training see that crash?"""
+    """Every answer a tiny model gave that hit a wall on B', driven again on each training track: does training
+    see that crash?"""
     from robotxr1_cli.env.pool import rollout_many
     from robotxr1_cli.env.rollout import RolloutConfig
 
     hits: dict[str, dict] = {}
     for row in control:
-        if not row["name"].startswith("tiny"):
+        if not row["name"].startswith("tiny") or row.get("twin"):
             continue
         for b, v in row["behaviours"].items():
             for p in v.get("prompts", []):
@@ -87,29 +88,30 @@ def wall_hits_on(control: list[dict], tracks: tuple[str, ...]) -> list[dict]:
                     h["models"].add(row["name"])
     out = [{"params": h["params"], "prompts": sorted(h["prompts"]), "models": len(h["models"])} for h in hits.values()]
     pairs = [(h, t) for t in tracks for h in out]
-    for (h, t), r in zip(pairs, rollout_many(RolloutConfig(track=tracks[0]), [(h["params"], None, t) for h, t in pairs])):
-        h.setdefault("crashes_on", {})[t] = bool(r.crashed)
+    if pairs:
+        jobs = [(h["params"], None, t) for h, t in pairs]
+        for (h, t), r in zip(pairs, rollout_many(RolloutConfig(track=tracks[0]), jobs)):
+            h.setdefault("crashes_on", {})[t] = bool(r.crashed)
     return out
 
 
-def _decision(spec: str, windows: list[dict], opts: LLMOptions, name: str) -> dict:
-    judge = DecisionJudge(load_backend(spec, opts), opts)
-    rep = run_eval_decision(judge, windows)
-    return {"name": name, **rep}
+def teacher_key(teacher: str, oracle_track: str) -> str:
+    """A folder name for a teacher's SFT data and model: upstream, memories, memories-varied, oracle-oval."""
+    return (f"oracle-{oracle_track}" if teacher == "oracle" else teacher).replace(":", "-").replace("/", "-")
 
 
-def _data(cfg: PipelineConfig, teacher, out: Path) -> dict:
-    """SFT sets: the answer format on short prompts, then the real prompt for both roles; returns the MPC card.
-
-    ``teacher`` None: the paper's own MPC data (``--teacher upstream``, GPT-4o's 150 answers in rxr's format).
-    """
-    if teacher is None:
+def _data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
+    """SFT sets for one teacher in ``out``: the answer format on short prompts, then the real prompt for both
+    roles; returns the MPC card. ``upstream``: the paper's own MPC data (GPT-4o's 150 answers in rxr's format)."""
+    if teacher == "upstream":
         src = UpstreamSet("mpc")
         short, _ = mpc_rows(src, rag_k=0, reasoning=False)
         real, card = mpc_rows(src, rag_k=cfg.rag_k)
     else:
-        short, _ = build_mpc(teacher, cfg.per_behaviour, seed=0, rag_k=0, reasoning=False)
-        real, card = build_mpc(teacher, cfg.per_behaviour, seed=1, rag_k=cfg.rag_k)
+        source = resolve_source(teacher, track=cfg.oracle_track)
+        assert isinstance(source, (OracleParams, MemoriesTeacher)), teacher  # PipelineConfig.check allows no other
+        short, _ = build_mpc(source, cfg.per_behaviour, seed=0, rag_k=0, reasoning=False)
+        real, card = build_mpc(source, cfg.per_behaviour, seed=1, rag_k=cfg.rag_k)
     wins = read_windows(TRAIN_WINDOWS, cfg.decision_windows)
     dec, _ = build_decision(wins, None, rag_k=cfg.rag_k, seed=0)
     write_jsonl(out / "sft_short.jsonl", short)
@@ -117,10 +119,12 @@ def _data(cfg: PipelineConfig, teacher, out: Path) -> dict:
     return card
 
 
-def _sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict) -> str:
-    """Full fine-tuning in two stages; returns the SFT model's folder."""
-    stages = (("sft (short prompts)", tiny, "sft_short.jsonl", "sft_short", cfg.sft_short_steps, cfg.sft_short_learning_rate),
-              ("sft (real prompts)", out / "sft_short", "sft_real.jsonl", "sft", cfg.sft_steps, cfg.sft_learning_rate))
+def _sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str) -> str:
+    """Full fine-tuning in two stages in ``out``; returns the SFT model's folder."""
+    stages = ((f"sft {label} (short prompts)", tiny, "sft_short.jsonl", "sft_short", cfg.sft_short_steps,
+               cfg.sft_short_learning_rate),
+              (f"sft {label} (real prompts)", out / "sft_short", "sft_real.jsonl", "sft", cfg.sft_steps,
+               cfg.sft_learning_rate))
     for name, model, data, folder, steps, lr in stages:
         run = build_config(SFTRunConfig, model=str(model), datasets=(str(out / data),), out=str(out / folder), full=True,
                            max_steps=steps, learning_rate=lr, save_steps=10_000)
@@ -129,84 +133,260 @@ def _sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict) -> str:
     return str(out / "sft")
 
 
-def _grpo_seed(cfg: PipelineConfig, sft: str, out: Path, seed: int, times: dict, say) -> tuple[str, str]:
-    """grpo-mpc and grpo-decision from the SFT model with one seed; returns their merged models."""
-    say(f"grpo-mpc, seed {seed}")
-    g = build_config(GRPOMPCConfig, model=sft, out=str(out / f"grpo_mpc_s{seed}"), seed=seed, rag_k=cfg.rag_k,
-                     track=cfg.grpo_tracks, max_steps=cfg.grpo_mpc_steps, eval_steps=0, save_steps=10_000, merge=True,
-                     max_completion_length=cfg.completion_tokens, prompts_per_step=cfg.grpo_prompts_per_step,
-                     learning_rate=cfg.grpo_learning_rate, beta=cfg.grpo_beta)
-    with _stage(times, f"grpo-mpc seed {seed}"):
-        run_grpo_mpc(g)
-    say(f"grpo-decision, seed {seed}")
-    d = build_config(GRPODecisionConfig, model=sft, out=str(out / f"grpo_dec_s{seed}"), seed=seed, rag_k=cfg.rag_k,
-                     max_steps=cfg.grpo_decision_steps, eval_steps=0, save_steps=10_000, merge=True,
-                     max_completion_length=cfg.completion_tokens)
-    with _stage(times, f"grpo-decision seed {seed}"):
-        run_grpo_decision(d)
-    return str(out / f"grpo_mpc_s{seed}" / "merged"), str(out / f"grpo_dec_s{seed}" / "merged")
+def _grpo_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
+    return {"model": sft, "out": str(out), "seed": seed, "rag_k": cfg.rag_k, "eval_steps": 0, "save_steps": 10_000,
+            "merge": True, "max_completion_length": cfg.completion_tokens}
 
 
-def _evaluate(cfg: PipelineConfig, teacher, out: Path, models: dict) -> dict:
-    """B' on the Grand Tour for every model, the training-track checks, the wall hits, and decision accuracy."""
-    opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.completion_tokens)
-    tuner = lambda path: MPCTuner(load_backend(str(path), opts), opts)  # noqa: E731
-    sft, grpo_mpc, q_grpo = models["sft"], models["grpo_mpc"], models["q_grpo"]
-    control = [_control(resolve_source("default", track="grand_tour"), "default MPC", cfg.eval_protocol),
-               _control(resolve_source("oracle", track="grand_tour"), "oracle (ceiling)", cfg.eval_protocol),
-               *([_control(teacher, f"{teacher.name} teacher", cfg.eval_protocol)] if teacher is not None else []),
-               _control(tuner(models["tiny"]), "tiny untrained", cfg.eval_protocol),
-               _control(tuner(sft), "tiny SFT", cfg.eval_protocol)]
-    control += [_control(tuner(p), f"tiny SFT+GRPO seed {s}", cfg.eval_protocol) for s, p in grpo_mpc.items()]
-    control.append(_control(tuner(models["q_sft"]), "tiny SFT Q5_K_M", cfg.eval_protocol))
-    control += [_control(tuner(p), f"tiny SFT+GRPO Q5_K_M seed {s}", cfg.eval_protocol) for s, p in q_grpo.items()]
-    tracks = track_list(cfg.grpo_tracks)
-    checks = []
-    for tr in tracks:
-        check = str(check_set(out / f"{tr}_check.json", cfg.check_per_behaviour, tr))
-        checks += [_control(resolve_source("default", track=tr), "default MPC", cfg.eval_protocol, tr, check),
-                   _control(tuner(sft), "tiny SFT", cfg.eval_protocol, tr, check)]
-        checks += [_control(tuner(p), f"tiny SFT+GRPO seed {s}", cfg.eval_protocol, tr, check) for s, p in grpo_mpc.items()]
-    test = read_windows(TEST_WINDOWS, cfg.eval_windows)
-    decision = [_decision(str(models["tiny"]), test, opts, "tiny untrained"), _decision(sft, test, opts, "tiny SFT")]
-    decision += [_decision(p, test, opts, f"tiny SFT+GRPO seed {s}") for s, p in models["grpo_dec"].items()]
-    return {"control": control, "track_checks": checks, "wall_hits": wall_hits_on(control, tracks), "decision": decision}
+def grpo_mpc_fields(cfg: PipelineConfig, sft: str, tracks: str, out: Path, seed: int, workers: int) -> dict:
+    """The grpo-mpc config of one recipe and seed (``rxr grpo-mpc --config`` reads it)."""
+    return {**_grpo_fields(cfg, sft, out, seed), "workers": workers, "track": tracks, "max_steps": cfg.grpo_mpc_steps,
+            "prompts_per_step": cfg.grpo_prompts_per_step, "learning_rate": cfg.grpo_learning_rate,
+            "beta": cfg.grpo_beta, "smooth_metric": cfg.smooth_metric}
+
+
+def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
+    return {**_grpo_fields(cfg, sft, out, seed), "max_steps": cfg.grpo_decision_steps}
+
+
+def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say) -> None:
+    """Run ``(label, command, config)`` training jobs as ``rxr COMMAND --config FILE`` processes, ``parallel`` at a
+    time with ``threads`` CPU threads each; each job's log is ``log.txt`` in its out folder. A failed job raises
+    PipelineError with the end of its log once the running ones have finished."""
+    import os
+    import sys
+
+    import yaml
+
+    from robotxr1_cli.errors import RxrError
+
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    waiting = list(jobs)
+    running: list[tuple[str, subprocess.Popen, Path, float]] = []
+    failed: list[str] = []
+    while waiting or running:
+        while waiting and len(running) < parallel and not failed:
+            label, command, fields = waiting.pop(0)
+            out = Path(fields["out"])
+            out.mkdir(parents=True, exist_ok=True)
+            conf = out / "pipeline_config.yaml"
+            conf.write_text(yaml.safe_dump(fields, sort_keys=True))
+            log = out / "log.txt"
+            say(f"{command}: {label}")
+            with open(log, "w") as fh:
+                proc = subprocess.Popen([sys.executable, "-m", "robotxr1_cli", command, "--config", str(conf)],
+                                        stdout=fh, stderr=subprocess.STDOUT, env=env)
+            running.append((label, proc, log, time.perf_counter()))
+        if failed and not running:
+            break
+        time.sleep(0.5)
+        for item in list(running):
+            label, proc, log, t0 = item
+            if proc.poll() is None:
+                continue
+            running.remove(item)
+            times[label] = round(time.perf_counter() - t0, 1)
+            if proc.returncode != 0:
+                tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:])
+                failed.append(f"{label} failed (exit {proc.returncode}; {log}):\n{tail}")
+    if failed:
+        raise RxrError("tiny-pipeline: " + "\n".join(failed))
+
+
+class _Evaluator:
+    """eval-control and eval-decision for the pipeline's models, each result a row with its recipe, seed, quant."""
+
+    def __init__(self, cfg: PipelineConfig, out: Path):
+        self.cfg = cfg
+        self.opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.completion_tokens)
+        self.val_tracks = track_list(cfg.validation_tracks)
+        ensure(self.val_tracks)
+        self.val_sets = {t: str(check_set(out / f"validation_{t}.json", cfg.validation_per_behaviour, t, seed=2000))
+                         for t in self.val_tracks}
+        self.memo = EvalMemo()  # one drive per distinct answer and track over every model
+        self.done: dict[tuple, dict] = {}  # a model evaluated under two names (one SFT for two recipes) runs once
+
+    def source(self, spec, track: str):
+        """A language model's tuner, a fixed table for ``track`` (default, oracle, memories), or a source as it is."""
+        if not isinstance(spec, str):
+            return spec
+        if spec.startswith(("default", "oracle", "memories")):
+            return resolve_source(spec, track=track)
+        return MPCTuner(load_backend(spec, self.opts), self.opts)
+
+    def control(self, spec, name: str, tags: dict, track: str = "grand_tour", prompts: str | None = None,
+                verify: bool = False) -> list[dict]:
+        """One model's rows on a track: its own, and with ``verify`` the twin-shielded one."""
+        key = (spec if isinstance(spec, str) else id(spec), track, prompts, verify)
+        if key not in self.done:
+            self.done[key] = run_eval_control(EvalControlConfig(track=track, prompts=prompts, verify=verify,
+                                                                protocol=self.cfg.eval_protocol),
+                                              self.source(spec, track), memo=self.memo).to_json()
+        rep = self.done[key]
+        rows = [{"name": name, **tags, "twin": False, **{k: v for k, v in rep.items() if k != "verified"}}]
+        if verify and rep.get("verified"):
+            v = rep["verified"]
+            rows.append({"name": f"{name} + twin", **tags, "twin": True, "track": track,
+                         "improvement_pct": v["improvement_pct"], "extraction_failures": rep["extraction_failures"],
+                         "rejected": v["rejected"], "reasons": v["reasons"], "check_s_median": v["check_s_median"],
+                         "behaviours": {b: {**rep["behaviours"][b], **x} for b, x in v["behaviours"].items()},
+                         "verdicts": v["prompts"]})
+        return rows
+
+    def validation(self, spec, name: str, tags: dict) -> list[dict]:
+        return [r for t in self.val_tracks for r in self.control(spec, name, tags, t, self.val_sets[t])]
+
+    def decision(self, spec: str, name: str, tags: dict, windows: int | None) -> dict:
+        key = ("decision", str(spec), windows)
+        if key not in self.done:
+            judge = DecisionJudge(load_backend(str(spec), self.opts), self.opts)
+            self.done[key] = run_eval_decision(judge, read_windows(TEST_WINDOWS, windows))
+        return {"name": name, **tags, **self.done[key]}
+
+
+def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
+    """Validation for every model, B' for every model (and with the twin for the Q5_K_M drivers), wall hits, decision."""
+    ev = _Evaluator(cfg, out)
+    validation: list[dict] = []
+    control: list[dict] = []
+    say("evaluate: validation (held-out generated tracks, generated phrasings)")
+    validation += ev.validation("default", "default MPC", {"model": "default"})
+    for key, teacher in models["teachers"].items():
+        if teacher != "upstream":  # upstream is a data set: it has no answer for a new phrasing
+            src = resolve_source(teacher, track=cfg.oracle_track)  # the oracle answers from its own track
+            validation += ev.validation(src, f"{key} teacher", {"model": "teacher", "teacher": teacher})
+    for r in models["recipes"]:
+        tags = {"recipe": r["recipe"], "teacher": r["teacher"], "quant": "f32"}
+        validation += ev.validation(r["sft"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft"})
+        for seed, path in r["grpo"].items():
+            validation += ev.validation(path, f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
+                                        {**tags, "model": "sft+grpo", "seed": seed})
+    say("evaluate: B' on the Grand Tour")
+    control += ev.control("default", "default MPC", {"model": "default"})
+    control += ev.control("oracle", "oracle (ceiling)", {"model": "oracle"})  # searched on the Grand Tour itself
+    for key, teacher in models["teachers"].items():
+        if teacher != "upstream":  # the oracle teacher answers B' from its own track's search
+            control += ev.control(resolve_source(teacher, track=cfg.oracle_track), f"{key} teacher",
+                                  {"model": "teacher", "teacher": teacher})
+    control += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "f32"})
+    for r in models["recipes"]:
+        tags = {"recipe": r["recipe"], "teacher": r["teacher"]}
+        control += ev.control(r["sft"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft", "quant": "f32"})
+        for seed, path in r["grpo"].items():
+            control += ev.control(path, f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
+                                  {**tags, "model": "sft+grpo", "seed": seed, "quant": "f32"})
+        control += ev.control(r["q_sft"], f"tiny SFT Q5_K_M [{r['recipe']}]", {**tags, "model": "sft", "quant": "q5_k_m"},
+                              verify=cfg.verify)
+        for seed, path in r["q_grpo"].items():
+            control += ev.control(path, f"tiny SFT+GRPO Q5_K_M [{r['recipe']}] seed {seed}",
+                                  {**tags, "model": "sft+grpo", "seed": seed, "quant": "q5_k_m"}, verify=cfg.verify)
+    train_tracks = tuple(dict.fromkeys(t for r in models["recipes"] for t in track_list(r["tracks"])))
+    hits = wall_hits_on(control, train_tracks)
+    say("evaluate: decision accuracy on the test windows")
+    decision = [ev.decision(str(models["tiny"]), "tiny untrained", {"model": "untrained"}, cfg.untrained_windows)]
+    for r in models["recipes"]:
+        decision.append(ev.decision(r["sft"], f"tiny SFT [{r['recipe']}]", {"model": "sft", "recipe": r["recipe"]},
+                                    cfg.eval_windows))
+    dec_recipe = models["decision_recipe"]
+    for seed, path in models["grpo_dec"].items():
+        decision.append(ev.decision(path, f"tiny SFT+GRPO [{dec_recipe}] seed {seed}",
+                                    {"model": "sft+grpo", "recipe": dec_recipe, "seed": seed}, cfg.eval_windows))
+    return {"validation": validation, "control": control, "wall_hits": hits, "decision": decision,
+            "train_tracks": list(train_tracks)}
+
+
+def git_commit() -> str:
+    """The checkout's commit (``-dirty`` with uncommitted changes to tracked files), or ``unknown``."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("-dirty" if dirty else "")
 
 
 def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
-    """Run every stage into ``cfg.out``, write ``results.json`` and ``report.md``; returns the report's path."""
-    GRPOMPCConfig(track=cfg.grpo_tracks).check()  # a bad track list fails now, not after SFT
+    """Run every stage into ``cfg.out``, write ``results.json`` and ``report.md`` (and the published pair); returns
+    the report's path."""
+    cfg.check()  # a bad recipe or track fails now, not after SFT
+    t_start = time.perf_counter()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     times: dict[str, float] = {}
-    models: dict = {"tiny": out / "tiny", "grpo_mpc": {}, "grpo_dec": {}, "q_sft": out / "sft-q5_k_m.gguf", "q_grpo": {}}
+    tiny = out / "tiny"
     say("init-tiny")
     with _stage(times, "init-tiny"):
-        build_tiny(models["tiny"], force=True)
-    say(f"data: the {cfg.teacher} teacher (MPC) and the rules (decision)")
-    teacher = None if cfg.teacher == "upstream" else resolve_source(cfg.teacher)  # upstream: a data set, no B' answers
-    with _stage(times, "data"):
-        card = _data(cfg, teacher, out)
-    say("sft: the answer format on short prompts, then the real prompt")
-    models["sft"] = _sft_stages(cfg, models["tiny"], out, times)
+        build_tiny(tiny, force=True)
+    recipes = {name: cfg.recipe(name) for name in cfg.recipes}
+    teachers = {teacher_key(r.teacher, cfg.oracle_track): r.teacher for r in recipes.values()}
+    sft: dict[str, str] = {}
+    cards: dict[str, dict] = {}
+    q_sft: dict[str, Path] = {}
+    for key, teacher in teachers.items():
+        say(f"data and SFT: the {teacher} teacher (MPC) and the rules (decision)")
+        (out / key).mkdir(exist_ok=True)
+        with _stage(times, f"data {key}"):
+            cards[key] = _data(cfg, teacher, out / key)
+        sft[key] = _sft_stages(cfg, tiny, out / key, times, key)
+    rows: list[dict] = []
+    parallel = 2 if default_workers() >= 2 else 1  # two trainers side by side use 2 cores better than one
+    per_job = max(1, default_workers() // parallel)
+    jobs: list[tuple[str, str, dict]] = []
+    for name, r in recipes.items():
+        key = teacher_key(r.teacher, cfg.oracle_track)
+        grpo = {}
+        for seed in cfg.seeds:
+            run = out / name / f"grpo_mpc_s{seed}"
+            jobs.append((f"grpo-mpc {name} seed {seed}", "grpo-mpc",
+                         grpo_mpc_fields(cfg, sft[key], r.grpo_tracks, run, seed, per_job)))
+            grpo[seed] = str(run / "merged")
+        rows.append({"recipe": name, "teacher": r.teacher, "tracks": r.grpo_tracks, "sft": sft[key], "grpo": grpo})
+    decision_recipe = "rxr" if "rxr" in recipes else cfg.recipes[0]
+    dec_sft = sft[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)]
+    grpo_dec = {}
     for seed in cfg.seeds:
-        models["grpo_mpc"][seed], models["grpo_dec"][seed] = _grpo_seed(cfg, models["sft"], out, seed, times, say)
+        run = out / f"grpo_dec_s{seed}"
+        jobs.append((f"grpo-decision seed {seed}", "grpo-decision", grpo_decision_fields(cfg, dec_sft, run, seed)))
+        grpo_dec[seed] = str(run / "merged")
+    with _stage(times, f"training, {parallel} jobs at a time"):
+        run_parallel(jobs, parallel, per_job, times, say)
+    for _, _, fields in jobs:
+        plot_training(fields["out"])
     say("quantize Q5_K_M")
     with _stage(times, "quantize"):
-        run_quantize(models["sft"], models["q_sft"], "q5_k_m", check=False, force=True)
-        for seed, path in models["grpo_mpc"].items():
-            models["q_grpo"][seed] = out / f"grpo_mpc_s{seed}-q5_k_m.gguf"
-            run_quantize(path, models["q_grpo"][seed], "q5_k_m", check=False, force=True)
-    say("evaluate: B' on the Grand Tour, decision test windows")
+        for key, path in sft.items():
+            q_sft[key] = out / key / "sft-q5_k_m.gguf"
+            run_quantize(path, q_sft[key], "q5_k_m", check=False, force=True)
+        for row in rows:
+            row["q_sft"] = str(q_sft[teacher_key(row["teacher"], cfg.oracle_track)])
+            row["q_grpo"] = {}
+            for seed, path in row["grpo"].items():
+                q = out / row["recipe"] / f"grpo_mpc_s{seed}-q5_k_m.gguf"
+                run_quantize(path, q, "q5_k_m", check=False, force=True)
+                row["q_grpo"][seed] = str(q)
+    models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec,
+              "decision_recipe": decision_recipe}
     with _stage(times, "evaluate"):
-        res = _evaluate(cfg, teacher, out, models)
-    for seed in cfg.seeds:
-        plot_training(out / f"grpo_mpc_s{seed}")
-        plot_training(out / f"grpo_dec_s{seed}")
-    write_json(out / "results.json", {**res, "times": times, "config": cfg.__dict__ | {"seeds": list(cfg.seeds)},
-                                      "teacher_card": card})
+        res = _evaluate(cfg, out, models, say)
+    seconds = round(time.perf_counter() - t_start, 1)
+    results = {**res, "times": times, "seconds": seconds, "commit": git_commit(), "command": cfg.command,
+               "config": cfg.__dict__ | {"seeds": list(cfg.seeds), "recipes": list(cfg.recipes)},
+               "recipes": {n: {"teacher": r.teacher, "grpo_tracks": r.grpo_tracks, "about": r.about}
+                           for n, r in recipes.items()},
+               "teacher_cards": cards}
+    write_json(out / "results.json", results)
+    text = render_report(results)
     report = out / "report.md"
     with atomic_path(report) as tmp:
-        tmp.write_text(render_report(res["control"], res["decision"], times, cfg, out, res["track_checks"],
-                                     res["wall_hits"]))
+        tmp.write_text(text)
+    if cfg.publish:
+        pub = Path(cfg.publish)
+        pub.mkdir(parents=True, exist_ok=True)
+        with atomic_path(pub / "tiny-pipeline.md") as tmp:
+            tmp.write_text(text)
+        write_json(pub / "tiny-pipeline.json", published_json(results))
     return report
+

@@ -1,4 +1,5 @@
-"""The tiny pipeline's report: the paper's two tables, the training-track checks, wall hits, trends and times."""
+"""The tiny pipeline's report from its ``results.json``: validation, the paper's two tables per recipe, the twin,
+wall hits, the done-when checks, trends and times; and the numbers in the published schema."""
 
 from __future__ import annotations
 
@@ -9,135 +10,226 @@ from pathlib import Path
 from robotxr1_cli.datagen.labels import INSTRUCTIONS
 from robotxr1_cli.env.behaviours import BEHAVIOURS
 from robotxr1_cli.files import read_jsonl
-from robotxr1_cli.recipes.config import PipelineConfig
-from robotxr1_cli.train.config import track_list
+
+PAPER_3B = {"sft": 50.4, "sft+grpo": 63.3, "decision_sft": 83.78, "decision_sft+grpo": 86.82}
 
 
-def _behaviour_cells(row: dict) -> str:
-    """A row's improvement % per behaviour, as table cells."""
-    b = row["behaviours"]
-    return " | ".join(f"{b[k]['improvement_pct']:+.1f}" if b[k]["improvement_pct"] is not None else "-"
-                      for k in ("centerline", "speed", "reverse", "smooth"))
+def mean_sd(xs) -> tuple[float, float] | None:
+    """Mean and sample standard deviation (0 for one value) of the values that are not None."""
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return None
+    return statistics.mean(xs), (statistics.stdev(xs) if len(xs) > 1 else 0.0)
 
 
-def _wall_hits(row: dict) -> int:
-    """Prompts whose rollout hit a wall (each scores the penalty 69, which dominates a behaviour's mean)."""
+def _fmt_ms(ms: tuple[float, float] | None) -> str:
+    return "-" if ms is None else f"{ms[0]:+.1f} ± {ms[1]:.1f}"
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{x:+.1f}"
+
+
+def wall_hits(row: dict) -> int:
+    """Prompts whose drive touched a wall (the twin's row: after the shield)."""
+    if row.get("twin"):
+        return sum(int(b.get("wall_hits", 0)) for b in row["behaviours"].values())
     return sum(bool(p.get("crashed")) for b in row["behaviours"].values() for p in b.get("prompts", []))
 
 
-def _mean_sd(xs: list[float]) -> str:
-    xs = [x for x in xs if x is not None]
-    if not xs:
-        return "-"
-    return f"{statistics.mean(xs):+.1f} ± {statistics.stdev(xs):.1f}" if len(xs) > 1 else f"{xs[0]:+.1f}"
+def wall_contacts(row: dict) -> int:
+    """Wall contacts over every prompt's drive (the paper protocol halts the car and drives on)."""
+    if row.get("twin"):
+        return wall_hits(row)
+    return sum(int(p.get("contacts") or 0) for b in row["behaviours"].values() for p in b.get("prompts", []))
+
+
+def _rows(res: dict, table: str, **match) -> list[dict]:
+    return [r for r in res[table] if all(r.get(k) == v for k, v in match.items())]
+
+
+def _imps(res: dict, table: str, **match) -> list[float]:
+    return [r["improvement_pct"] for r in _rows(res, table, **match)]
+
+
+def summary(res: dict) -> dict:
+    """Per recipe: SFT and SFT+GRPO on B' (f32, Q5_K_M, twin) and on validation, mean ± sd over the seeds."""
+    out = {}
+    for name in res["config"]["recipes"]:
+        s: dict = {}
+        for quant in ("f32", "q5_k_m"):
+            s[f"sft_{quant}"] = mean_sd(_imps(res, "control", recipe=name, model="sft", quant=quant, twin=False))
+            s[f"grpo_{quant}"] = mean_sd(_imps(res, "control", recipe=name, model="sft+grpo", quant=quant, twin=False))
+        s["grpo_twin"] = mean_sd(_imps(res, "control", recipe=name, model="sft+grpo", quant="q5_k_m", twin=True))
+        s["sft_twin"] = mean_sd(_imps(res, "control", recipe=name, model="sft", quant="q5_k_m", twin=True))
+        per_seed: dict[int, list] = {}
+        for r in _rows(res, "validation", recipe=name, model="sft+grpo"):
+            per_seed.setdefault(r["seed"], []).append(r["improvement_pct"])
+        s["val_sft"] = mean_sd(_imps(res, "validation", recipe=name, model="sft"))
+        s["val_grpo"] = mean_sd([statistics.mean(v) for v in per_seed.values() if None not in v])
+        out[name] = s
+    return out
+
+
+def done_when(res: dict) -> list[str]:
+    """The issue's three checks, measured: each a sentence with its numbers."""
+    s = summary(res)
+    lines = []
+    if "paper" in s and s["paper"]["grpo_f32"] and s["paper"]["sft_f32"]:
+        (g, sd), (sft, _) = s["paper"]["grpo_f32"], s["paper"]["sft_f32"]
+        ok = g - sft > 2 * sd
+        lines.append(f"- Closed loop helps (paper recipe, B'): SFT+GRPO {g:+.1f} ± {sd:.1f} against SFT {sft:+.1f}; "
+                     f"the gain {g - sft:+.1f} is {'more' if ok else 'not more'} than twice the seed spread "
+                     f"({2 * sd:.1f}): **{'met' if ok else 'not met'}**.")
+    if "rxr" in s and s["rxr"]["grpo_f32"] and s["rxr"]["sft_f32"]:
+        (g, sd), (sft, _) = s["rxr"]["grpo_f32"], s["rxr"]["sft_f32"]
+        ok = g >= 0 and g >= sft - sd
+        lines.append(f"- The driver is good (rxr recipe, B'): SFT+GRPO {g:+.1f} ± {sd:.1f} (default MPC 0, the paper's 3B "
+                     f"{PAPER_3B['sft+grpo']:+.1f}), SFT {sft:+.1f}: **{'met' if ok else 'not met'}** (needs at least 0 "
+                     "and no more than one seed spread below its SFT).")
+    dec = [r for r in res["decision"] if r["model"] == "sft+grpo"]
+    if dec:
+        best = max(dec, key=lambda r: r["accuracy_pct"])
+        ok = best["accuracy_pct"] >= PAPER_3B["decision_sft+grpo"] and best["windows"] >= 200
+        lines.append(f"- Decision accuracy of the best SFT+GRPO ({best['name']}) on {best['windows']} test windows "
+                     f"({best['cases']} cases): {best['accuracy_pct']:.2f} % against the paper's 3B "
+                     f"{PAPER_3B['decision_sft+grpo']:.2f} %: **{'met' if ok else 'not met'}**.")
+    return lines
 
 
 def _reward_trend(run: Path) -> tuple[float, float] | None:
-    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()] if (
-        run / "metrics.jsonl").is_file() else []
+    path = run / "metrics.jsonl"
+    rows = read_jsonl(path) if path.is_file() else []
     rd = [r["rewards/r_drive/mean"] for r in rows if r.get("rewards/r_drive/mean") is not None]
     if len(rd) < 4:
         return None
-    k = min(20, len(rd) // 2)
+    k = min(10, len(rd) // 2)
     return statistics.mean(rd[:k]), statistics.mean(rd[-k:])
 
 
-def _behaviour_trend(run: Path) -> dict[str, tuple[float, float]]:
-    """Mean R_drive per behaviour over the first and the last third of a grpo-mpc run's steps."""
-    path = run / "completions.jsonl"
-    rows = [r for r in read_jsonl(path) if r.get("r_drive") is not None] if path.is_file() else []
-    if not rows:
-        return {}
-    n = max(r["step"] for r in rows)
-    k = max(1, n // 3)
-    out = {}
-    for b in BEHAVIOURS:
-        first = [r["r_drive"] for r in rows if r["behaviour"] == b and r["step"] <= k]
-        last = [r["r_drive"] for r in rows if r["behaviour"] == b and r["step"] > n - k]
-        if first and last:
-            out[b] = (statistics.mean(first), statistics.mean(last))
-    return out
+def _behaviour_cells(row: dict) -> str:
+    b = row["behaviours"]
+    return " | ".join(_pct(b[k]["improvement_pct"]) if k in b else "-" for k in BEHAVIOURS)
+
+
+def render_report(res: dict) -> str:
+    """The report in Markdown from a run's results (``results.json``)."""
+    c = res["config"]
+    out = Path(c["out"])
+    recipes = res["recipes"]
+    val_tracks = sorted({r["track"] for r in res["validation"]})
+    L = ["# tiny-pipeline report", "",
+         f"Commit `{res.get('commit', 'unknown')}`, command `{res.get('command') or 'rxr tiny-pipeline'}`, "
+         f"{res.get('seconds', sum(res['times'].values())):.0f} s on this machine.", "",
+         "The project's tiny model (trained from scratch here) through SFT, GRPO with closed-loop driving rewards "
+         "and Q5_K_M, by two recipes, with GRPO seeds " + ", ".join(map(str, c["seeds"])) + " (each recipe's SFT is "
+         "one run). Every choice was made on the validation set (held-out generated tracks "
+         f"{', '.join(val_tracks)}, generated phrasings); B' on the Grand Tour, which no stage trains on, was run once "
+         f"per model at the end (eval-control's {c['eval_protocol']} protocol).", "",
+         "| recipe | MPC SFT teacher | grpo-mpc tracks | what it is |", "|---|---|---|---|"]
+    for name, r in recipes.items():
+        L.append(f"| {name} | {r['teacher']} | {r['grpo_tracks']} | {r['about']} |")
+    L += ["", f"Training reward's smoothness: {c['smooth_metric']}; SFT {c['sft_short_steps']} + {c['sft_steps']} steps; "
+          f"grpo-mpc {c['grpo_mpc_steps']} steps ({c['grpo_prompts_per_step']} prompts x 4 answers, lr "
+          f"{c['grpo_learning_rate']:g}, KL {c['grpo_beta']:g}); grpo-decision {c['grpo_decision_steps']} steps.", "",
+          "## Done when", ""]
+    L += done_when(res)
+    s = summary(res)
+    L += ["", "## Summary, mean ± sd over the seeds (improvement % over the default MPC)", "",
+          "| recipe | validation SFT | validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT Q5_K_M | B' SFT+GRPO Q5_K_M | "
+          "B' SFT+GRPO Q5_K_M + twin |", "|---|---|---|---|---|---|---|---|"]
+    for name, x in s.items():
+        L.append(f"| {name} | {_fmt_ms(x['val_sft'])} | {_fmt_ms(x['val_grpo'])} | {_fmt_ms(x['sft_f32'])} | "
+                 f"{_fmt_ms(x['grpo_f32'])} | {_fmt_ms(x['sft_q5_k_m'])} | {_fmt_ms(x['grpo_q5_k_m'])} | "
+                 f"{_fmt_ms(x['grpo_twin'])} |")
+    L += [f"| the paper's 3B | | | {PAPER_3B['sft']:+.1f} † | {PAPER_3B['sft+grpo']:+.1f} | | | |", "",
+          "† the paper's SFT row is its distilled SFT model.", "",
+          "## Validation (held-out generated tracks, generated phrasings): where the choices were made", "",
+          "| model | " + " | ".join(f"{t} %" for t in val_tracks) + " | wall hits |",
+          "|---|" + "---|" * len(val_tracks) + "---|"]
+    names = list(dict.fromkeys(r["name"] for r in res["validation"]))
+    for n in names:
+        rows = {r["track"]: r for r in res["validation"] if r["name"] == n}
+        L.append(f"| {n} | " + " | ".join(_pct(rows[t]["improvement_pct"]) if t in rows else "-" for t in val_tracks)
+                 + f" | {sum(wall_hits(r) for r in rows.values())} |")
+    L += ["", "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
+          "| model | E_C | E_V | E_R | E_S | failures | wall hits (contacts) | improvement % |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in res["control"]:
+        if r.get("twin"):
+            continue
+        b = r["behaviours"]
+        cells = [f"{b[k]['error']:.3f}" if b.get(k, {}).get("error") is not None else "-" for k in BEHAVIOURS]
+        fails = f"{r['extraction_failures']}" + (" ‡" if r["extraction_failures"] else "")
+        L.append(f"| {r['name']} | " + " | ".join(cells) + f" | {fails} | {wall_hits(r)} ({wall_contacts(r)}) | "
+                 f"{_pct(r['improvement_pct'])} |")
+    L += ["", "‡ extraction failures are left out of a behaviour's mean.", "", "Per behaviour, improvement %:", "",
+          "| model | " + " | ".join(BEHAVIOURS) + " |", "|---|" + "---|" * len(BEHAVIOURS)]
+    L += [f"| {r['name']} | {_behaviour_cells(r)} |" for r in res["control"] if not r.get("twin")]
+    twins = [r for r in res["control"] if r.get("twin")]
+    if twins:
+        L += ["", "## B' with the digital twin (Q5_K_M drivers; a rejected answer keeps the defaults)", "",
+              "The model's own row is in the table above, unchanged; this is the shield's.", "",
+              "| model | improvement % | rejected | reasons | wall hits | median check [s] |", "|---|---|---|---|---|---|"]
+        for r in twins:
+            own = next(x for x in res["control"] if x["name"] == r["name"][: -len(" + twin")] and not x.get("twin"))
+            reasons = ", ".join(f"{k} {v}" for k, v in r["reasons"].items()) or "-"
+            cs = "-" if r["check_s_median"] is None else f"{r['check_s_median']:.2f}"
+            L.append(f"| {r['name']} | {_pct(own['improvement_pct'])} -> {_pct(r['improvement_pct'])} | {r['rejected']} | "
+                     f"{reasons} | {wall_hits(own)} -> {wall_hits(r)} | {cs} |")
+    if res.get("wall_hits"):
+        tracks = res["train_tracks"]
+        L += ["", "## B' wall hits, driven again on the training tracks", "",
+              "Each answer a tiny model gave that touched a wall on the Grand Tour, driven on each training track under "
+              "the training protocol: where it drives there, no training reward saw that crash.", "",
+              "| answer | B' prompts | models | " + " | ".join(tracks) + " |", "|---|---|---|" + "---|" * len(tracks)]
+        for h in res["wall_hits"]:
+            params = ", ".join(f"{k} {v:g}" for k, v in h["params"].items())
+            L.append(f"| {params} | {'; '.join(h['prompts'])} | {h['models']} | "
+                     + " | ".join("hit" if h["crashes_on"].get(t) else "drives" for t in tracks) + " |")
+    dec = res["decision"]
+    L += ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", "",
+          "| instruction | " + " | ".join(r["name"] for r in dec) + " |", "|---" * (len(dec) + 1) + "|"]
+    for k, text in INSTRUCTIONS.items():
+        L.append(f"| {text} | " + " | ".join(f"{r['per_instruction'][k]['accuracy_pct']:.1f}" for r in dec) + " |")
+    L.append("| **overall** | " + " | ".join(f"**{r['accuracy_pct']:.2f}**" for r in dec) + " |")
+    L.append("| test windows (cases) | " + " | ".join(f"{r['windows']} ({r['cases']})" for r in dec) + " |")
+    L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in dec) + " |")
+    L += ["", f"Always answering False: {dec[-1]['always_false_baseline_pct']:.2f} % (on {dec[-1]['windows']} windows). "
+          f"The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO {PAPER_3B['decision_sft+grpo']:.2f} %.", "",
+          "## Training", "", "Mean driving reward of the sampled answers, first against last 10 steps of each grpo-mpc run:", ""]
+    for name in recipes:
+        for seed in c["seeds"]:
+            run = out / name / f"grpo_mpc_s{seed}"
+            tr = _reward_trend(run)
+            L.append(f"- {name}, seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f}" if tr else "too few steps")
+                     + f" (`{name}/grpo_mpc_s{seed}/plots/training.png`)")
+    L += ["", "## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
+    L += [f"| {k} | {v:.0f} |" for k, v in res["times"].items()]
+    L += [f"| **total** | **{sum(res['times'].values()):.0f}** |", ""]
+    return "\n".join(L) + "\n"
 
 
 def render_from(out: str | Path) -> str:
     """The report again from a run's results.json (after a change to the layout)."""
-    out = Path(out)
-    res = json.loads((out / "results.json").read_text())
-    c = res["config"]
-    # older runs: Circle only, and the training protocol
-    cfg = PipelineConfig(**{"grpo_tracks": "circle", "eval_protocol": "train", **c, "seeds": tuple(c["seeds"])})
-    checks = res.get("track_checks", res.get("circle_check"))
-    return render_report(res["control"], res["decision"], res["times"], cfg, out, checks, res.get("wall_hits"))
+    return render_report(json.loads((Path(out) / "results.json").read_text()))
 
 
-def render_report(control: list[dict], decision: list[dict], times: dict, cfg: PipelineConfig, out: Path,
-                  checks: list[dict] | None = None, hits: list[dict] | None = None) -> str:
-    """The tiny-pipeline report in Markdown: control and decision tables, track checks, wall hits and stage times.
+def _pub_row(r: dict) -> dict:
+    return {"model": r.get("model"), "name": r["name"], "recipe": r.get("recipe"), "teacher": r.get("teacher"),
+            "seed": r.get("seed"), "quant": r.get("quant"), "twin": bool(r.get("twin")), "track": r.get("track"),
+            "improvement": r["improvement_pct"], "wall_hits": wall_hits(r), "wall_contacts": wall_contacts(r),
+            "extraction_failures": r["extraction_failures"]}
 
-    The reward trends are read from the grpo-mpc run folders under ``out``.
-    """
-    tracks = track_list(cfg.grpo_tracks)
-    L = ["# tiny-pipeline report", "",
-         "The project's tiny model (3.5 M parameters, trained from scratch on this machine) through SFT on the",
-         f"{cfg.teacher} teacher, GRPO with closed-loop driving rewards on {' and '.join(tracks)}, and Q5_K_M; "
-         "evaluated on B' over the",
-         f"Grand Tour, which no stage trains on (eval-control's {cfg.eval_protocol} protocol).", "",
-         "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
-         "| model | E_C | E_V | E_R | E_S | failures | wall hits | improvement % |", "|---|---|---|---|---|---|---|---|"]
-    for r in control:
-        b = r["behaviours"]
-        cells = [f"{b[k]['error']:.3f}" if b[k]["error"] is not None else "-" for k in ("centerline", "speed", "reverse", "smooth")]
-        imp = "-" if r["improvement_pct"] is None else f"{r['improvement_pct']:+.1f}"
-        fails = f"{r['extraction_failures']}" + (" †" if r["extraction_failures"] else "")
-        L.append(f"| {r['name']} | " + " | ".join(cells) + f" | {fails} | {_wall_hits(r)} | {imp} |")
-    grpo = [r["improvement_pct"] for r in control if r["name"].startswith("tiny SFT+GRPO seed")]
-    grpo_q = [r["improvement_pct"] for r in control if r["name"].startswith("tiny SFT+GRPO Q5_K_M")]
-    sft = next(r["improvement_pct"] for r in control if r["name"] == "tiny SFT")
-    sft_q = next(r["improvement_pct"] for r in control if r["name"] == "tiny SFT Q5_K_M")
-    L += ["", f"Improvement %, SFT+GRPO over {len(grpo)} seeds (mean ± sd): {_mean_sd(grpo)} against SFT "
-          f"{_mean_sd([sft])}; as Q5_K_M: {_mean_sd(grpo_q)} against {_mean_sd([sft_q])}. Extraction failures are left "
-          "out of the means (†).",
-          "Per behaviour, improvement % per model:", "",
-          "| model | centerline | speed | reverse | smooth |", "|---|---|---|---|---|"]
-    for r in control:
-        b = r["behaviours"]
-        L.append(f"| {r['name']} | {_behaviour_cells(r)} |")
-    if checks:
-        L += ["", "## What GRPO optimises: the training tracks, generated phrasings, greedy answers", "",
-              f"{cfg.check_per_behaviour} phrasings per behaviour drawn like the training prompts (B' excluded; some may "
-              "repeat a training phrasing), answered greedily as in evaluation and driven on each training track.", "",
-              "| track | model | centerline | speed | reverse | smooth | improvement % |", "|---|---|---|---|---|---|---|"]
-        for r in checks:
-            L.append(f"| {r.get('track', 'circle')} | {r['name']} | {_behaviour_cells(r)} | "
-                     f"{'-' if r['improvement_pct'] is None else format(r['improvement_pct'], '+.1f')} |")
-    if hits:
-        L += ["", "## B' wall hits, driven again on the training tracks", "",
-              "Each answer a tiny model gave that hit a wall on the Grand Tour, rolled out on the training tracks under "
-              "the same protocol: where it drives safely there, no training reward ever saw that crash.", "",
-              "| answer | B' prompts | models | " + " | ".join(f"on {t}" for t in tracks) + " |",
-              "|---|---|---|" + "---|" * len(tracks)]
-        for h in hits:
-            params = ", ".join(f"{k} {v:g}" for k, v in h["params"].items())
-            L.append(f"| {params} | {'; '.join(h['prompts'])} | {h['models']} | "
-                     + " | ".join("wall hit" if h["crashes_on"].get(t) else "drives" for t in tracks) + " |")
-    L += ["", "Mean driving reward (R_drive of the sampled answers), first against last 20 steps of each grpo-mpc run, "
-          "and per behaviour over the first against the last third of the steps:", ""]
-    for seed in cfg.seeds:
-        tr = _reward_trend(out / f"grpo_mpc_s{seed}")
-        per = _behaviour_trend(out / f"grpo_mpc_s{seed}")
-        L.append(f"- seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f}" if tr else "too few steps") + (
-            "; " + ", ".join(f"{b} {a:+.2f} -> {z:+.2f}" for b, (a, z) in per.items()) if per else ""))
-    L += ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", "",
-          "| instruction | " + " | ".join(r["name"] for r in decision) + " |", "|---" * (len(decision) + 1) + "|"]
-    for k, text in INSTRUCTIONS.items():
-        L.append(f"| {text} | " + " | ".join(f"{r['per_instruction'][k]['accuracy_pct']:.1f}" for r in decision) + " |")
-    L.append("| **overall** | " + " | ".join(f"**{r['accuracy_pct']:.2f}**" for r in decision) + " |")
-    L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in decision) + " |")
-    L += ["", f"Always answering False: {decision[0]['always_false_baseline_pct']:.2f} %.", "",
-          "## Training curves", ""]
-    for seed in cfg.seeds:
-        L.append(f"- grpo-mpc seed {seed}: `grpo_mpc_s{seed}/plots/training.png`; grpo-decision: `grpo_dec_s{seed}/plots/training.png`")
-    L += ["", "## Wall time per stage (2-core CPU)", "", "| stage | seconds |", "|---|---|"]
-    L += [f"| {k} | {v:.0f} |" for k, v in times.items()]
-    L += [f"| **total** | **{sum(times.values()):.0f}** |", ""]
-    return "\n".join(L) + "\n"
+
+def published_json(res: dict) -> dict:
+    """The numbers in the issue's schema: commit, command, seconds, B' rows, decision rows (and validation rows)."""
+    return {"commit": res.get("commit"), "command": res.get("command"), "seconds": res.get("seconds"),
+            "protocol": res["config"]["eval_protocol"], "recipes": res["recipes"],
+            "rows": [_pub_row(r) for r in res["control"]],
+            "validation": [_pub_row(r) for r in res["validation"]],
+            "decision": [{"model": r["model"], "name": r["name"], "recipe": r.get("recipe"), "seed": r.get("seed"),
+                          "accuracy": r["accuracy_pct"], "windows": r["windows"], "cases": r["cases"],
+                          "extraction_failures": r["extraction_failures"]} for r in res["decision"]],
+            "summary": {k: {m: (None if v is None else list(v)) for m, v in x.items()} for k, x in summary(res).items()},
+            "done_when": done_when(res)}

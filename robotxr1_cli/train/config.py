@@ -187,7 +187,7 @@ class GRPOMPCConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "track", "eval_track", "eval_steps", "num_generations",
         "max_completion_length", "workers", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device",
-        "load_in_4bit", "merge", "rag_k", "vllm", "rollouts")
+        "load_in_4bit", "merge", "rag_k", "vllm", "rollouts", "smooth_metric")
 
     out: str = "runs/grpo_mpc"
     max_steps: int = 750
