@@ -59,9 +59,10 @@ tiny-train: models/tiny/config.json
 		--max-completion-length 64
 	$(BIN)/rxr plot-training runs/grpo_tiny
 
-# From an untrained tiny model to a trained, quantized driver, with the paper's tables (runs/tiny-pipeline/report.md).
+# Two recipes (the paper's, rxr's best) from an untrained tiny model to quantized drivers, three GRPO seeds, within
+# an hour on 2 cores; the report and its numbers go to docs/results/tiny-pipeline.md and .json.
 tiny-pipeline:
-	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --seeds 0,1
+	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results
 
 # The paper's appendix chat with the oracle, scripted, as fast as the machine allows.
 chat-demo:

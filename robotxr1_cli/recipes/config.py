@@ -52,7 +52,7 @@ class PipelineConfig:
     oracle_track: str = "oval"  # the oracle teacher's track (never the Grand Tour)
     validation_tracks: str = "family:mixed:2:100"  # held out: never trained on, never B'
     validation_per_behaviour: int = 5  # generated phrasings per behaviour on each validation track
-    eval_windows: int | None = None  # decision test windows (x 8 instructions); None: all of them
+    eval_windows: int | None = 50  # decision test windows (x 8 instructions); None: all 200 (the long budget)
     untrained_windows: int = 12  # the untrained model's decision windows (it writes to the token limit)
     completion_tokens: int = 256  # GPT-4o's answers with their reasoning: median 168, 90 % under 233 tiny-model tokens
     eval_protocol: str = "paper"  # eval-control's protocol for B' and validation
@@ -95,7 +95,8 @@ class PipelineConfig:
 # ``smoke`` runs every stage and writes every table, with numbers that mean nothing: a check that the recipe works
 BUDGETS: dict[str, dict] = {
     "hour": {},
-    "long": {"sft_short_steps": 300, "sft_steps": 600, "grpo_mpc_steps": 200, "grpo_decision_steps": 120},
+    "long": {"sft_short_steps": 300, "sft_steps": 600, "grpo_mpc_steps": 200, "grpo_decision_steps": 120,
+             "eval_windows": None},
     "smoke": {"seeds": (0,), "sft_short_steps": 2, "sft_steps": 2, "grpo_mpc_steps": 2, "grpo_decision_steps": 2,
               "eval_windows": 2, "untrained_windows": 1, "per_behaviour": 3, "decision_windows": 2,
               "completion_tokens": 16, "grpo_prompts_per_step": 1, "validation_tracks": "family:mixed:1:100",

@@ -223,7 +223,8 @@ class _Evaluator:
                                                                 protocol=self.cfg.eval_protocol),
                                               self.source(spec, track), memo=self.memo).to_json()
         rep = self.done[key]
-        rows = [{"name": name, **tags, "twin": False, **{k: v for k, v in rep.items() if k != "verified"}}]
+        own = {k: v for k, v in rep.items() if k not in ("verified", "model")}
+        rows = [{"name": name, "source": rep["model"], **own, **tags, "twin": False}]
         if verify and rep.get("verified"):
             v = rep["verified"]
             rows.append({"name": f"{name} + twin", **tags, "twin": True, "track": track,
@@ -241,7 +242,8 @@ class _Evaluator:
         if key not in self.done:
             judge = DecisionJudge(load_backend(str(spec), self.opts), self.opts)
             self.done[key] = run_eval_decision(judge, read_windows(TEST_WINDOWS, windows))
-        return {"name": name, **tags, **self.done[key]}
+        rep = self.done[key]
+        return {"name": name, "source": rep["model"], **{k: v for k, v in rep.items() if k != "model"}, **tags}
 
 
 def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
@@ -257,9 +259,9 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
             validation += ev.validation(src, f"{key} teacher", {"model": "teacher", "teacher": teacher})
     for r in models["recipes"]:
         tags = {"recipe": r["recipe"], "teacher": r["teacher"], "quant": "f32"}
-        validation += ev.validation(r["sft"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft"})
-        for seed, path in r["grpo"].items():
-            validation += ev.validation(path, f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
+        validation += ev.validation(r["sft_gguf"]["f32"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft"})
+        for seed, paths in r["grpo_gguf"].items():
+            validation += ev.validation(paths["f32"], f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
                                         {**tags, "model": "sft+grpo", "seed": seed})
     say("evaluate: B' on the Grand Tour")
     control += ev.control("default", "default MPC", {"model": "default"})
@@ -268,18 +270,16 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
         if teacher != "upstream":  # the oracle teacher answers B' from its own track's search
             control += ev.control(resolve_source(teacher, track=cfg.oracle_track), f"{key} teacher",
                                   {"model": "teacher", "teacher": teacher})
-    control += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "f32"})
+    control += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "f32"})  # HF
     for r in models["recipes"]:
         tags = {"recipe": r["recipe"], "teacher": r["teacher"]}
-        control += ev.control(r["sft"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft", "quant": "f32"})
-        for seed, path in r["grpo"].items():
-            control += ev.control(path, f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
-                                  {**tags, "model": "sft+grpo", "seed": seed, "quant": "f32"})
-        control += ev.control(r["q_sft"], f"tiny SFT Q5_K_M [{r['recipe']}]", {**tags, "model": "sft", "quant": "q5_k_m"},
-                              verify=cfg.verify)
-        for seed, path in r["q_grpo"].items():
-            control += ev.control(path, f"tiny SFT+GRPO Q5_K_M [{r['recipe']}] seed {seed}",
-                                  {**tags, "model": "sft+grpo", "seed": seed, "quant": "q5_k_m"}, verify=cfg.verify)
+        for qt, label in (("f32", ""), ("q5_k_m", " Q5_K_M")):
+            control += ev.control(r["sft_gguf"][qt], f"tiny SFT{label} [{r['recipe']}]",
+                                  {**tags, "model": "sft", "quant": qt}, verify=cfg.verify and qt == "q5_k_m")
+            for seed, paths in r["grpo_gguf"].items():
+                control += ev.control(paths[qt], f"tiny SFT+GRPO{label} [{r['recipe']}] seed {seed}",
+                                      {**tags, "model": "sft+grpo", "seed": seed, "quant": qt},
+                                      verify=cfg.verify and qt == "q5_k_m")
     train_tracks = tuple(dict.fromkeys(t for r in models["recipes"] for t in track_list(r["tracks"])))
     hits = wall_hits_on(control, train_tracks)
     say("evaluate: decision accuracy on the test windows")
@@ -324,7 +324,6 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     teachers = {teacher_key(r.teacher, cfg.oracle_track): r.teacher for r in recipes.values()}
     sft: dict[str, str] = {}
     cards: dict[str, dict] = {}
-    q_sft: dict[str, Path] = {}
     for key, teacher in teachers.items():
         say(f"data and SFT: the {teacher} teacher (MPC) and the rules (decision)")
         (out / key).mkdir(exist_ok=True)
@@ -355,18 +354,23 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         run_parallel(jobs, parallel, per_job, times, say)
     for _, _, fields in jobs:
         plot_training(fields["out"])
-    say("quantize Q5_K_M")
+    say("GGUF: f32 (the model's own answers, through llama.cpp) and Q5_K_M")
     with _stage(times, "quantize"):
+        gguf: dict[str, dict[str, str]] = {}
         for key, path in sft.items():
-            q_sft[key] = out / key / "sft-q5_k_m.gguf"
-            run_quantize(path, q_sft[key], "q5_k_m", check=False, force=True)
+            gguf[key] = {}
+            for qt in ("f32", "q5_k_m"):
+                gguf[key][qt] = str(out / key / f"sft-{qt}.gguf")
+                run_quantize(path, Path(gguf[key][qt]), qt, check=False, force=True)
         for row in rows:
-            row["q_sft"] = str(q_sft[teacher_key(row["teacher"], cfg.oracle_track)])
-            row["q_grpo"] = {}
+            row["sft_gguf"] = gguf[teacher_key(row["teacher"], cfg.oracle_track)]
+            row["grpo_gguf"] = {}
             for seed, path in row["grpo"].items():
-                q = out / row["recipe"] / f"grpo_mpc_s{seed}-q5_k_m.gguf"
-                run_quantize(path, q, "q5_k_m", check=False, force=True)
-                row["q_grpo"][seed] = str(q)
+                row["grpo_gguf"][seed] = {}
+                for qt in ("f32", "q5_k_m"):
+                    q = out / row["recipe"] / f"grpo_mpc_s{seed}-{qt}.gguf"
+                    run_quantize(path, q, qt, check=False, force=True)
+                    row["grpo_gguf"][seed][qt] = str(q)
     models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec,
               "decision_recipe": decision_recipe}
     with _stage(times, "evaluate"):
