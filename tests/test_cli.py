@@ -52,7 +52,10 @@ def test_tiny_pipeline_refuses_an_unknown_training_track_before_it_trains(tmp_pa
                        (("--grpo-tracks", "family:mixed:1:100"), "trains on the Grand Tour or a validation track"),
                        (("--recipes", "paper,mine"), "use paper, rxr or both"),
                        (("--seeds", "0,x"), "must be comma-separated integers"),
-                       (("--budget", "week"), "unknown budget 'week'")):
+                       (("--budget", "week"), "unknown budget 'week'"),
+                       (("--teacher", "default"), "--teacher 'default': use upstream, memories"),
+                       (("--validation-tracks", "grand_tour"), "the Grand Tour is B'"),
+                       (("--validation-tracks", "nowhere"), "track 'nowhere' not found")):
         p = _rxr("tiny-pipeline", "--out", str(tmp_path / "p"), *args)
         assert p.returncode == 1 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
         assert not (tmp_path / "p").exists()

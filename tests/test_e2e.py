@@ -150,6 +150,8 @@ def test_tracks_generate_import_list_show(rxr, user):
     assert (user / "fam" / "chicanes-8.png").read_bytes()[:4] == b"\x89PNG"
     bad = rxr("tracks", "generate", "--family", "nope", ok=False)
     assert bad.returncode == 1 and "unknown track family 'nope'" in bad.stderr
+    bad = rxr("tracks", "generate", "--family", "mixed", "--width", "3", ok=False)
+    assert bad.returncode == 1 and "--width shape an oval" in bad.stderr
 
 
 @ENV
@@ -400,6 +402,9 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     assert set(js) >= {"commit", "command", "seconds", "rows", "decision"} and js["command"].startswith("rxr tiny-pipeline")
     models = {(x["model"], x["recipe"], x["quant"], x["twin"]) for x in js["rows"]}
     assert {("default", None, None, False), ("sft", "paper", "f32", False), ("sft+grpo", "rxr", "q5_k_m", True)} <= models
-    assert all(set(x) >= {"model", "teacher", "seed", "quant", "improvement", "wall_contacts", "extraction_failures"}
-               for x in js["rows"])
+    grpo = [x for x in js["rows"] if x["model"] == "sft+grpo"]
+    assert {(x["recipe"], x["teacher"], x["seed"], x["quant"], x["twin"]) for x in grpo} == {
+        (r, t, 0, q, tw) for r, t in (("paper", "upstream"), ("rxr", "oracle")) for q, tw in
+        (("f32", False), ("q5_k_m", False), ("q5_k_m", True))}
+    assert all(x["extraction_failures"] == 20 and x["improvement"] is None for x in grpo if not x["twin"])
     assert {(d["model"], d["windows"]) for d in js["decision"]} == {("untrained", 1), ("sft", 2), ("sft+grpo", 2)}

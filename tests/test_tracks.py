@@ -235,3 +235,16 @@ def test_a_family_is_written_on_first_use_and_punishes_what_the_grand_tour_punis
     res = rollout_many(RolloutConfig(track="hairpins-0"), [({}, None, "hairpins-0"), ({}, None, "chicanes-0"),
                                                             ({"qn": 0, "qalpha": 0, "v_min": 5}, None, "hairpins-0")])
     assert [r.crashed for r in res] == [False, False, True]
+
+
+def test_a_family_track_an_older_generator_wrote_is_drawn_again(tmp_path, monkeypatch):
+    from robotxr1_cli.env.families import ensure, write_family
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path))
+    (f,) = write_family("sweepers", 1)
+    good = f.read_text()
+    assert ensure(["sweepers-0"]) == []  # current: left alone
+    stale = json.loads(good)
+    stale["map_info_str"]["data"] = stale["map_info_str"]["data"].replace("rxr family v1", "rxr family v0")
+    f.write_text(json.dumps(stale))
+    assert ensure(["sweepers-0"]) == [f] and f.read_text() == good

@@ -91,6 +91,13 @@ def generate(
     from rich.table import Table
 
     from robotxr1_cli.env.families import write_family
+    from robotxr1_cli.errors import BadConfig
+
+    oval_options = {"--name": (name, "oval"), "--straight": (straight, 8.0), "--radius": (radius, 3.0),
+                    "--width": (width, 2.6), "--v-top": (v_top, 8.0), "--a-lat": (a_lat, 7.0)}
+    given = [flag for flag, (v, default) in oval_options.items() if v != default]
+    if given:
+        raise BadConfig(f"{', '.join(given)} shape an oval; a family draws its own shapes (drop them with --family)")
 
     table = Table(title=f"family {family}, tracks {start}-{start + count - 1}")
     for col in ("name", "raceline [m]", "width [m]", "tightest turn [1/m]", "raceline speed [m/s]", "file"):
@@ -105,4 +112,6 @@ def generate(
 
             plot_track(tr, plot / f"{tr.name}.png")
     console.print(table)
-    console.print(f"train on them with `rxr grpo-mpc --track family:{family}:{count}" + (f":{start}`" if start else "`"))
+    spec = f"family:{family}:{count}" + (f":{start}" if start else "")
+    console.print(f"train on them with `rxr grpo-mpc --track {spec}`"
+                  + (f" (with RXR_TRACK_PATH={out}: the tracks are there, not in the tracks folder)" if out else ""))

@@ -169,15 +169,33 @@ def parse_name(name: str) -> tuple[str, int] | None:
     return None
 
 
-def generate(family: str, index: int) -> dict:
-    """The global_waypoints.json contents of track ``index`` of ``family`` (deterministic)."""
+GENERATOR = "rxr family v1"  # bump when a change to the drawing or the raceline changes the tracks
+
+
+def _drawn(family: str, index: int) -> tuple[np.ndarray, float, dict]:
     if family not in FAMILIES:
         raise BadConfig(f"unknown track family '{family}'; use one of {', '.join(FAMILIES)}")
     spec = FAMILIES[family]
     center, width, drawn = draw(spec, np.random.default_rng([FAMILY_SEED[family], index]))
+    info = {"generator": GENERATOR, "family": family, "index": index, "spec": asdict(spec), "drawn": drawn}
+    return center, width, info
+
+
+def generate(family: str, index: int) -> dict:
+    """The global_waypoints.json contents of track ``index`` of ``family`` (deterministic)."""
+    center, width, info = _drawn(family, index)
+    spec = FAMILIES[family]
     limits = OvalSpec(width=width, v_top=spec.v_top, a_lat=spec.a_lat, radius=max(width, 1.0))
-    info = {"generator": "rxr family", "family": family, "index": index, "spec": asdict(spec), "drawn": drawn}
     return waypoints_of(center, width, limits, json.dumps(info))
+
+
+def _is_current(path: Path, family: str, index: int) -> bool:
+    """Whether a written family track is what this code draws (an older generator's file is not)."""
+    try:
+        info = json.loads(json.loads(path.read_text())["map_info_str"]["data"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return info == json.loads(json.dumps(_drawn(family, index)[2]))
 
 
 def expand(item: str) -> tuple[str, ...]:
@@ -199,19 +217,22 @@ def expand(item: str) -> tuple[str, ...]:
 
 
 def ensure(names, dest: Path | None = None) -> list[Path]:
-    """Write every generated family track among ``names`` that is not on the track search path yet; returns
-    the files written. Other names are left to ``find_track_file``."""
+    """Write every generated family track among ``names`` that is not on the track search path yet, or that an
+    older generator wrote into the tracks folder; returns the files written. Other names are left to
+    ``find_track_file`` (a family track in a folder of the user's own is theirs: it is left as it is)."""
+    root = dest or user_tracks_dir()
     written = []
     for name in names:
         parsed = parse_name(name)
         if parsed is None:
             continue
         try:
-            find_track_file(name)
-            continue
+            found = find_track_file(name)
+            if found.resolve() != (root / name / WAYPOINTS_FILE).resolve() or _is_current(found, *parsed):
+                continue
         except TrackNotFound:
             pass
-        written.append(write_generated(generate(*parsed), (dest or user_tracks_dir()) / name))
+        written.append(write_generated(generate(*parsed), root / name))
     return written
 
 
@@ -221,7 +242,7 @@ def write_family(family: str, count: int, start: int = 0, dest: Path | None = No
     out = []
     for name in expand(f"family:{family}:{count}:{start}"):
         f = root / name / WAYPOINTS_FILE
-        if force or not f.is_file():
+        if force or not f.is_file() or not _is_current(f, *parse_name(name)):  # type: ignore[misc]
             write_generated(generate(*parse_name(name)), root / name)  # type: ignore[misc]
         out.append(f)
     return out

@@ -188,7 +188,7 @@ def bench_smooth_reward(tracks: tuple[str, ...], workers: int | None = None, pro
                          **{c: round(r.metrics[c], 4) for c in SMOOTH_CONVENTIONS}})
         for c in SMOOTH_CONVENTIONS:
             base = drives["default"].metrics[c]
-            imp = {a: (round(100 * (base - drives[a].metrics[c]) / base, 1) if base < CRASH_PENALTY else None)
+            imp = {a: (round(100 * (base - drives[a].metrics[c]) / base, 1) if 0 < base < CRASH_PENALTY else None)
                    for a in names if a != "default"}
             ok = imp["smoothing"] is not None and imp["smoothing"] > 0 and imp["harder"] is not None and imp["harder"] <= 0
             verdicts.append({"track": t, "convention": c, "improvement_pct": imp, "ranks_like_a_driver": ok})

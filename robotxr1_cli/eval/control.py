@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
@@ -23,7 +24,7 @@ from robotxr1_cli.env.behaviours import BEHAVIOURS, SET_FOR_TRACK, BehaviourProm
 from robotxr1_cli.env.families import ensure
 from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
-from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig
+from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig, RolloutResult
 from robotxr1_cli.env.tracks import load_track
 from robotxr1_cli.env.twin import Verdict, check_from_start
 from robotxr1_cli.errors import BadConfig
@@ -132,19 +133,24 @@ class EvalMemo:
     """Rollouts and twin verdicts kept across evaluations in one process: the simulator is deterministic, so a
     parameter set another model already gave on the same track and protocol is not driven again."""
 
-    def __init__(self, size: int = 512):
-        self.size = size
-        self.rollouts: dict[tuple[str, str], object] = {}
+    def __init__(self, size: int = 256):
+        self.size = size  # drives kept, least recently used out first (a Grand Tour trace is about 1 MB)
+        self.rollouts: OrderedDict[tuple[str, str], RolloutResult] = OrderedDict()
         self.verdicts: dict = {}
 
-    def drive(self, rcfg: RolloutConfig, jobs: list[tuple[dict, None]], workers: int | None, progress=None) -> list:
+    def drive(self, rcfg: RolloutConfig, jobs: list[tuple[dict, None]], workers: int | None,
+              progress=None) -> list[RolloutResult]:
+        """``rollout_many`` for the jobs not driven yet under ``rcfg``; every job's result, in order."""
         scope = repr(rcfg)
         todo = [j for j in jobs if (scope, param_key(j[0])) not in self.rollouts]
         for j, r in zip(todo, rollout_many(rcfg, todo, workers, keep_trace=True, progress=progress) if todo else []):
             self.rollouts[(scope, param_key(j[0]))] = r
-        out = [self.rollouts[(scope, param_key(j[0]))] for j in jobs]
+        out = []
+        for j in jobs:
+            self.rollouts.move_to_end((scope, param_key(j[0])))
+            out.append(self.rollouts[(scope, param_key(j[0]))])
         while len(self.rollouts) > self.size:
-            self.rollouts.pop(next(iter(self.rollouts)))
+            self.rollouts.popitem(last=False)
         return out
 
 

@@ -16,12 +16,13 @@ class Recipe:
     about: str = ""
 
 
+TEACHERS = ("upstream", "memories", "memories:varied", "oracle")  # and oracle:FILE.json
 RECIPES: dict[str, Recipe] = {
     # the paper's: its own SFT data (GPT-4o's 150 MPC answers) and GRPO on Circle
     "paper": Recipe("upstream", "circle", "the paper's own SFT data (GPT-4o's answers), GRPO on Circle"),
     # rxr's best: the teacher chosen on validation (the oval's oracle: +87.7 / +60.4 % and no wall hit on the two
-    # validation tracks, against memories -277.9 / +25.8 and GPT-4o's own answers' 5 hits), GRPO on Circle and 4
-    # generated tracks (docs/results/tiny-pipeline.md)
+    # validation tracks, against memories -277.9 / +25.8 and GPT-4o's own answers' 5 hits; docs/training.md,
+    # "Choices made on validation"), GRPO on Circle and 4 generated tracks
     "rxr": Recipe("oracle", "circle,family:mixed:4", "the oval's oracle as teacher, GRPO on Circle and 4 generated tracks"),
 }
 
@@ -66,27 +67,37 @@ class PipelineConfig:
         return Recipe(self.teacher or r.teacher, self.grpo_tracks or r.grpo_tracks, r.about)
 
     def check(self) -> None:
-        """Unknown recipes, empty seeds and tracks that would train on B' fail before anything trains."""
+        """Unknown recipes and teachers, empty seeds, unknown tracks and tracks that would train on B' or on a
+        validation track fail before anything trains."""
+        from robotxr1_cli.env.families import ensure
+        from robotxr1_cli.env.tracks import find_track_file
         from robotxr1_cli.train.config import GRPOMPCConfig, track_list
 
-        if not self.recipes or any(r not in RECIPES for r in self.recipes):
+        if not self.recipes or any(r not in RECIPES for r in self.recipes) or len(set(self.recipes)) != len(self.recipes):
             raise BadConfig(f"--recipes '{','.join(self.recipes)}': use paper, rxr or both (paper,rxr)")
-        if not self.seeds:
-            raise BadConfig("--seeds needs at least one seed")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise BadConfig("--seeds needs at least one seed, each once")
+        val = track_list(self.validation_tracks)
+        if "grand_tour" in val or self.oracle_track == "grand_tour":
+            raise BadConfig("the Grand Tour is B': it can be neither a validation track nor the oracle teacher's track")
+        ensure(val + (self.oracle_track,))
+        for t in val + (self.oracle_track,):
+            find_track_file(t)  # an unknown track fails now, naming the known ones
         for name in self.recipes:
             r = self.recipe(name)
+            if r.teacher not in TEACHERS and not r.teacher.startswith("oracle:"):
+                raise BadConfig(f"--teacher '{r.teacher}': use {', '.join(TEACHERS)} or oracle:FILE.json")
             tracks = track_list(r.grpo_tracks)
-            if "grand_tour" in tracks or set(tracks) & set(track_list(self.validation_tracks)):
+            if "grand_tour" in tracks or set(tracks) & set(val):
                 raise BadConfig(f"recipe {name}: --grpo-tracks '{r.grpo_tracks}' trains on the Grand Tour or a "
                                 "validation track; B' and validation must stay unseen")
             GRPOMPCConfig(track=r.grpo_tracks, smooth_metric=self.smooth_metric).check()  # unknown tracks fail now
-            if r.teacher.startswith("oracle") and self.oracle_track == "grand_tour":
-                raise BadConfig("the oracle teacher must not be the Grand Tour's (B'); use --oracle-track oval")
 
     @classmethod
     def for_budget(cls, budget: str = "hour", **fields) -> PipelineConfig:
-        """The defaults of a named budget (``hour``: within 60 minutes on 2 cores; ``long``: the same recipe with
-        about 4x the training; ``smoke``: every stage in a few minutes), then fields."""
+        """The defaults of a named budget (``hour``: within 60 minutes on 2 cores; ``long``: the same recipes with
+        4-5x the SFT and 15-20x the GRPO steps, all 200 decision test windows; ``smoke``: every stage in a few
+        minutes), then fields."""
         if budget not in BUDGETS:
             raise BadConfig(f"unknown budget '{budget}'; use one of {', '.join(BUDGETS)}")
         return cls(**{**BUDGETS[budget], **{k: v for k, v in fields.items() if v is not None}})

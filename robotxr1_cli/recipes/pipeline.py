@@ -6,12 +6,13 @@ for the MPC role; the rules for the decision role) -> SFT in two steps
 per teacher (the answer format on short prompts, then the real prompt
 with its memories) -> grpo-mpc per recipe and seed on the recipe's
 tracks (Circle for the paper's recipe; Circle and generated tracks for
-rxr's) -> grpo-decision per seed -> Q5_K_M GGUF of every SFT and SFT+GRPO
-model -> evaluation: the validation set (a held-out generated family,
+rxr's) -> grpo-decision per seed (the two run as processes side by side)
+-> f32 and Q5_K_M GGUF of every SFT and SFT+GRPO driver, evaluated through
+llama.cpp -> evaluation: the validation set (a held-out generated family,
 generated phrasings) for every model, B' on the Grand Tour (never trained
 on, never used for a choice), B' again with the digital twin for the
 Q5_K_M drivers, every B' wall hit driven again on the training tracks,
-and decision accuracy on the test windows.
+and decision accuracy on the test windows (the Hugging Face models).
 
 ``results.json`` holds every number; ``report.md`` the tables; with
 ``publish`` the same report and the numbers in the issue's schema go to
@@ -37,7 +38,7 @@ from robotxr1_cli.eval.control import EvalControlConfig, EvalMemo, run_eval_cont
 from robotxr1_cli.eval.decision import run_eval_decision
 from robotxr1_cli.files import atomic_path, write_json, write_jsonl
 from robotxr1_cli.llm.backends import load_backend
-from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions, MPCTuner
+from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.params import param_key
 from robotxr1_cli.paths import TEST_WINDOWS, TRAIN_WINDOWS
@@ -96,8 +97,13 @@ def wall_hits_on(control: list[dict], tracks: tuple[str, ...]) -> list[dict]:
 
 
 def teacher_key(teacher: str, oracle_track: str) -> str:
-    """A folder name for a teacher's SFT data and model: upstream, memories, memories-varied, oracle-oval."""
-    return (f"oracle-{oracle_track}" if teacher == "oracle" else teacher).replace(":", "-").replace("/", "-")
+    """A folder name for a teacher's SFT data and model: upstream, memories, memories-varied, oracle-oval,
+    oracle-FILESTEM."""
+    if teacher == "oracle":
+        return f"oracle-{oracle_track}"
+    if teacher.startswith("oracle:"):
+        return f"oracle-{Path(teacher[len('oracle:'):]).stem}"
+    return teacher.replace(":", "-")
 
 
 def _data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
@@ -151,8 +157,9 @@ def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) ->
 
 def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say) -> None:
     """Run ``(label, command, config)`` training jobs as ``rxr COMMAND --config FILE`` processes, ``parallel`` at a
-    time with ``threads`` CPU threads each; each job's log is ``log.txt`` in its out folder. A failed job raises
-    PipelineError with the end of its log once the running ones have finished."""
+    time with ``threads`` CPU threads each; each job's log is ``log.txt`` in its out folder and its wall time goes
+    to ``times[label]``. A failed job raises RxrError with the end of its log once the running ones have finished;
+    on any other exit (an error here, Ctrl-C) the running trainers are stopped."""
     import os
     import sys
 
@@ -164,31 +171,40 @@ def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int,
     waiting = list(jobs)
     running: list[tuple[str, subprocess.Popen, Path, float]] = []
     failed: list[str] = []
-    while waiting or running:
-        while waiting and len(running) < parallel and not failed:
-            label, command, fields = waiting.pop(0)
-            out = Path(fields["out"])
-            out.mkdir(parents=True, exist_ok=True)
-            conf = out / "pipeline_config.yaml"
-            conf.write_text(yaml.safe_dump(fields, sort_keys=True))
-            log = out / "log.txt"
-            say(f"{command}: {label}")
-            with open(log, "w") as fh:
-                proc = subprocess.Popen([sys.executable, "-m", "robotxr1_cli", command, "--config", str(conf)],
-                                        stdout=fh, stderr=subprocess.STDOUT, env=env)
-            running.append((label, proc, log, time.perf_counter()))
-        if failed and not running:
-            break
-        time.sleep(0.5)
-        for item in list(running):
-            label, proc, log, t0 = item
-            if proc.poll() is None:
-                continue
-            running.remove(item)
-            times[label] = round(time.perf_counter() - t0, 1)
-            if proc.returncode != 0:
-                tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:])
-                failed.append(f"{label} failed (exit {proc.returncode}; {log}):\n{tail}")
+    try:
+        while waiting or running:
+            while waiting and len(running) < parallel and not failed:
+                label, command, fields = waiting.pop(0)
+                out = Path(fields["out"])
+                out.mkdir(parents=True, exist_ok=True)
+                conf = out / "pipeline_config.yaml"
+                conf.write_text(yaml.safe_dump(fields, sort_keys=True))
+                log = out / "log.txt"
+                say(f"{command}: {label}")
+                with open(log, "w") as fh:
+                    proc = subprocess.Popen([sys.executable, "-m", "robotxr1_cli", command, "--config", str(conf)],
+                                            stdout=fh, stderr=subprocess.STDOUT, env=env)
+                running.append((label, proc, log, time.perf_counter()))
+            if failed and not running:
+                break
+            time.sleep(0.5)
+            for item in list(running):
+                label, proc, log, t0 = item
+                if proc.poll() is None:
+                    continue
+                running.remove(item)
+                times[label] = round(time.perf_counter() - t0, 1)
+                if proc.returncode != 0:
+                    tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:])
+                    failed.append(f"{label} failed (exit {proc.returncode}; {log}):\n{tail}")
+    finally:
+        for _, proc, _, _ in running:  # only on an exception: the loop ends with none running
+            proc.terminate()
+        for _, proc, _, _ in running:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
     if failed:
         raise RxrError("tiny-pipeline: " + "\n".join(failed))
 
@@ -206,22 +222,16 @@ class _Evaluator:
         self.memo = EvalMemo()  # one drive per distinct answer and track over every model
         self.done: dict[tuple, dict] = {}  # a model evaluated under two names (one SFT for two recipes) runs once
 
-    def source(self, spec, track: str):
-        """A language model's tuner, a fixed table for ``track`` (default, oracle, memories), or a source as it is."""
-        if not isinstance(spec, str):
-            return spec
-        if spec.startswith(("default", "oracle", "memories")):
-            return resolve_source(spec, track=track)
-        return MPCTuner(load_backend(spec, self.opts), self.opts)
-
-    def control(self, spec, name: str, tags: dict, track: str = "grand_tour", prompts: str | None = None,
-                verify: bool = False) -> list[dict]:
-        """One model's rows on a track: its own, and with ``verify`` the twin-shielded one."""
-        key = (spec if isinstance(spec, str) else id(spec), track, prompts, verify)
+    def control(self, spec: str, name: str, tags: dict, track: str = "grand_tour", prompts: str | None = None,
+                verify: bool = False, table_track: str | None = None) -> list[dict]:
+        """One model's rows on a track: its own, and with ``verify`` the twin-shielded one. ``spec`` is any
+        ``--model`` spec; a fixed table (the oracle) answers from ``table_track`` (default: the track driven)."""
+        key = (spec, table_track, track, prompts, verify)
         if key not in self.done:
+            source = resolve_source(spec, self.opts, track=table_track or track)
             self.done[key] = run_eval_control(EvalControlConfig(track=track, prompts=prompts, verify=verify,
                                                                 protocol=self.cfg.eval_protocol),
-                                              self.source(spec, track), memo=self.memo).to_json()
+                                              source, memo=self.memo).to_json()
         rep = self.done[key]
         own = {k: v for k, v in rep.items() if k not in ("verified", "model")}
         rows = [{"name": name, "source": rep["model"], **own, **tags, "twin": False}]
@@ -234,8 +244,9 @@ class _Evaluator:
                          "verdicts": v["prompts"]})
         return rows
 
-    def validation(self, spec, name: str, tags: dict) -> list[dict]:
-        return [r for t in self.val_tracks for r in self.control(spec, name, tags, t, self.val_sets[t])]
+    def validation(self, spec: str, name: str, tags: dict, table_track: str | None = None) -> list[dict]:
+        return [r for t in self.val_tracks for r in self.control(spec, name, tags, t, self.val_sets[t],
+                                                                 table_track=table_track)]
 
     def decision(self, spec: str, name: str, tags: dict, windows: int | None) -> dict:
         key = ("decision", str(spec), windows)
@@ -255,8 +266,8 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
     validation += ev.validation("default", "default MPC", {"model": "default"})
     for key, teacher in models["teachers"].items():
         if teacher != "upstream":  # upstream is a data set: it has no answer for a new phrasing
-            src = resolve_source(teacher, track=cfg.oracle_track)  # the oracle answers from its own track
-            validation += ev.validation(src, f"{key} teacher", {"model": "teacher", "teacher": teacher})
+            validation += ev.validation(teacher, f"{key} teacher", {"model": "teacher", "teacher": teacher},
+                                        table_track=cfg.oracle_track)  # the oracle answers from its own track
     for r in models["recipes"]:
         tags = {"recipe": r["recipe"], "teacher": r["teacher"], "quant": "f32"}
         validation += ev.validation(r["sft_gguf"]["f32"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft"})
@@ -268,9 +279,9 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
     control += ev.control("oracle", "oracle (ceiling)", {"model": "oracle"})  # searched on the Grand Tour itself
     for key, teacher in models["teachers"].items():
         if teacher != "upstream":  # the oracle teacher answers B' from its own track's search
-            control += ev.control(resolve_source(teacher, track=cfg.oracle_track), f"{key} teacher",
-                                  {"model": "teacher", "teacher": teacher})
-    control += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "f32"})  # HF
+            control += ev.control(teacher, f"{key} teacher", {"model": "teacher", "teacher": teacher},
+                                  table_track=cfg.oracle_track)
+    control += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "hf"})
     for r in models["recipes"]:
         tags = {"recipe": r["recipe"], "teacher": r["teacher"]}
         for qt, label in (("f32", ""), ("q5_k_m", " Q5_K_M")):
@@ -311,8 +322,9 @@ def git_commit() -> str:
 def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     """Run every stage into ``cfg.out``, write ``results.json`` and ``report.md`` (and the published pair); returns
     the report's path."""
-    cfg.check()  # a bad recipe or track fails now, not after SFT
+    cfg.check()  # a bad recipe, teacher or track fails now, not after SFT
     t_start = time.perf_counter()
+    commit = git_commit()  # the code that runs (read now: a commit made while it runs is not it)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     times: dict[str, float] = {}
@@ -350,8 +362,9 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         run = out / f"grpo_dec_s{seed}"
         jobs.append((f"grpo-decision seed {seed}", "grpo-decision", grpo_decision_fields(cfg, dec_sft, run, seed)))
         grpo_dec[seed] = str(run / "merged")
+    job_times: dict[str, float] = {}
     with _stage(times, f"training, {parallel} jobs at a time"):
-        run_parallel(jobs, parallel, per_job, times, say)
+        run_parallel(jobs, parallel, per_job, job_times, say)
     for _, _, fields in jobs:
         plot_training(fields["out"])
     say("GGUF: f32 (the model's own answers, through llama.cpp) and Q5_K_M")
@@ -376,13 +389,14 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     with _stage(times, "evaluate"):
         res = _evaluate(cfg, out, models, say)
     seconds = round(time.perf_counter() - t_start, 1)
-    results = {**res, "times": times, "seconds": seconds, "commit": git_commit(), "command": cfg.command,
+    results = {**res, "times": times, "job_times": job_times, "seconds": seconds, "commit": commit,
+               "command": cfg.command, "run": str(out),
                "config": cfg.__dict__ | {"seeds": list(cfg.seeds), "recipes": list(cfg.recipes)},
                "recipes": {n: {"teacher": r.teacher, "grpo_tracks": r.grpo_tracks, "about": r.about}
                            for n, r in recipes.items()},
                "teacher_cards": cards}
     write_json(out / "results.json", results)
-    text = render_report(results)
+    text = render_report(results, out)
     report = out / "report.md"
     with atomic_path(report) as tmp:
         tmp.write_text(text)

@@ -37,10 +37,11 @@ def wall_hits(row: dict) -> int:
     return sum(bool(p.get("crashed")) for b in row["behaviours"].values() for p in b.get("prompts", []))
 
 
-def wall_contacts(row: dict) -> int:
-    """Wall contacts over every prompt's drive (the paper protocol halts the car and drives on)."""
+def wall_contacts(row: dict) -> int | None:
+    """Wall contacts over every prompt's drive (the paper protocol halts the car and drives on); None for the
+    twin's row, which counts prompts that touch (``wall_hits``)."""
     if row.get("twin"):
-        return wall_hits(row)
+        return None
     return sum(int(p.get("contacts") or 0) for b in row["behaviours"].values() for p in b.get("prompts", []))
 
 
@@ -72,39 +73,60 @@ def summary(res: dict) -> dict:
 
 
 def done_when(res: dict) -> list[str]:
-    """The issue's three checks, measured: each a sentence with its numbers."""
+    """The issue's three checks, measured: each a sentence with its numbers (and "not measured" without them)."""
     s = summary(res)
     lines = []
-    if "paper" in s and s["paper"]["grpo_f32"] and s["paper"]["sft_f32"]:
-        (g, sd), (sft, _) = s["paper"]["grpo_f32"], s["paper"]["sft_f32"]
+    p = s.get("paper", {})
+    if p.get("grpo_f32") and p.get("sft_f32"):
+        (g, sd), (sft, _) = p["grpo_f32"], p["sft_f32"]
         ok = g - sft > 2 * sd
         lines.append(f"- Closed loop helps (paper recipe, B'): SFT+GRPO {g:+.1f} ± {sd:.1f} against SFT {sft:+.1f}; "
                      f"the gain {g - sft:+.1f} is {'more' if ok else 'not more'} than twice the seed spread "
                      f"({2 * sd:.1f}): **{'met' if ok else 'not met'}**.")
-    if "rxr" in s and s["rxr"]["grpo_f32"] and s["rxr"]["sft_f32"]:
-        (g, sd), (sft, _) = s["rxr"]["grpo_f32"], s["rxr"]["sft_f32"]
+    else:
+        lines.append("- Closed loop helps (paper recipe, B'): **not measured** (no B' number for its SFT or SFT+GRPO; "
+                     "every answer an extraction failure, or the recipe not run).")
+    x = s.get("rxr", {})
+    if x.get("grpo_f32") and x.get("sft_f32"):
+        (g, sd), (sft, _) = x["grpo_f32"], x["sft_f32"]
         ok = g >= 0 and g >= sft - sd
         lines.append(f"- The driver is good (rxr recipe, B'): SFT+GRPO {g:+.1f} ± {sd:.1f} (default MPC 0, the paper's 3B "
                      f"{PAPER_3B['sft+grpo']:+.1f}), SFT {sft:+.1f}: **{'met' if ok else 'not met'}** (needs at least 0 "
                      "and no more than one seed spread below its SFT).")
+    else:
+        lines.append("- The driver is good (rxr recipe, B'): **not measured** (no B' number, or the recipe not run).")
     dec = [r for r in res["decision"] if r["model"] == "sft+grpo"]
     if dec:
         best = max(dec, key=lambda r: r["accuracy_pct"])
-        ok = best["accuracy_pct"] >= PAPER_3B["decision_sft+grpo"] and best["windows"] >= 200
+        full = best["windows"] >= 200
+        ok = best["accuracy_pct"] >= PAPER_3B["decision_sft+grpo"] and full
+        verdict = "met" if ok else ("not met" if full else "not measured on all 200 windows")
         lines.append(f"- Decision accuracy of the best SFT+GRPO ({best['name']}) on {best['windows']} test windows "
                      f"({best['cases']} cases): {best['accuracy_pct']:.2f} % against the paper's 3B "
-                     f"{PAPER_3B['decision_sft+grpo']:.2f} %: **{'met' if ok else 'not met'}**.")
+                     f"{PAPER_3B['decision_sft+grpo']:.2f} %: **{verdict}**"
+                     + ("." if full else " (the check needs all 200; `--budget long` runs them)."))
+    else:
+        lines.append("- Decision accuracy: **not measured** (no SFT+GRPO decision row).")
     return lines
 
 
-def _reward_trend(run: Path) -> tuple[float, float] | None:
+def split_times(res: dict) -> tuple[dict, dict]:
+    """(stage times, trainer job times): runs before ``job_times`` kept both in ``times``."""
+    if "job_times" in res:
+        return res["times"], res["job_times"]
+    jobs = {k: v for k, v in res["times"].items() if k.startswith(("grpo-mpc ", "grpo-decision "))}
+    return {k: v for k, v in res["times"].items() if k not in jobs}, jobs
+
+
+def _reward_trend(run: Path) -> tuple[float, float, int] | None:
+    """Mean R_drive of the first and the last k steps of a grpo-mpc run, and k (at most 10, half the steps)."""
     path = run / "metrics.jsonl"
     rows = read_jsonl(path) if path.is_file() else []
     rd = [r["rewards/r_drive/mean"] for r in rows if r.get("rewards/r_drive/mean") is not None]
     if len(rd) < 4:
         return None
     k = min(10, len(rd) // 2)
-    return statistics.mean(rd[:k]), statistics.mean(rd[-k:])
+    return statistics.mean(rd[:k]), statistics.mean(rd[-k:]), k
 
 
 def _behaviour_cells(row: dict) -> str:
@@ -112,15 +134,17 @@ def _behaviour_cells(row: dict) -> str:
     return " | ".join(_pct(b[k]["improvement_pct"]) if k in b else "-" for k in BEHAVIOURS)
 
 
-def render_report(res: dict) -> str:
-    """The report in Markdown from a run's results (``results.json``)."""
+def render_report(res: dict, run: str | Path | None = None) -> str:
+    """The report in Markdown from a run's results (``results.json``); ``run`` is the run folder (for the training
+    logs; default: the one the config names)."""
     c = res["config"]
-    out = Path(c["out"])
+    out = Path(run or c["out"])
+    stages, jobs = split_times(res)
     recipes = res["recipes"]
     val_tracks = sorted({r["track"] for r in res["validation"]})
     L = ["# tiny-pipeline report", "",
          f"Commit `{res.get('commit', 'unknown')}`, command `{res.get('command') or 'rxr tiny-pipeline'}`, "
-         f"{res.get('seconds', sum(res['times'].values())):.0f} s on this machine.", "",
+         f"{res.get('seconds', sum(stages.values())):.0f} s on this machine. Run folder: `{res.get('run', c['out'])}`.", "",
          "The project's tiny model (trained from scratch here) through SFT, GRPO with closed-loop driving rewards "
          "and Q5_K_M, by two recipes, with GRPO seeds " + ", ".join(map(str, c["seeds"])) + " (each recipe's SFT is "
          "one run). Every choice was made on the validation set (held-out generated tracks "
@@ -135,7 +159,12 @@ def render_report(res: dict) -> str:
           "## Done when", ""]
     L += done_when(res)
     s = summary(res)
-    L += ["", "## Summary, mean ± sd over the seeds (improvement % over the default MPC)", "",
+    L += ["", "`make tiny-pipeline` runs both recipes (`rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results`); "
+          "`--recipes paper` or `--recipes rxr` runs one, `--teacher` and `--grpo-tracks` change every recipe's (how "
+          "the validation runs tried others), `--budget long` runs the same recipes longer.", "",
+          "## Summary (improvement % over the default MPC)", "",
+          "SFT+GRPO cells: mean ± sd over the GRPO seeds (validation: each seed's mean over the validation tracks). "
+          "SFT is one run per recipe: its B' cells have no spread, its validation cell's spread is over the tracks.", "",
           "| recipe | validation SFT | validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT Q5_K_M | B' SFT+GRPO Q5_K_M | "
           "B' SFT+GRPO Q5_K_M + twin |", "|---|---|---|---|---|---|---|---|"]
     for name, x in s.items():
@@ -170,7 +199,7 @@ def render_report(res: dict) -> str:
     if twins:
         L += ["", "## B' with the digital twin (Q5_K_M drivers; a rejected answer keeps the defaults)", "",
               "The model's own row is in the table above, unchanged; this is the shield's.", "",
-              "| model | improvement % | rejected | reasons | wall hits | median check [s] |", "|---|---|---|---|---|---|"]
+              "| model | improvement % | rejected | reasons | wall hits | median check of its answers [s] |", "|---|---|---|---|---|---|"]
         for r in twins:
             own = next(x for x in res["control"] if x["name"] == r["name"][: -len(" + twin")] and not x.get("twin"))
             reasons = ", ".join(f"{k} {v}" for k, v in r["reasons"].items()) or "-"
@@ -197,22 +226,26 @@ def render_report(res: dict) -> str:
     L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in dec) + " |")
     L += ["", f"Always answering False: {dec[-1]['always_false_baseline_pct']:.2f} % (on {dec[-1]['windows']} windows). "
           f"The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO {PAPER_3B['decision_sft+grpo']:.2f} %.", "",
-          "## Training", "", "Mean driving reward of the sampled answers, first against last 10 steps of each grpo-mpc run:", ""]
+          "## Training", "", "Mean driving reward of the sampled answers, first against last k steps of each grpo-mpc run "
+          "(curves in the run folder):", ""]
     for name in recipes:
         for seed in c["seeds"]:
-            run = out / name / f"grpo_mpc_s{seed}"
-            tr = _reward_trend(run)
-            L.append(f"- {name}, seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f}" if tr else "too few steps")
-                     + f" (`{name}/grpo_mpc_s{seed}/plots/training.png`)")
+            tr = _reward_trend(out / name / f"grpo_mpc_s{seed}")
+            L.append(f"- {name}, seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f} (k = {tr[2]})" if tr else "too few steps")
+                     + f"; `{name}/grpo_mpc_s{seed}/plots/training.png`")
     L += ["", "## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
-    L += [f"| {k} | {v:.0f} |" for k, v in res["times"].items()]
-    L += [f"| **total** | **{sum(res['times'].values()):.0f}** |", ""]
+    L += [f"| {k} | {v:.0f} |" for k, v in stages.items()]
+    L += [f"| **total** | **{sum(stages.values()):.0f}** |", ""]
+    if jobs:
+        L += ["Each trainer's own wall time, inside the training stage (two ran side by side):", "",
+              "| trainer | seconds |", "|---|---|"]
+        L += [f"| {k} | {v:.0f} |" for k, v in jobs.items()] + [""]
     return "\n".join(L) + "\n"
 
 
 def render_from(out: str | Path) -> str:
     """The report again from a run's results.json (after a change to the layout)."""
-    return render_report(json.loads((Path(out) / "results.json").read_text()))
+    return render_report(json.loads((Path(out) / "results.json").read_text()), out)
 
 
 def _pub_row(r: dict) -> dict:

@@ -1,0 +1,139 @@
+"""The tiny pipeline's parts off the training path: shared evaluation memory, the report's checks, the published
+numbers, and the parallel trainer runner's failure path."""
+
+import json
+
+import pytest
+
+from robotxr1_cli.env.rollout import RolloutConfig
+from robotxr1_cli.eval.control import EvalControlConfig, EvalMemo, run_eval_control
+from robotxr1_cli.recipes.report import done_when, mean_sd, published_json, render_report, summary, wall_hits
+from robotxr1_cli.sources import ParamsFile
+
+
+def _table(tmp_path, smooth: dict) -> ParamsFile:
+    f = tmp_path / f"p{len(list(tmp_path.iterdir()))}.json"
+    f.write_text(json.dumps({"reverse": {"v_min": -2, "v_max": -1}, "smooth": smooth}))
+    return ParamsFile(str(f))
+
+
+def test_eval_memo_drives_each_answer_once_across_models_and_changes_no_number(tmp_path):
+    cfg = EvalControlConfig(track="oval", workers=1)
+    a, b = _table(tmp_path, {"v_max": 2.0}), _table(tmp_path, {"v_max": 2.5})
+    plain = [run_eval_control(cfg, m).to_json() for m in (a, b)]
+    memo = EvalMemo()
+    first = run_eval_control(cfg, a, memo=memo).to_json()
+    n = len(memo.rollouts)
+    second = run_eval_control(cfg, b, memo=memo).to_json()
+    assert n == 3 and len(memo.rollouts) == 4  # the default and the reverse set were not driven again
+    for p, m in zip(plain, (first, second)):
+        assert m["improvement_pct"] == p["improvement_pct"] and m["behaviours"] == p["behaviours"]
+    again = run_eval_control(EvalControlConfig(track="oval", workers=1, protocol="train"), a, memo=memo)
+    assert len(memo.rollouts) == 7 and again.protocol == "train"  # another protocol is another drive
+
+
+def test_twin_verdicts_are_cached_across_calls():
+    from robotxr1_cli.env.twin import check_from_start
+
+    rcfg = RolloutConfig(track="oval", protocol="paper")
+    cache: dict = {}
+    bad = {"qn": 0, "qalpha": 0, "v_min": 5}
+    v1 = check_from_start(rcfg, [(bad, False), (None, False)], workers=1, cache=cache)
+    assert v1[1] is None and not v1[0].ok and len(cache) == 1
+    v2 = check_from_start(rcfg, [(bad, False), ({}, False)], workers=1, cache=cache)
+    assert v2[0] is v1[0] and v2[1].ok and len(cache) == 2  # the same Verdict object: not checked again
+
+
+def _row(name, model, imp, recipe=None, seed=None, quant="f32", twin=False, crashed=0, track="grand_tour"):
+    prompts = [{"prompt": "p", "crashed": i < crashed, "contacts": 2 if i < crashed else 0} for i in range(5)]
+    behaviours = {"speed": {"error": 1.0, "improvement_pct": imp, "prompts": prompts}}
+    if twin:
+        behaviours["speed"]["wall_hits"] = 0
+    return {"name": name, "model": model, "recipe": recipe, "teacher": "upstream" if recipe else None, "seed": seed,
+            "quant": quant, "twin": twin, "track": track, "improvement_pct": imp, "extraction_failures": 0,
+            "behaviours": behaviours, "rejected": crashed, "reasons": {"contact": crashed} if crashed else {},
+            "check_s_median": 1.0}
+
+
+def _decision(name, model, acc, windows, recipe="rxr", seed=None):
+    per = {k: {"accuracy_pct": acc} for k in ("stopped", "reversing", "forward", "oscillating", "left_wall",
+                                                "centerline", "fast", "raceline")}
+    return {"name": name, "model": model, "recipe": recipe, "seed": seed, "accuracy_pct": acc, "windows": windows,
+            "cases": 8 * windows, "extraction_failures": 0, "always_false_baseline_pct": 70.0, "per_instruction": per}
+
+
+def _results(tmp_path, paper_grpo, rxr_grpo, paper_sft=-100.0, rxr_sft=5.0, dec=(80.0, 87.5, 86.0)):
+    control = [_row("default MPC", "default", 0.0)]
+    val = []
+    for recipe, sft, grpo in (("paper", paper_sft, paper_grpo), ("rxr", rxr_sft, rxr_grpo)):
+        control.append(_row(f"tiny SFT [{recipe}]", "sft", sft, recipe, crashed=1))
+        val.append(_row(f"tiny SFT [{recipe}]", "sft", sft, recipe, track="mixed-100"))
+        for seed, g in enumerate(grpo):
+            control.append(_row(f"tiny SFT+GRPO [{recipe}] seed {seed}", "sft+grpo", g, recipe, seed))
+            control.append(_row(f"tiny SFT+GRPO Q5_K_M [{recipe}] seed {seed}", "sft+grpo", g, recipe, seed, "q5_k_m",
+                                crashed=1))
+            control.append(_row(f"tiny SFT+GRPO Q5_K_M [{recipe}] seed {seed} + twin", "sft+grpo", 0.0, recipe, seed,
+                                "q5_k_m", twin=True))
+            val.append(_row(f"tiny SFT+GRPO [{recipe}] seed {seed}", "sft+grpo", g, recipe, seed, track="mixed-100"))
+    decision = [_decision("tiny SFT [rxr]", "sft", dec[0], 200)] + [
+        _decision(f"tiny SFT+GRPO [rxr] seed {s}", "sft+grpo", a, 200, seed=s) for s, a in enumerate(dec[1:])]
+    return {"config": {"recipes": ["paper", "rxr"], "seeds": list(range(len(paper_grpo))), "out": str(tmp_path),
+                       "eval_protocol": "paper", "smooth_metric": "E_S_imu", "sft_short_steps": 1, "sft_steps": 1,
+                       "grpo_mpc_steps": 1, "grpo_prompts_per_step": 1, "grpo_learning_rate": 2e-4, "grpo_beta": 0.04,
+                       "grpo_decision_steps": 1},
+            "recipes": {"paper": {"teacher": "upstream", "grpo_tracks": "circle", "about": "a"},
+                        "rxr": {"teacher": "oracle", "grpo_tracks": "circle,family:mixed:4", "about": "b"}},
+            "control": control, "validation": val, "decision": decision, "wall_hits": [], "train_tracks": ["circle"],
+            "times": {"x": 1.0}, "seconds": 1.0, "commit": "abc", "command": "rxr tiny-pipeline"}
+
+
+def test_done_when_says_what_it_could_not_measure(tmp_path):
+    res = _results(tmp_path, paper_grpo=[None, None], rxr_grpo=[1.0, 2.0])
+    res["decision"] = [d | {"windows": 50, "cases": 400} for d in res["decision"]]
+    lines = done_when(res)
+    assert len(lines) == 3 and "**not measured**" in lines[0]
+    assert "**not measured on all 200 windows**" in lines[2] and "`--budget long`" in lines[2]
+
+
+def test_done_when_reads_the_seed_spread_and_the_paper_s_numbers(tmp_path):
+    res = _results(tmp_path, paper_grpo=[-50.0, -40.0, -60.0], rxr_grpo=[4.0, 6.0, 2.0])
+    s = summary(res)
+    assert s["paper"]["grpo_f32"] == pytest.approx((-50.0, 10.0)) and s["paper"]["sft_f32"] == (-100.0, 0.0)
+    assert s["paper"]["grpo_twin"] == (0.0, 0.0)
+    lines = done_when(res)
+    assert "gain +50.0 is more than twice the seed spread (20.0): **met**" in lines[0]
+    assert "SFT+GRPO +4.0 ± 2.0" in lines[1] and "**met**" in lines[1]
+    assert "87.50 %" in lines[2] and "**met**" in lines[2]  # the best seed, on all 200 windows
+    res = _results(tmp_path, paper_grpo=[-95.0, -80.0, -110.0], rxr_grpo=[-1.0, 1.0, 0.5], dec=(80.0, 86.0, 85.0))
+    lines = done_when(res)
+    assert all("**not met**" in x for x in lines), lines  # gain 5 < 2 x 15; +0.2 is 4.8 below its SFT; 86.00 %
+    assert mean_sd([None, 1.0]) == (1.0, 0.0) and mean_sd([None]) is None
+
+
+def test_report_and_published_numbers_agree(tmp_path):
+    res = _results(tmp_path, paper_grpo=[-50.0, -40.0, -60.0], rxr_grpo=[4.0, 6.0, 2.0])
+    text = render_report(res)
+    assert "| paper | -100.0 ± 0.0 | -50.0 ± 10.0 | -100.0 ± 0.0 | -50.0 ± 10.0 |" in text and "## Done when" in text
+    assert "| tiny SFT+GRPO Q5_K_M [rxr] seed 0 + twin | +4.0 -> +0.0 | 0 | - | 1 -> 0 | 1.00 |" in text
+    pub = published_json(res)
+    row = next(r for r in pub["rows"] if r["name"] == "tiny SFT [paper]")
+    assert row == {"model": "sft", "name": "tiny SFT [paper]", "recipe": "paper", "teacher": "upstream", "seed": None,
+                   "quant": "f32", "twin": False, "track": "grand_tour", "improvement": -100.0, "wall_hits": 1,
+                   "wall_contacts": 2, "extraction_failures": 0}
+    twin = next(r for r in pub["rows"] if r["twin"])
+    assert twin["wall_contacts"] is None and twin["wall_hits"] == 0 and twin["quant"] == "q5_k_m"
+    assert len(pub["rows"]) == len(res["control"]) and pub["validation"][0]["track"] == "mixed-100"
+    assert pub["summary"]["rxr"]["grpo_f32"] == [4.0, 2.0] and len(pub["done_when"]) == 3
+    assert wall_hits(res["control"][-1]) == 0  # a twin row counts the hits after the shield
+
+
+def test_a_failed_trainer_stops_the_pipeline_with_its_log(tmp_path):
+    from robotxr1_cli.errors import RxrError
+    from robotxr1_cli.recipes.pipeline import run_parallel
+
+    times: dict = {}
+    bad = {"model": str(tmp_path / "no-such-model"), "out": str(tmp_path / "run"), "max_steps": 1}
+    with pytest.raises(RxrError, match="grpo-decision x failed .exit 1"):
+        run_parallel([("grpo-decision x", "grpo-decision", bad)], 2, 1, times, lambda s: None)
+    assert list(times) == ["grpo-decision x"] and times["grpo-decision x"] > 0
+    assert (tmp_path / "run" / "log.txt").read_text().strip()  # what the trainer said is kept
