@@ -186,3 +186,30 @@ def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_paren
         "time.sleep(120)\n"
     )
     _kill_owner_and_check_workers(script)
+
+
+def test_workers_of_a_forkserver_started_earlier_see_the_owners_current_rxr_home(tmp_path):
+    """The forkserver keeps the environment of the moment it started; a track written later under a new RXR_HOME
+    must still be found by the rollout and twin workers (CI once failed on exactly this)."""
+    import subprocess
+    import sys
+
+    script = (
+        "import os, torch\n"
+        "from robotxr1_cli.env.pool import rollout_many, _context\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig\n"
+        "from robotxr1_cli.env.twin import check_from_start\n"
+        "from robotxr1_cli.env.families import ensure\n"
+        "assert _context().get_start_method() == 'forkserver'\n"
+        f"os.environ['RXR_HOME'] = {str(tmp_path / 'a')!r}\n"
+        "cfg = RolloutConfig(track='oval', settle_s=0.5, record_samples=50)\n"
+        "rollout_many(cfg, [({}, None), ({'qn': 5}, None)], workers=2)\n"  # the forkserver starts here
+        f"os.environ['RXR_HOME'] = {str(tmp_path / 'b')!r}\n"
+        "ensure(['sweepers-0'])\n"
+        "r = rollout_many(RolloutConfig(track='sweepers-0'), [({}, None), ({'qn': 5}, None)], workers=2)\n"
+        "v = check_from_start(RolloutConfig(track='sweepers-0'), [({'v_max': 4}, False), ({'v_max': 5}, False)], workers=2)\n"
+        "print('ok', [x.crashed for x in r], [x.ok for x in v])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "ok [False, False] [True, True]" in out.stdout

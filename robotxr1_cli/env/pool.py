@@ -64,10 +64,26 @@ def _exit_with_parent(main_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="rxr-parent-watch").start()
 
 
-def _init_worker(cfg: RolloutConfig, main_pid: int):
+def rxr_env() -> dict[str, str]:
+    """The owner's RXR_* settings (home, track path) as they are now, for its workers (``adopt_env``).
+
+    A forkserver holds the environment of the moment it started, so its children would see stale settings.
+    """
+    return {k: v for k, v in os.environ.items() if k.startswith("RXR_")}
+
+
+def adopt_env(env: dict[str, str]) -> None:
+    """In a worker: take the owner's RXR_* settings (``rxr_env``) in place of the ones it inherited."""
+    for k in [k for k in os.environ if k.startswith("RXR_") and k not in env]:
+        del os.environ[k]
+    os.environ.update(env)
+
+
+def _init_worker(cfg: RolloutConfig, main_pid: int, env: dict[str, str]):
     global _ROLLER
     _exit_with_parent(main_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    adopt_env(env)
     _ROLLER = Rollers(cfg)
 
 
@@ -129,7 +145,7 @@ class RolloutPool:
     def _start(self):
         if self.workers > 1:
             self._ex = ProcessPoolExecutor(self.workers, mp_context=_context(), initializer=_init_worker,
-                                           initargs=(self.cfg, os.getpid()))
+                                           initargs=(self.cfg, os.getpid(), rxr_env()))
         else:
             self._roller = Rollers(self.cfg)
 

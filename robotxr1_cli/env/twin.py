@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from robotxr1_cli.env.mpc import MPC
-from robotxr1_cli.env.pool import _context, default_workers
+from robotxr1_cli.env.pool import _context, adopt_env, default_workers, rxr_env
 from robotxr1_cli.env.rollout import Roller, RolloutConfig, make_mpc
 from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
 from robotxr1_cli.params import DEFAULTS, param_key
@@ -142,7 +142,9 @@ def twin_at_start(rcfg: RolloutConfig) -> tuple[Roller, DigitalTwin]:
     return roller, DigitalTwin(roller.track, vehicle=rcfg.vehicle)
 
 
-def _init_worker(rcfg: RolloutConfig) -> None:
+def _init_worker(rcfg: RolloutConfig, env: dict[str, str] | None = None) -> None:
+    if env is not None:
+        adopt_env(env)
     _WORKER["roller"], _WORKER["twin"] = twin_at_start(rcfg)
 
 
@@ -173,7 +175,8 @@ def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, bool
         _init_worker(rcfg)
         verdicts = [_check_job(j) for j in todo]
     else:
-        with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker, initargs=(rcfg,)) as ex:
+        with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker,
+                                 initargs=(rcfg, rxr_env())) as ex:
             verdicts = list(ex.map(_check_job, todo))
     for (k, r), v in zip(distinct, verdicts):
         cache[(scope, k, r)] = v
