@@ -387,9 +387,8 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
                 "## Validation (held-out generated tracks", "mixed-100 %"):
         assert row in text, row
     assert "| **total** |" in text and render_from(out) == text
-    # each recipe's teacher has its SFT; each recipe trains its own GRPO on its tracks
-    assert (out / "upstream" / "sft" / "config.json").is_file() and (out / "oracle-oval" / "sft" / "config.json").is_file()
-    assert "oracle-oval teacher" in text
+    # both recipes learn from the paper's SFT data: one SFT run, shared; each recipe trains its own GRPO on its tracks
+    assert (out / "upstream" / "sft" / "config.json").is_file() and not (out / "oracle-oval").exists()
     rows = jsonl(out / "rxr" / "grpo_mpc_s0" / "completions.jsonl")
     assert {x["track"] for x in rows} <= {"circle", "mixed-0", "mixed-1", "mixed-2", "mixed-3"} and rows
     assert {x["track"] for x in jsonl(out / "paper" / "grpo_mpc_s0" / "completions.jsonl")} == {"circle"}
@@ -404,7 +403,7 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     assert {("default", None, None, False), ("sft", "paper", "f32", False), ("sft+grpo", "rxr", "q5_k_m", True)} <= models
     grpo = [x for x in js["rows"] if x["model"] == "sft+grpo"]
     assert {(x["recipe"], x["teacher"], x["seed"], x["quant"], x["twin"]) for x in grpo} == {
-        (r, t, 0, q, tw) for r, t in (("paper", "upstream"), ("rxr", "oracle")) for q, tw in
+        (r, "upstream", 0, q, tw) for r in ("paper", "rxr") for q, tw in
         (("f32", False), ("q5_k_m", False), ("q5_k_m", True))}
     assert all(x["extraction_failures"] == 20 and x["improvement"] is None for x in grpo if not x["twin"])
     assert {(d["model"], d["windows"]) for d in js["decision"]} == {("untrained", 1), ("sft", 2), ("sft+grpo", 2)}

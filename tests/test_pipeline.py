@@ -92,7 +92,7 @@ def test_done_when_says_what_it_could_not_measure(tmp_path):
     res["decision"] = [d | {"windows": 50, "cases": 400} for d in res["decision"]]
     lines = done_when(res)
     assert len(lines) == 3 and "**not measured**" in lines[0]
-    assert "**not measured on all 200 windows**" in lines[2] and "`--budget long`" in lines[2]
+    assert "**not measured on all 200 windows**" in lines[2] and "the hour and long budgets" in lines[2]
 
 
 def test_done_when_reads_the_seed_spread_and_the_paper_s_numbers(tmp_path):
@@ -108,6 +108,38 @@ def test_done_when_reads_the_seed_spread_and_the_paper_s_numbers(tmp_path):
     lines = done_when(res)
     assert all("**not met**" in x for x in lines), lines  # gain 5 < 2 x 15; +0.2 is 4.8 below its SFT; 86.00 %
     assert mean_sd([None, 1.0]) == (1.0, 0.0) and mean_sd([None]) is None
+
+
+def test_the_driver_check_takes_the_recipe_validation_prefers_never_b_prime(tmp_path):
+    from robotxr1_cli.recipes.report import best_recipe
+
+    res = _results(tmp_path, paper_grpo=[-50.0, -40.0, -60.0], rxr_grpo=[4.0, 6.0, 2.0])
+    assert best_recipe(res)[0] == "rxr"
+    for r in res["validation"]:  # validation now prefers the paper recipe; B' still prefers rxr
+        if r["recipe"] == "paper" and r["model"] == "sft+grpo":
+            r["improvement_pct"] = 30.0
+    best, why = best_recipe(res)
+    assert best == "paper" and "SFT+GRPO +30.0 against rxr +4.0" in why
+    line = done_when(res)[1]
+    assert "rxr's best recipe, paper, chosen on validation" in line and "SFT+GRPO -50.0 ± 10.0" in line
+    assert "**not met**" in line
+    res["config"]["recipes"] = ["rxr"]
+    assert best_recipe(res)[0] == "rxr"
+
+
+def test_the_decision_check_reads_the_seed_chosen_on_validation_windows(tmp_path):
+    res = _results(tmp_path, paper_grpo=[-50.0, -40.0], rxr_grpo=[4.0, 6.0], dec=(80.0, 90.0, 85.0))
+    assert "(tiny SFT+GRPO [rxr] seed 0, the best on the test windows)" in done_when(res)[2]  # an older run
+    res["decision_choice"] = {"seed": 1, "name": "tiny SFT+GRPO [rxr] seed 1", "windows": 16, "track": "mixed-100",
+                              "validation": {"tiny SFT+GRPO [rxr] seed 0": 60.0, "tiny SFT+GRPO [rxr] seed 1": 70.0}}
+    res["decision_validation"] = [_decision("tiny SFT+GRPO [rxr] seed 0", "sft+grpo", 60.0, 16, seed=0),
+                                  _decision("tiny SFT+GRPO [rxr] seed 1", "sft+grpo", 70.0, 16, seed=1)]
+    line = done_when(res)[2]
+    assert "(tiny SFT+GRPO [rxr] seed 1, chosen on validation windows)" in line and "85.00 %" in line
+    assert "**not met**" in line  # seed 0 reaches 90 % on test, but test chooses nothing
+    text = render_report(res)
+    assert "| tiny SFT+GRPO [rxr] seed 1 | 70.00 | 0 |" in text and "driven on mixed-100" in text
+    assert published_json(res)["decision_choice"]["seed"] == 1
 
 
 def test_report_and_published_numbers_agree(tmp_path):
@@ -137,3 +169,24 @@ def test_a_failed_trainer_stops_the_pipeline_with_its_log(tmp_path):
         run_parallel([("grpo-decision x", "grpo-decision", bad)], 2, 1, times, lambda s: None)
     assert list(times) == ["grpo-decision x"] and times["grpo-decision x"] > 0
     assert (tmp_path / "run" / "log.txt").read_text().strip()  # what the trainer said is kept
+
+
+def test_an_oracle_teacher_gets_its_sft_data_and_a_validation_row(tmp_path, monkeypatch):
+    """The recipes default to the paper's data; ``--teacher oracle`` takes this path (data from the oval's oracle,
+    its own answers scored on validation from the oval's table)."""
+    from robotxr1_cli.files import read_jsonl
+    from robotxr1_cli.recipes.config import PipelineConfig
+    from robotxr1_cli.recipes.pipeline import _data, _Evaluator, teacher_key
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path / "home"))
+    cfg = PipelineConfig.for_budget("smoke", out=str(tmp_path / "run"), teacher="oracle")
+    cfg.check()
+    assert {cfg.recipe(n).teacher for n in cfg.recipes} == {"oracle"} and teacher_key("oracle", "oval") == "oracle-oval"
+    card = _data(cfg, "oracle", tmp_path)
+    real = read_jsonl(tmp_path / "sft_real.jsonl")
+    mpc = [r for r in real if r["role"] == "mpc"]
+    assert card["rows"] == len(mpc) == 4 * cfg.per_behaviour and len(real) - len(mpc) == 8 * cfg.decision_windows
+    assert {r["params"]["v_max"] for r in mpc if r["behaviour"] == "reverse"} == {-1.0}  # the oval's table
+    ev = _Evaluator(cfg, tmp_path)
+    (row,) = ev.validation("oracle", "oracle-oval teacher", {"model": "teacher"}, table_track="oval")
+    assert row["track"] == "mixed-100" and row["improvement_pct"] is not None and row["extraction_failures"] == 0

@@ -237,3 +237,28 @@ def test_verify_adds_the_twins_verdict_to_plain_and_streamed_answers():
         assert last["ok"] is True and chunks[-1].choices == []
     finally:
         s.close()
+
+
+def test_shutdown_never_frees_the_model_under_a_running_request():
+    from robotxr1_cli.deploy.serve import close_backend
+
+    class Slow(FakeBackend):
+        closed = 0
+
+        def close(self):
+            self.closed += 1
+
+    backend = Slow([ANSWER], delay_s=0.2)  # about 3 s of streamed words
+    s = Served(backend)
+    try:
+        th = threading.Thread(target=lambda: _stream_text(s.client()), daemon=True)
+        th.start()
+        deadline = time.time() + 10
+        while not backend.calls and time.time() < deadline:
+            time.sleep(0.01)
+        assert backend.calls  # generating now
+        assert close_backend(s.srv, backend, wait_s=0.1) is False and backend.closed == 0
+        th.join(30)
+        assert close_backend(s.srv, backend, wait_s=0.1) is True and backend.closed == 1
+    finally:
+        s.close()

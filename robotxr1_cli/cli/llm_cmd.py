@@ -136,7 +136,7 @@ def serve(
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
-    from robotxr1_cli.deploy.serve import TwinVerifier, is_loopback, make_server
+    from robotxr1_cli.deploy.serve import TwinVerifier, close_backend, is_loopback, make_server
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import LLMOptions
@@ -164,4 +164,4 @@ def serve(
         pass
     finally:
         srv.server_close()
-        backend.close()
+        close_backend(srv, backend)

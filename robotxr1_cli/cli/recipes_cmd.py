@@ -28,13 +28,13 @@ def _ints(flag: str, value: str | None) -> tuple[int, ...] | None:
 
 def tiny_pipeline(
     out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; results.json and report.md are written there."),
-    budget: str = typer.Option("hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same recipes with 4-5x the SFT and 15-20x the GRPO steps, all 200 decision test windows: a GPU, or hours on a CPU) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
+    budget: str = typer.Option("hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same recipes with 4-5x the SFT and 15-20x the GRPO steps, two validation tracks: a GPU, or hours on a CPU) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
     recipes: str = typer.Option(None, "--recipes", help="paper (the paper's own SFT data, GRPO on Circle), rxr (rxr's best, chosen on validation) or both, comma-separated. [paper,rxr]"),
     seeds: str = typer.Option(None, "--seeds", help="GRPO seeds, comma-separated; the report gives mean ± sd. [0,1,2]"),
     teacher: str = typer.Option(None, "--teacher", help="Override every recipe's MPC SFT teacher: upstream (GPT-4o's answers, shipped in datasets/upstream_sft), memories, memories:varied, oracle (the oracle of --oracle-track) or oracle:FILE.json."),
     grpo_tracks: str = typer.Option(None, "--grpo-tracks", help="Override every recipe's grpo-mpc tracks, comma-separated; family:NAME:K adds K generated tracks (never the Grand Tour or a validation track)."),
     oracle_track: str = typer.Option(None, "--oracle-track", help="The oracle teacher's track. [oval]"),
-    validation_tracks: str = typer.Option(None, "--validation-tracks", help="The held-out validation tracks. [family:mixed:2:100]"),
+    validation_tracks: str = typer.Option(None, "--validation-tracks", help="The held-out validation tracks (the first also gives the decision validation windows). [family:mixed:1:100]"),
     grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per recipe and seed."),
     grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),

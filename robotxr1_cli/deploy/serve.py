@@ -267,7 +267,22 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
 
     srv = ThreadingHTTPServer((host, port), Handler)
     srv.daemon_threads = True  # a stuck client never holds the process at exit
+    srv.model_lock = queue.model  # type: ignore[attr-defined]  # held while a request generates (close_backend)
     return srv
+
+
+def close_backend(srv: ThreadingHTTPServer, backend, wait_s: float = 2.0) -> bool:
+    """Free the model at shutdown unless a request is still generating with it (freeing it under a running decode
+    can hang or crash the process; the exit frees it then). True when it was closed."""
+    lock = getattr(srv, "model_lock", None)
+    if lock is not None and not lock.acquire(timeout=wait_s):
+        return False
+    try:
+        backend.close()
+        return True
+    finally:
+        if lock is not None:
+            lock.release()
 
 
 def _usage(g) -> dict:

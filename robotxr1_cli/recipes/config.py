@@ -20,10 +20,14 @@ TEACHERS = ("upstream", "memories", "memories:varied", "oracle")  # and oracle:F
 RECIPES: dict[str, Recipe] = {
     # the paper's: its own SFT data (GPT-4o's 150 MPC answers) and GRPO on Circle
     "paper": Recipe("upstream", "circle", "the paper's own SFT data (GPT-4o's answers), GRPO on Circle"),
-    # rxr's best: the teacher chosen on validation (the oval's oracle: +87.7 / +60.4 % and no wall hit on the two
-    # validation tracks, against memories -277.9 / +25.8 and GPT-4o's own answers' 5 hits; docs/training.md,
-    # "Choices made on validation"), GRPO on Circle and 4 generated tracks
-    "rxr": Recipe("oracle", "circle,family:mixed:4", "the oval's oracle as teacher, GRPO on Circle and 4 generated tracks"),
+    # rxr's best: the paper's SFT data too, GRPO on Circle and 4 generated tracks. The teacher was chosen on
+    # validation twice. The teachers' own answers preferred the oval's oracle (+87.7 / +60.4 % on the two validation
+    # tracks, against memories -277.9 / +25.8 and GPT-4o's 5 wall hits), but the students preferred GPT-4o's data:
+    # after SFT+GRPO, +3.2 ± 8.1 against the oracle-taught student's -607.0 ± 795.3 on the same validation tracks
+    # (run of 5b8470c). The tiny student garbles the oracle's long, many-parameter answers (a_min 0, never in a
+    # teacher answer). docs/training.md, "Choices made on validation".
+    "rxr": Recipe("upstream", "circle,family:mixed:4",
+                  "the paper's SFT data, GRPO on Circle and 4 generated tracks (hairpins, chicanes, sweepers)"),
 }
 
 
@@ -51,11 +55,16 @@ class PipelineConfig:
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
     smooth_metric: str = "E_S_imu"  # the training reward's E_S (rxr bench smooth-reward); evaluation keeps E_S
     oracle_track: str = "oval"  # the oracle teacher's track (never the Grand Tour)
-    validation_tracks: str = "family:mixed:2:100"  # held out: never trained on, never B'
+    validation_tracks: str = "family:mixed:1:100"  # held out: never trained on, never B'
     validation_per_behaviour: int = 5  # generated phrasings per behaviour on each validation track
-    eval_windows: int | None = 50  # decision test windows (x 8 instructions); None: all 200 (the long budget)
+    eval_windows: int | None = None  # decision test windows (x 8 instructions); None: all 200
+    decision_validation_per_style: int = 2  # decision windows per driving style on the first validation track
+    # (8 styles): the GRPO seed whose judge is evaluated on the test windows is chosen there
     untrained_windows: int = 12  # the untrained model's decision windows (it writes to the token limit)
     completion_tokens: int = 256  # GPT-4o's answers with their reasoning: median 168, 90 % under 233 tiny-model tokens
+    decision_tokens: int = 96  # the rules' decision answers: median 72, at most 79 tiny-model tokens
+    decision_quant: str = "q5_k_m"  # the judge evaluated on the test windows: q5_k_m or f32 GGUF (llama.cpp, its
+    # answer grammar: what deploy-chat runs), or hf (the Hugging Face model, free decoding)
     eval_protocol: str = "paper"  # eval-control's protocol for B' and validation
     verify: bool = True  # B' of the Q5_K_M drivers again with the digital twin (its own row)
     publish: str | None = None  # a folder for tiny-pipeline.md and tiny-pipeline.json (docs/results)
@@ -75,6 +84,8 @@ class PipelineConfig:
 
         if not self.recipes or any(r not in RECIPES for r in self.recipes) or len(set(self.recipes)) != len(self.recipes):
             raise BadConfig(f"--recipes '{','.join(self.recipes)}': use paper, rxr or both (paper,rxr)")
+        if self.decision_quant not in ("q5_k_m", "f32", "hf"):
+            raise BadConfig(f"decision_quant '{self.decision_quant}': use q5_k_m, f32 or hf")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise BadConfig("--seeds needs at least one seed, each once")
         val = track_list(self.validation_tracks)
@@ -96,7 +107,7 @@ class PipelineConfig:
     @classmethod
     def for_budget(cls, budget: str = "hour", **fields) -> PipelineConfig:
         """The defaults of a named budget (``hour``: within 60 minutes on 2 cores; ``long``: the same recipes with
-        4-5x the SFT and 15-20x the GRPO steps, all 200 decision test windows; ``smoke``: every stage in a few
+        4-5x the SFT and 15-20x the GRPO steps, two validation tracks; ``smoke``: every stage in a few
         minutes), then fields."""
         if budget not in BUDGETS:
             raise BadConfig(f"unknown budget '{budget}'; use one of {', '.join(BUDGETS)}")
@@ -107,9 +118,9 @@ class PipelineConfig:
 BUDGETS: dict[str, dict] = {
     "hour": {},
     "long": {"sft_short_steps": 300, "sft_steps": 600, "grpo_mpc_steps": 200, "grpo_decision_steps": 120,
-             "eval_windows": None},
+             "decision_validation_per_style": 6, "validation_tracks": "family:mixed:2:100"},
     "smoke": {"seeds": (0,), "sft_short_steps": 2, "sft_steps": 2, "grpo_mpc_steps": 2, "grpo_decision_steps": 2,
               "eval_windows": 2, "untrained_windows": 1, "per_behaviour": 3, "decision_windows": 2,
               "completion_tokens": 16, "grpo_prompts_per_step": 1, "validation_tracks": "family:mixed:1:100",
-              "validation_per_behaviour": 1},
+              "validation_per_behaviour": 1, "decision_validation_per_style": 1},
 }

@@ -152,7 +152,8 @@ def grpo_mpc_fields(cfg: PipelineConfig, sft: str, tracks: str, out: Path, seed:
 
 
 def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
-    return {**_grpo_fields(cfg, sft, out, seed), "max_steps": cfg.grpo_decision_steps}
+    return {**_grpo_fields(cfg, sft, out, seed), "max_steps": cfg.grpo_decision_steps,
+            "max_completion_length": cfg.decision_tokens}
 
 
 def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say) -> None:
@@ -215,6 +216,7 @@ class _Evaluator:
     def __init__(self, cfg: PipelineConfig, out: Path):
         self.cfg = cfg
         self.opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.completion_tokens)
+        self.dec_opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.decision_tokens)
         self.val_tracks = track_list(cfg.validation_tracks)
         ensure(self.val_tracks)
         self.val_sets = {t: str(check_set(out / f"validation_{t}.json", cfg.validation_per_behaviour, t, seed=2000))
@@ -248,13 +250,27 @@ class _Evaluator:
         return [r for t in self.val_tracks for r in self.control(spec, name, tags, t, self.val_sets[t],
                                                                  table_track=table_track)]
 
-    def decision(self, spec: str, name: str, tags: dict, windows: int | None) -> dict:
-        key = ("decision", str(spec), windows)
+    def decision(self, spec: str, name: str, tags: dict, windows: list[dict], label: str) -> dict:
+        """Decision accuracy of a judge on ``windows`` (``label`` names the set: test, validation)."""
+        key = ("decision", str(spec), label, len(windows))
         if key not in self.done:
-            judge = DecisionJudge(load_backend(str(spec), self.opts), self.opts)
-            self.done[key] = run_eval_decision(judge, read_windows(TEST_WINDOWS, windows))
+            judge = DecisionJudge(load_backend(str(spec), self.dec_opts), self.dec_opts)
+            self.done[key] = run_eval_decision(judge, windows)
         rep = self.done[key]
-        return {"name": name, "source": rep["model"], **{k: v for k, v in rep.items() if k != "model"}, **tags}
+        return {"name": name, "source": rep["model"], **{k: v for k, v in rep.items() if k != "model"}, **tags,
+                "set": label}
+
+
+def decision_validation_windows(cfg: PipelineConfig, out: Path) -> list[dict]:
+    """Labelled decision windows driven on the first validation track (never trained on): where the decision seed
+    is chosen, so the test windows decide nothing."""
+    from robotxr1_cli.datagen.decision import generate_decision_dataset
+
+    path = out / "decision_validation.jsonl"
+    track = track_list(cfg.validation_tracks)[0]
+    windows = generate_decision_dataset([track], 0, cfg.decision_validation_per_style, seed=3000)["test"]
+    write_jsonl(path, windows)
+    return windows
 
 
 def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
@@ -293,17 +309,29 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
                                       verify=cfg.verify and qt == "q5_k_m")
     train_tracks = tuple(dict.fromkeys(t for r in models["recipes"] for t in track_list(r["tracks"])))
     hits = wall_hits_on(control, train_tracks)
-    say("evaluate: decision accuracy on the test windows")
-    decision = [ev.decision(str(models["tiny"]), "tiny untrained", {"model": "untrained"}, cfg.untrained_windows)]
-    for r in models["recipes"]:
-        decision.append(ev.decision(r["sft"], f"tiny SFT [{r['recipe']}]", {"model": "sft", "recipe": r["recipe"]},
-                                    cfg.eval_windows))
+    say("evaluate: decision accuracy (the seed chosen on validation windows, then the test windows)")
+    qt = cfg.decision_quant
+    label = "" if qt == "hf" else f" {qt.upper()}"
     dec_recipe = models["decision_recipe"]
-    for seed, path in models["grpo_dec"].items():
-        decision.append(ev.decision(path, f"tiny SFT+GRPO [{dec_recipe}] seed {seed}",
-                                    {"model": "sft+grpo", "recipe": dec_recipe, "seed": seed}, cfg.eval_windows))
+    judges = [(r["sft"] if qt == "hf" else r["sft_gguf"][qt], f"tiny SFT{label} [{r['recipe']}]",
+               {"model": "sft", "recipe": r["recipe"], "quant": qt}) for r in models["recipes"]]
+    judges += [(path, f"tiny SFT+GRPO{label} [{dec_recipe}] seed {seed}",
+                {"model": "sft+grpo", "recipe": dec_recipe, "seed": seed, "quant": qt})
+               for seed, path in models["grpo_dec"].items()]
+    val_windows = models["decision_validation"]
+    dec_val = [ev.decision(spec, name, tags, val_windows, "validation") for spec, name, tags in judges]
+    grpo_val = [d for d in dec_val if d["model"] == "sft+grpo"]
+    chosen = max(grpo_val, key=lambda d: (d["accuracy_pct"], -d["seed"]))  # a tie goes to the lower seed
+    test = read_windows(TEST_WINDOWS, cfg.eval_windows)
+    decision = [ev.decision(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "hf"},
+                            read_windows(TEST_WINDOWS, cfg.untrained_windows), "test")]
+    decision += [ev.decision(spec, name, tags, test, "test") for spec, name, tags in judges
+                 if tags["model"] == "sft" or tags.get("seed") == chosen["seed"]]
+    choice = {"seed": chosen["seed"], "name": chosen["name"],
+              "validation": {d["name"]: d["accuracy_pct"] for d in grpo_val}, "windows": len(val_windows),
+              "track": track_list(cfg.validation_tracks)[0]}
     return {"validation": validation, "control": control, "wall_hits": hits, "decision": decision,
-            "train_tracks": list(train_tracks)}
+            "decision_validation": dec_val, "decision_choice": choice, "train_tracks": list(train_tracks)}
 
 
 def git_commit() -> str:
@@ -384,8 +412,15 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
                     q = out / row["recipe"] / f"grpo_mpc_s{seed}-{qt}.gguf"
                     run_quantize(path, q, qt, check=False, force=True)
                     row["grpo_gguf"][seed][qt] = str(q)
+        if cfg.decision_quant != "hf":  # the decision judges as deploy-chat runs them
+            for seed, path in list(grpo_dec.items()):
+                q = Path(path).parent.with_name(Path(path).parent.name + f"-{cfg.decision_quant}.gguf")
+                run_quantize(path, q, cfg.decision_quant, check=False, force=True)
+                grpo_dec[seed] = str(q)
+    with _stage(times, "decision validation windows"):
+        dec_val = decision_validation_windows(cfg, out)
     models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec,
-              "decision_recipe": decision_recipe}
+              "decision_recipe": decision_recipe, "decision_validation": dec_val}
     with _stage(times, "evaluate"):
         res = _evaluate(cfg, out, models, say)
     seconds = round(time.perf_counter() - t_start, 1)

@@ -72,6 +72,20 @@ def summary(res: dict) -> dict:
     return out
 
 
+def best_recipe(res: dict) -> tuple[str | None, str]:
+    """The recipe whose SFT+GRPO drivers score best on validation (mean over seeds), and why, in words: the
+    choice is made there, never on B'. With one recipe run, that one."""
+    s = summary(res)
+    scored = {n: x["val_grpo"][0] for n, x in s.items() if x.get("val_grpo")}
+    if not scored:
+        return (next(iter(s), None), "the only recipe run") if len(s) == 1 else (None, "no validation number")
+    best = max(scored, key=lambda n: scored[n])
+    if len(scored) == 1:
+        return best, f"{best}, the only recipe with a validation number"
+    others = ", ".join(f"{n} {v:+.1f}" for n, v in scored.items() if n != best)
+    return best, f"{best}, chosen on validation: SFT+GRPO {scored[best]:+.1f} against {others}"
+
+
 def done_when(res: dict) -> list[str]:
     """The issue's three checks, measured: each a sentence with its numbers (and "not measured" without them)."""
     s = summary(res)
@@ -86,25 +100,31 @@ def done_when(res: dict) -> list[str]:
     else:
         lines.append("- Closed loop helps (paper recipe, B'): **not measured** (no B' number for its SFT or SFT+GRPO; "
                      "every answer an extraction failure, or the recipe not run).")
-    x = s.get("rxr", {})
+    best, why = best_recipe(res)
+    x = s.get(best, {}) if best else {}
     if x.get("grpo_f32") and x.get("sft_f32"):
         (g, sd), (sft, _) = x["grpo_f32"], x["sft_f32"]
         ok = g >= 0 and g >= sft - sd
-        lines.append(f"- The driver is good (rxr recipe, B'): SFT+GRPO {g:+.1f} ± {sd:.1f} (default MPC 0, the paper's 3B "
-                     f"{PAPER_3B['sft+grpo']:+.1f}), SFT {sft:+.1f}: **{'met' if ok else 'not met'}** (needs at least 0 "
-                     "and no more than one seed spread below its SFT).")
+        q5 = f"; Q5_K_M {_fmt_ms(x['grpo_q5_k_m'])}" if x.get("grpo_q5_k_m") else ""
+        lines.append(f"- The driver is good (rxr's best recipe, {why}; B'): SFT+GRPO {g:+.1f} ± {sd:.1f}{q5} (default "
+                     f"MPC 0, the paper's 3B {PAPER_3B['sft+grpo']:+.1f}), SFT {sft:+.1f}: **{'met' if ok else 'not met'}** "
+                     "(needs at least 0 and no more than one seed spread below its SFT).")
     else:
-        lines.append("- The driver is good (rxr recipe, B'): **not measured** (no B' number, or the recipe not run).")
+        lines.append("- The driver is good (rxr's best recipe, B'): **not measured** (no B' number, or no recipe run).")
     dec = [r for r in res["decision"] if r["model"] == "sft+grpo"]
+    choice = res.get("decision_choice")
     if dec:
-        best = max(dec, key=lambda r: r["accuracy_pct"])
+        # the seed chosen on the validation windows (runs before it had a choice: the best on test, said so)
+        best = next((r for r in dec if choice and r.get("seed") == choice["seed"]), None)
+        how = "chosen on validation windows" if best else "the best on the test windows"
+        best = best or max(dec, key=lambda r: r["accuracy_pct"])
         full = best["windows"] >= 200
         ok = best["accuracy_pct"] >= PAPER_3B["decision_sft+grpo"] and full
         verdict = "met" if ok else ("not met" if full else "not measured on all 200 windows")
-        lines.append(f"- Decision accuracy of the best SFT+GRPO ({best['name']}) on {best['windows']} test windows "
+        lines.append(f"- Decision accuracy of the best SFT+GRPO ({best['name']}, {how}) on {best['windows']} test windows "
                      f"({best['cases']} cases): {best['accuracy_pct']:.2f} % against the paper's 3B "
                      f"{PAPER_3B['decision_sft+grpo']:.2f} %: **{verdict}**"
-                     + ("." if full else " (the check needs all 200; `--budget long` runs them)."))
+                     + ("." if full else " (the check needs all 200: the hour and long budgets run them)."))
     else:
         lines.append("- Decision accuracy: **not measured** (no SFT+GRPO decision row).")
     return lines
@@ -146,8 +166,8 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
          f"Commit `{res.get('commit', 'unknown')}`, command `{res.get('command') or 'rxr tiny-pipeline'}`, "
          f"{res.get('seconds', sum(stages.values())):.0f} s on this machine. Run folder: `{res.get('run', c['out'])}`.", "",
          "The project's tiny model (trained from scratch here) through SFT, GRPO with closed-loop driving rewards "
-         "and Q5_K_M, by two recipes, with GRPO seeds " + ", ".join(map(str, c["seeds"])) + " (each recipe's SFT is "
-         "one run). Every choice was made on the validation set (held-out generated tracks "
+         "and Q5_K_M, by two recipes, with GRPO seeds " + ", ".join(map(str, c["seeds"])) + " (each teacher's SFT is "
+         "one run, shared by the recipes that use it). Every choice was made on the validation set (held-out generated tracks "
          f"{', '.join(val_tracks)}, generated phrasings); B' on the Grand Tour, which no stage trains on, was run once "
          f"per model at the end (eval-control's {c['eval_protocol']} protocol).", "",
          "| recipe | MPC SFT teacher | grpo-mpc tracks | what it is |", "|---|---|---|---|"]
@@ -164,7 +184,7 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
           "the validation runs tried others), `--budget long` runs the same recipes longer.", "",
           "## Summary (improvement % over the default MPC)", "",
           "SFT+GRPO cells: mean ± sd over the GRPO seeds (validation: each seed's mean over the validation tracks). "
-          "SFT is one run per recipe: its B' cells have no spread, its validation cell's spread is over the tracks.", "",
+          "SFT is one run per teacher: its B' cells have no spread, its validation cell's spread is over the tracks.", "",
           "| recipe | validation SFT | validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT Q5_K_M | B' SFT+GRPO Q5_K_M | "
           "B' SFT+GRPO Q5_K_M + twin |", "|---|---|---|---|---|---|---|---|"]
     for name, x in s.items():
@@ -225,7 +245,14 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
     L.append("| test windows (cases) | " + " | ".join(f"{r['windows']} ({r['cases']})" for r in dec) + " |")
     L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in dec) + " |")
     L += ["", f"Always answering False: {dec[-1]['always_false_baseline_pct']:.2f} % (on {dec[-1]['windows']} windows). "
-          f"The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO {PAPER_3B['decision_sft+grpo']:.2f} %.", "",
+          f"The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO {PAPER_3B['decision_sft+grpo']:.2f} %."]
+    choice, dval = res.get("decision_choice"), res.get("decision_validation") or []
+    if choice and dval:
+        L += ["", f"The grpo-decision seed on the test windows was chosen on {choice['windows']} validation windows "
+              f"driven on {choice['track']} (never trained on): {choice['name']}. The test windows decide nothing. "
+              "Validation accuracy:", "", "| judge | validation % | extraction failures |", "|---|---|---|"]
+        L += [f"| {d['name']} | {d['accuracy_pct']:.2f} | {d['extraction_failures']} |" for d in dval]
+    L += ["",
           "## Training", "", "Mean driving reward of the sampled answers, first against last k steps of each grpo-mpc run "
           "(curves in the run folder):", ""]
     for name in recipes:
@@ -255,14 +282,20 @@ def _pub_row(r: dict) -> dict:
             "extraction_failures": r["extraction_failures"]}
 
 
+def _pub_dec(r: dict) -> dict:
+    return {"model": r["model"], "name": r["name"], "recipe": r.get("recipe"), "seed": r.get("seed"),
+            "quant": r.get("quant"), "accuracy": r["accuracy_pct"], "windows": r["windows"], "cases": r["cases"],
+            "extraction_failures": r["extraction_failures"]}
+
+
 def published_json(res: dict) -> dict:
     """The numbers in the issue's schema: commit, command, seconds, B' rows, decision rows (and validation rows)."""
     return {"commit": res.get("commit"), "command": res.get("command"), "seconds": res.get("seconds"),
             "protocol": res["config"]["eval_protocol"], "recipes": res["recipes"],
             "rows": [_pub_row(r) for r in res["control"]],
             "validation": [_pub_row(r) for r in res["validation"]],
-            "decision": [{"model": r["model"], "name": r["name"], "recipe": r.get("recipe"), "seed": r.get("seed"),
-                          "accuracy": r["accuracy_pct"], "windows": r["windows"], "cases": r["cases"],
-                          "extraction_failures": r["extraction_failures"]} for r in res["decision"]],
+            "decision": [_pub_dec(r) for r in res["decision"]],
+            "decision_validation": [_pub_dec(r) for r in res.get("decision_validation") or []],
+            "decision_choice": res.get("decision_choice"),
             "summary": {k: {m: (None if v is None else list(v)) for m, v in x.items()} for k, x in summary(res).items()},
             "done_when": done_when(res)}
