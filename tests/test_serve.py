@@ -260,5 +260,6 @@ def test_shutdown_never_frees_the_model_under_a_running_request():
         assert close_backend(s.srv, backend, wait_s=0.1) is False and backend.closed == 0
         th.join(30)
         assert close_backend(s.srv, backend, wait_s=0.1) is True and backend.closed == 1
+        assert not s.srv.model_lock.acquire(timeout=0.1)  # a queued request never reaches the freed model
     finally:
         s.close()

@@ -145,6 +145,8 @@ def generate_decision_dataset(tracks: list[str], train_per_style: int = 100, tes
         L = float(tr.length)
         for split, per, offset in (("train", train_per_style, 0.0), ("test", test_per_style, 0.5)):
             k = per // n_tracks + (1 if [t for s_, t in plan if s_ == st].index(tname) < per % n_tracks else 0)
+            if k == 0:  # nothing to cut from this split: no drive (no random draw is skipped either)
+                continue
             ws = []
             for attempt in range(6):  # a drive that ends at a wall early is retried from further along the lap
                 start = (tr.straight_start() + (offset + 0.13 * attempt) * L) % L

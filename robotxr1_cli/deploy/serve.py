@@ -273,16 +273,18 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
 
 def close_backend(srv: ThreadingHTTPServer, backend, wait_s: float = 2.0) -> bool:
     """Free the model at shutdown unless a request is still generating with it (freeing it under a running decode
-    can hang or crash the process; the exit frees it then). True when it was closed."""
+    can hang or crash the process; the exit frees it then). True when it was closed; the model's lock then stays
+    held, so a request still queued for it waits instead of generating on a freed model."""
     lock = getattr(srv, "model_lock", None)
     if lock is not None and not lock.acquire(timeout=wait_s):
         return False
     try:
         backend.close()
-        return True
-    finally:
+    except BaseException:
         if lock is not None:
             lock.release()
+        raise
+    return True
 
 
 def _usage(g) -> dict:

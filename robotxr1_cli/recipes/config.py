@@ -38,7 +38,7 @@ class PipelineConfig:
 
     out: str = "runs/tiny-pipeline"
     recipes: tuple[str, ...] = ("paper", "rxr")
-    seeds: tuple[int, ...] = (0, 1, 2)  # GRPO seeds (each recipe's SFT is one run)
+    seeds: tuple[int, ...] = (0, 1, 2)  # GRPO seeds (each teacher's SFT is one run)
     teacher: str | None = None  # overrides every recipe's teacher (a validation run of another teacher)
     grpo_tracks: str | None = None  # overrides every recipe's tracks
     rag_k: int = 2  # memories in the real prompt (the paper's 5 cost the CPU budget prompt length)
@@ -86,6 +86,8 @@ class PipelineConfig:
             raise BadConfig(f"--recipes '{','.join(self.recipes)}': use paper, rxr or both (paper,rxr)")
         if self.decision_quant not in ("q5_k_m", "f32", "hf"):
             raise BadConfig(f"decision_quant '{self.decision_quant}': use q5_k_m, f32 or hf")
+        if self.decision_validation_per_style < 1:
+            raise BadConfig("decision_validation_per_style must be at least 1: the decision seed is chosen on them")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise BadConfig("--seeds needs at least one seed, each once")
         val = track_list(self.validation_tracks)

@@ -12,7 +12,9 @@ llama.cpp -> evaluation: the validation set (a held-out generated family,
 generated phrasings) for every model, B' on the Grand Tour (never trained
 on, never used for a choice), B' again with the digital twin for the
 Q5_K_M drivers, every B' wall hit driven again on the training tracks,
-and decision accuracy on the test windows (the Hugging Face models).
+and decision accuracy: the grpo-decision seed chosen on validation windows
+driven on the first validation track, then the SFT and that seed on the
+test windows (Q5_K_M GGUF judges with their answer grammar by default).
 
 ``results.json`` holds every number; ``report.md`` the tables; with
 ``publish`` the same report and the numbers in the issue's schema go to

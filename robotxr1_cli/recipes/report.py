@@ -110,7 +110,8 @@ def done_when(res: dict) -> list[str]:
                      f"MPC 0, the paper's 3B {PAPER_3B['sft+grpo']:+.1f}), SFT {sft:+.1f}: **{'met' if ok else 'not met'}** "
                      "(needs at least 0 and no more than one seed spread below its SFT).")
     else:
-        lines.append("- The driver is good (rxr's best recipe, B'): **not measured** (no B' number, or no recipe run).")
+        lines.append("- The driver is good (rxr's best recipe, B'): **not measured** ("
+                     + ("no B' number for its SFT or SFT+GRPO)." if best else "no validation number to choose a recipe by)."))
     dec = [r for r in res["decision"] if r["model"] == "sft+grpo"]
     choice = res.get("decision_choice")
     if dec:
@@ -184,7 +185,8 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
           "the validation runs tried others), `--budget long` runs the same recipes longer.", "",
           "## Summary (improvement % over the default MPC)", "",
           "SFT+GRPO cells: mean ± sd over the GRPO seeds (validation: each seed's mean over the validation tracks). "
-          "SFT is one run per teacher: its B' cells have no spread, its validation cell's spread is over the tracks.", "",
+          "SFT is one run per teacher: its B' cells have no spread, its validation cell's spread is over the validation "
+          "tracks (0 with one).", "",
           "| recipe | validation SFT | validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT Q5_K_M | B' SFT+GRPO Q5_K_M | "
           "B' SFT+GRPO Q5_K_M + twin |", "|---|---|---|---|---|---|---|---|"]
     for name, x in s.items():
