@@ -137,6 +137,10 @@ def test_the_decision_check_reads_the_seed_chosen_on_validation_windows(tmp_path
     line = done_when(res)[2]
     assert "(tiny SFT+GRPO [rxr] seed 1, chosen on validation windows)" in line and "85.00 %" in line
     assert "**not met**" in line  # seed 0 reaches 90 % on test, but test chooses nothing
+    assert "no better than always answering False" not in line
+    res["decision"][-1]["accuracy_pct"] = 70.0  # the always-False baseline of these rows
+    assert "no better than always answering False (70.00 %)" in done_when(res)[2]
+    assert "| above always False? | yes | yes | no |" in render_report(res)
     text = render_report(res)
     assert "| tiny SFT+GRPO [rxr] seed 1 | 70.00 | 0 |" in text and "driven on mixed-100" in text
     assert published_json(res)["decision_choice"]["seed"] == 1

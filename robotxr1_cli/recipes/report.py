@@ -72,6 +72,12 @@ def summary(res: dict) -> dict:
     return out
 
 
+def no_better_than_false(row: dict) -> bool:
+    """A judge whose accuracy is not above answering False to every case (it has learnt the labels' prior only)."""
+    base = row.get("always_false_baseline_pct")
+    return base is not None and row["accuracy_pct"] <= base + 1e-9
+
+
 def best_recipe(res: dict) -> tuple[str | None, str]:
     """The recipe whose SFT+GRPO drivers score best on validation (mean over seeds), and why, in words: the
     choice is made there, never on B'. With one recipe run, that one."""
@@ -105,7 +111,10 @@ def done_when(res: dict) -> list[str]:
     if x.get("grpo_f32") and x.get("sft_f32"):
         (g, sd), (sft, _) = x["grpo_f32"], x["sft_f32"]
         ok = g >= 0 and g >= sft - sd
-        q5 = f"; Q5_K_M {_fmt_ms(x['grpo_q5_k_m'])}" if x.get("grpo_q5_k_m") else ""
+        q5 = ""
+        if x.get("grpo_q5_k_m"):
+            q5 = (f"; its Q5_K_M GGUF {_fmt_ms(x['grpo_q5_k_m'])}, which "
+                  + ("also meets it" if x["grpo_q5_k_m"][0] >= 0 else "does not meet it"))
         lines.append(f"- The driver is good (rxr's best recipe, {why}; B'): SFT+GRPO {g:+.1f} ± {sd:.1f}{q5} (default "
                      f"MPC 0, the paper's 3B {PAPER_3B['sft+grpo']:+.1f}), SFT {sft:+.1f}: **{'met' if ok else 'not met'}** "
                      "(needs at least 0 and no more than one seed spread below its SFT).")
@@ -122,8 +131,10 @@ def done_when(res: dict) -> list[str]:
         full = best["windows"] >= 200
         ok = best["accuracy_pct"] >= PAPER_3B["decision_sft+grpo"] and full
         verdict = "met" if ok else ("not met" if full else "not measured on all 200 windows")
+        prior = (f", no better than always answering False ({best['always_false_baseline_pct']:.2f} %)"
+                 if no_better_than_false(best) else "")
         lines.append(f"- Decision accuracy of the best SFT+GRPO ({best['name']}, {how}) on {best['windows']} test windows "
-                     f"({best['cases']} cases): {best['accuracy_pct']:.2f} % against the paper's 3B "
+                     f"({best['cases']} cases): {best['accuracy_pct']:.2f} %{prior}, against the paper's 3B "
                      f"{PAPER_3B['decision_sft+grpo']:.2f} %: **{verdict}**"
                      + ("." if full else " (the check needs all 200: the hour and long budgets run them)."))
     else:
@@ -246,6 +257,7 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
     L.append("| **overall** | " + " | ".join(f"**{r['accuracy_pct']:.2f}**" for r in dec) + " |")
     L.append("| test windows (cases) | " + " | ".join(f"{r['windows']} ({r['cases']})" for r in dec) + " |")
     L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in dec) + " |")
+    L.append("| above always False? | " + " | ".join("no" if no_better_than_false(r) else "yes" for r in dec) + " |")
     L += ["", f"Always answering False: {dec[-1]['always_false_baseline_pct']:.2f} % (on {dec[-1]['windows']} windows). "
           f"The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO {PAPER_3B['decision_sft+grpo']:.2f} %."]
     choice, dval = res.get("decision_choice"), res.get("decision_validation") or []
