@@ -84,11 +84,16 @@ class Rxr:
             self.ran.append(self.path_of(args))
         return p
 
-    def popen(self, *args) -> subprocess.Popen:
+    def popen(self, *args, sigint_ignored: bool = False) -> subprocess.Popen:
+        """``sigint_ignored``: start it as a shell's background job starts, with SIGINT ignored (inherited)."""
         args = [str(a) for a in args]
         self.ran.append(self.path_of(args))
+
+        def ignore_sigint():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
         return subprocess.Popen([str(RXR), *args], cwd=self.cwd, env=self.env(), stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+                                stderr=subprocess.PIPE, text=True, preexec_fn=ignore_sigint if sigint_ignored else None)
 
 
 @pytest.fixture(scope="module")
@@ -338,8 +343,9 @@ def test_deploy_chat_scripted_with_driver_and_judge(rxr, work):
 @LLM
 @covers("serve")
 def test_serve_answers_an_openai_request(rxr, work):
+    # started as a background job is (SIGINT ignored): Ctrl-C / SIGINT must still stop it
     p = rxr.popen("serve", "--model", work / "driver.gguf", "--port", "0", "--role", "mpc", "--name", "driver",
-                  "--verify", "oval")
+                  "--verify", "oval", sigint_ignored=True)
     try:
         line, deadline = "", time.time() + 300
         while "serving" not in line and time.time() < deadline:

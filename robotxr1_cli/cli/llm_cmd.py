@@ -136,7 +136,7 @@ def serve(
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""
-    from robotxr1_cli.deploy.serve import TwinVerifier, close_backend, is_loopback, make_server
+    from robotxr1_cli.deploy.serve import TwinVerifier, close_backend, is_loopback, make_server, stop_on_signals
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import LLMOptions
@@ -158,6 +158,7 @@ def serve(
                   + (f", answers constrained to the {role} grammar" if role else "")
                   + (", API key required" if api_key else "")
                   + (f", answers checked on the {verify} twin" if verify else "") + "  (Ctrl-C stops)")
+    stop_on_signals()
     try:
         srv.serve_forever()
     except KeyboardInterrupt:

@@ -271,6 +271,19 @@ def make_server(backend, host: str = "127.0.0.1", port: int = 8000, served_name:
     return srv
 
 
+def stop_on_signals() -> None:
+    """Ctrl-C (SIGINT) and SIGTERM end ``serve_forever`` cleanly (KeyboardInterrupt), also when the server was started
+    from a context that ignores SIGINT: a shell's background job inherits SIGINT ignored, and Python then installs
+    no handler, so the server could not be stopped but by SIGKILL. Call it from the main thread."""
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+
+
 def close_backend(srv: ThreadingHTTPServer, backend, wait_s: float = 2.0) -> bool:
     """Free the model at shutdown unless a request is still generating with it (freeing it under a running decode
     can hang or crash the process; the exit frees it then). True when it was closed; the model's lock then stays
