@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 import typer
 import typer.core
+import yaml
 
 from robotxr1_cli.cli import app
 
@@ -261,6 +262,8 @@ def test_sft(rxr, work):
             "--full", "--max-steps", "2", "--out", work / "sft")
     assert "trained 2 steps" in r.stdout and (work / "sft" / "config.json").is_file()
     assert len(jsonl(work / "sft" / "metrics.jsonl")) >= 1
+    bad = rxr("sft", "--model", work / "tiny", "--out", work / "sft_none", ok=False)  # datasets may come from --config
+    assert bad.returncode != 0 and "needs --dataset FILE" in bad.stdout + bad.stderr
 
 
 @LLM
@@ -413,3 +416,9 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
         (("f32", False), ("q5_k_m", False), ("q5_k_m", True))}
     assert all(x["extraction_failures"] == 20 and x["improvement"] is None for x in grpo if not x["twin"])
     assert {(d["model"], d["windows"]) for d in js["decision"]} == {("untrained", 1), ("sft", 2), ("sft+grpo", 2)}
+    # the judges start from the judge stage's SFT (decision rows only, on the shared SFT); the drivers from the shared
+    judge = out / "decision" / "sft"
+    assert (judge / "config.json").is_file() and {r["role"] for r in jsonl(out / "decision" / "sft_decision.jsonl")} == {"decision"}
+    assert yaml.safe_load((out / "grpo_dec_s0" / "pipeline_config.yaml").read_text())["model"] == str(judge)
+    assert "tiny SFT Q5_K_M [rxr, judge stage]" in text and res["decision"][1]["source"].endswith("sft-q5_k_m.gguf")
+    assert {d["model"] for d in js["decision_validation"]} == {"sft", "sft-shared", "sft+grpo"}

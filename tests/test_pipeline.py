@@ -175,6 +175,30 @@ def test_a_failed_trainer_stops_the_pipeline_with_its_log(tmp_path):
     assert (tmp_path / "run" / "log.txt").read_text().strip()  # what the trainer said is kept
 
 
+def test_a_job_that_waits_on_another_starts_only_after_it_finished(tmp_path):
+    """The judge stage's SFT runs before the grpo-decision jobs that start from its model: here the job it waits on
+    fails, so the waiting job never starts, though a second slot is free."""
+    from robotxr1_cli.errors import RxrError
+    from robotxr1_cli.recipes.pipeline import run_parallel
+
+    def bad(name):
+        return {"model": str(tmp_path / "no-such-model"), "out": str(tmp_path / name), "max_steps": 1}
+
+    jobs = [("first", "grpo-decision", bad("a")), ("waits", "grpo-decision", bad("b"))]
+    times: dict = {}
+    with pytest.raises(RxrError, match="first failed"):
+        run_parallel(jobs, 2, 1, times, lambda s: None, after={"waits": "first"})
+    assert list(times) == ["first"] and not (tmp_path / "b").exists()
+    times = {}
+    with pytest.raises(RxrError):  # without the wait both start side by side
+        run_parallel(jobs, 2, 1, times, lambda s: None)
+    assert set(times) == {"first", "waits"}
+    with pytest.raises(ValueError, match="wait on each other"):
+        run_parallel(jobs, 2, 1, {}, lambda s: None, after={"waits": "first", "first": "waits"})
+    with pytest.raises(ValueError, match="not in the list"):
+        run_parallel(jobs, 2, 1, {}, lambda s: None, after={"waits": "nobody"})
+
+
 def test_an_oracle_teacher_gets_its_sft_data_and_a_validation_row(tmp_path, monkeypatch):
     """The recipes default to the paper's data; ``--teacher oracle`` takes this path (data from the oval's oracle,
     its own answers scored on validation from the oval's table)."""

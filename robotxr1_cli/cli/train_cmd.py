@@ -118,8 +118,8 @@ def _grpo_decision(cfg, progress):
 
 
 def _datasets_param() -> inspect.Parameter:
-    info = typer.Option(..., "--dataset", help="Chat JSONL (rxr generate-sft-dataset) or ShareGPT JSON (upstream sets); "
-                        "repeat for several.")
+    info = typer.Option(None, "--dataset", help="Chat JSONL (rxr generate-sft-dataset) or ShareGPT JSON (upstream sets); "
+                        "repeat for several (or datasets: in --config). Required.")
     return inspect.Parameter("datasets", inspect.Parameter.KEYWORD_ONLY, default=info, annotation=list[Path])
 
 

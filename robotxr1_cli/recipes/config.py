@@ -50,6 +50,11 @@ class PipelineConfig:
     sft_learning_rate: float = 1e-3
     grpo_mpc_steps: int = 10  # what fits the hour on 2 cores (about 25 s a step, two trainers side by side)
     grpo_decision_steps: int = 8
+    # The judge's own SFT stage: the shared SFT model trained further on decision rows only, for the decision role
+    # (the drivers keep the shared SFT). Without it the judge answered like always-False (72.25 % on the test
+    # windows, 143998e); the steps were chosen on the validation windows (docs/training.md).
+    decision_sft_steps: int = 150
+    decision_sft_windows: int = 200  # decision windows of that stage (x 8 instructions), spread over the train set
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
     grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
@@ -86,6 +91,8 @@ class PipelineConfig:
             raise BadConfig(f"--recipes '{','.join(self.recipes)}': use paper, rxr or both (paper,rxr)")
         if self.decision_quant not in ("q5_k_m", "f32", "hf"):
             raise BadConfig(f"decision_quant '{self.decision_quant}': use q5_k_m, f32 or hf")
+        if self.decision_sft_steps < 0 or self.decision_sft_windows < 1:
+            raise BadConfig("decision_sft_steps must be at least 0 (0: no judge stage) and decision_sft_windows at least 1")
         if self.decision_validation_per_style < 1:
             raise BadConfig("decision_validation_per_style must be at least 1: the decision seed is chosen on them")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
@@ -120,9 +127,9 @@ class PipelineConfig:
 BUDGETS: dict[str, dict] = {
     "hour": {},
     "long": {"sft_short_steps": 300, "sft_steps": 600, "grpo_mpc_steps": 200, "grpo_decision_steps": 120,
-             "decision_validation_per_style": 6, "validation_tracks": "family:mixed:2:100"},
+             "decision_sft_steps": 600, "decision_sft_windows": 800, "decision_validation_per_style": 6, "validation_tracks": "family:mixed:2:100"},
     "smoke": {"seeds": (0,), "sft_short_steps": 2, "sft_steps": 2, "grpo_mpc_steps": 2, "grpo_decision_steps": 2,
-              "eval_windows": 2, "untrained_windows": 1, "per_behaviour": 3, "decision_windows": 2,
+              "decision_sft_steps": 2, "decision_sft_windows": 2, "eval_windows": 2, "untrained_windows": 1, "per_behaviour": 3, "decision_windows": 2,
               "completion_tokens": 16, "grpo_prompts_per_step": 1, "validation_tracks": "family:mixed:1:100",
               "validation_per_behaviour": 1, "decision_validation_per_style": 1},
 }

@@ -127,6 +127,13 @@ def _data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
     return card
 
 
+def decision_stage_rows(cfg: PipelineConfig) -> list[dict]:
+    """The judge stage's SFT rows: ``decision_sft_windows`` training windows spread over the shipped train set, each
+    with all eight instructions and the rules' reasoning (the prompt the judge is evaluated with)."""
+    rows, _ = build_decision(read_windows(TRAIN_WINDOWS, cfg.decision_sft_windows), None, rag_k=cfg.rag_k, seed=0)
+    return rows
+
+
 def _sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str) -> str:
     """Full fine-tuning in two stages in ``out``; returns the SFT model's folder."""
     stages = ((f"sft {label} (short prompts)", tiny, "sft_short.jsonl", "sft_short", cfg.sft_short_steps,
@@ -153,15 +160,23 @@ def grpo_mpc_fields(cfg: PipelineConfig, sft: str, tracks: str, out: Path, seed:
             "beta": cfg.grpo_beta, "smooth_metric": cfg.smooth_metric}
 
 
+def decision_sft_fields(cfg: PipelineConfig, sft: str, out: Path) -> dict:
+    """The judge's own SFT stage (``rxr sft --config`` reads it): the shared SFT model, decision rows only."""
+    return {"model": sft, "datasets": [str(out / "sft_decision.jsonl")], "out": str(out / "sft"), "full": True,
+            "max_steps": cfg.decision_sft_steps, "learning_rate": cfg.sft_learning_rate, "save_steps": 10_000}
+
+
 def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
     return {**_grpo_fields(cfg, sft, out, seed), "max_steps": cfg.grpo_decision_steps,
             "max_completion_length": cfg.decision_tokens}
 
 
-def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say) -> None:
+def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say,
+                 after: dict[str, str] | None = None) -> None:
     """Run ``(label, command, config)`` training jobs as ``rxr COMMAND --config FILE`` processes, ``parallel`` at a
-    time with ``threads`` CPU threads each; each job's log is ``log.txt`` in its out folder and its wall time goes
-    to ``times[label]``. A failed job raises RxrError with the end of its log once the running ones have finished;
+    time with ``threads`` CPU threads each, in order except that a job named in ``after`` (label -> label) waits
+    for that job to finish; each job's log is ``log.txt`` in its out folder and its wall time goes to
+    ``times[label]``. A failed job raises RxrError with the end of its log once the running ones have finished;
     on any other exit (an error here, Ctrl-C) the running trainers are stopped."""
     import os
     import sys
@@ -171,13 +186,22 @@ def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int,
     from robotxr1_cli.errors import RxrError
 
     env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    after = after or {}
+    labels = {label for label, _, _ in jobs}
+    if any(a not in labels or b not in labels for a, b in after.items()):
+        raise ValueError(f"run_parallel: 'after' names a job that is not in the list: {after}")
     waiting = list(jobs)
     running: list[tuple[str, subprocess.Popen, Path, float]] = []
+    finished: set[str] = set()
     failed: list[str] = []
     try:
         while waiting or running:
-            while waiting and len(running) < parallel and not failed:
-                label, command, fields = waiting.pop(0)
+            while len(running) < parallel and not failed:
+                ready = [j for j in waiting if after.get(j[0]) in (None, *finished)]
+                if not ready:
+                    break
+                waiting.remove(ready[0])
+                label, command, fields = ready[0]
                 out = Path(fields["out"])
                 out.mkdir(parents=True, exist_ok=True)
                 conf = out / "pipeline_config.yaml"
@@ -188,14 +212,17 @@ def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int,
                     proc = subprocess.Popen([sys.executable, "-m", "robotxr1_cli", command, "--config", str(conf)],
                                             stdout=fh, stderr=subprocess.STDOUT, env=env)
                 running.append((label, proc, log, time.perf_counter()))
-            if failed and not running:
-                break
+            if not running:
+                if failed or not waiting:
+                    break
+                raise ValueError(f"run_parallel: jobs that wait on each other: {[j[0] for j in waiting]}")
             time.sleep(0.5)
             for item in list(running):
                 label, proc, log, t0 = item
                 if proc.poll() is None:
                     continue
                 running.remove(item)
+                finished.add(label)
                 times[label] = round(time.perf_counter() - t0, 1)
                 if proc.returncode != 0:
                     tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:])
@@ -315,8 +342,14 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
     qt = cfg.decision_quant
     label = "" if qt == "hf" else f" {qt.upper()}"
     dec_recipe = models["decision_recipe"]
-    judges = [(r["sft"] if qt == "hf" else r["sft_gguf"][qt], f"tiny SFT{label} [{r['recipe']}]",
+    shared = [(r["sft"] if qt == "hf" else r["sft_gguf"][qt], f"tiny SFT{label} [{r['recipe']}]",
                {"model": "sft", "recipe": r["recipe"], "quant": qt}) for r in models["recipes"]]
+    if cfg.decision_sft_steps:  # the judges' SFT is the judge stage's; the shared SFT shows what it adds (validation)
+        judges = [(models["decision_sft"], f"tiny SFT{label} [{dec_recipe}, judge stage]",
+                   {"model": "sft", "recipe": dec_recipe, "quant": qt, "stage": "judge"})]
+        judges += [(spec, name, {**tags, "model": "sft-shared"}) for spec, name, tags in shared[:1]]
+    else:
+        judges = shared
     judges += [(path, f"tiny SFT+GRPO{label} [{dec_recipe}] seed {seed}",
                 {"model": "sft+grpo", "recipe": dec_recipe, "seed": seed, "quant": qt})
                for seed, path in models["grpo_dec"].items()]
@@ -387,16 +420,27 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         rows.append({"recipe": name, "teacher": r.teacher, "tracks": r.grpo_tracks, "sft": sft[key], "grpo": grpo})
     decision_recipe = "rxr" if "rxr" in recipes else cfg.recipes[0]
     dec_sft = sft[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)]
+    after: dict[str, str] = {}
+    if cfg.decision_sft_steps:  # the judge's own SFT stage runs first, beside the grpo-mpc jobs
+        with _stage(times, "data decision (judge stage)"):
+            write_jsonl(out / "decision" / "sft_decision.jsonl", decision_stage_rows(cfg))
+        stage = decision_sft_fields(cfg, dec_sft, out / "decision")
+        jobs.insert(0, ("sft decision (judge stage)", "sft", stage))
+        dec_sft = stage["out"]
     grpo_dec = {}
     for seed in cfg.seeds:
         run = out / f"grpo_dec_s{seed}"
-        jobs.append((f"grpo-decision seed {seed}", "grpo-decision", grpo_decision_fields(cfg, dec_sft, run, seed)))
+        label = f"grpo-decision seed {seed}"
+        jobs.append((label, "grpo-decision", grpo_decision_fields(cfg, dec_sft, run, seed)))
+        if cfg.decision_sft_steps:
+            after[label] = "sft decision (judge stage)"
         grpo_dec[seed] = str(run / "merged")
     job_times: dict[str, float] = {}
     with _stage(times, f"training, {parallel} jobs at a time"):
-        run_parallel(jobs, parallel, per_job, job_times, say)
-    for _, _, fields in jobs:
-        plot_training(fields["out"])
+        run_parallel(jobs, parallel, per_job, job_times, say, after)
+    for _, command, fields in jobs:
+        if command != "sft":
+            plot_training(fields["out"])
     say("GGUF: f32 (the model's own answers, through llama.cpp) and Q5_K_M")
     with _stage(times, "quantize"):
         gguf: dict[str, dict[str, str]] = {}
@@ -414,14 +458,19 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
                     q = out / row["recipe"] / f"grpo_mpc_s{seed}-{qt}.gguf"
                     run_quantize(path, q, qt, check=False, force=True)
                     row["grpo_gguf"][seed][qt] = str(q)
+        dec_judge = dec_sft  # the judges' SFT: the judge stage's model, or the shared SFT without that stage
         if cfg.decision_quant != "hf":  # the decision judges as deploy-chat runs them
             for seed, path in list(grpo_dec.items()):
                 q = Path(path).parent.with_name(Path(path).parent.name + f"-{cfg.decision_quant}.gguf")
                 run_quantize(path, q, cfg.decision_quant, check=False, force=True)
                 grpo_dec[seed] = str(q)
+            q = Path(dec_sft).with_name(Path(dec_sft).name + f"-{cfg.decision_quant}.gguf")
+            if not q.exists() or cfg.decision_sft_steps:
+                run_quantize(dec_sft, q, cfg.decision_quant, check=False, force=True)
+            dec_judge = str(q)
     with _stage(times, "decision validation windows"):
         dec_val = decision_validation_windows(cfg, out)
-    models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec,
+    models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec, "decision_sft": dec_judge,
               "decision_recipe": decision_recipe, "decision_validation": dec_val}
     with _stage(times, "evaluate"):
         res = _evaluate(cfg, out, models, say)

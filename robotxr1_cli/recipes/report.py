@@ -187,7 +187,8 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
         L.append(f"| {name} | {r['teacher']} | {r['grpo_tracks']} | {r['about']} |")
     L += ["", f"Training reward's smoothness: {c['smooth_metric']}; SFT {c['sft_short_steps']} + {c['sft_steps']} steps; "
           f"grpo-mpc {c['grpo_mpc_steps']} steps ({c['grpo_prompts_per_step']} prompts x 4 answers, lr "
-          f"{c['grpo_learning_rate']:g}, KL {c['grpo_beta']:g}); grpo-decision {c['grpo_decision_steps']} steps.", "",
+          f"{c['grpo_learning_rate']:g}, KL {c['grpo_beta']:g}); " + _judge_stage(c)
+          + f"grpo-decision {c['grpo_decision_steps']} steps.", "",
           "## Done when", ""]
     L += done_when(res)
     s = summary(res)
@@ -282,6 +283,14 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
               "| trainer | seconds |", "|---|---|"]
         L += [f"| {k} | {v:.0f} |" for k, v in jobs.items()] + [""]
     return "\n".join(L) + "\n"
+
+
+def _judge_stage(c: dict) -> str:
+    """The decision judges' own SFT stage, in words (a run from before it had none)."""
+    if not c.get("decision_sft_steps"):
+        return ""
+    return (f"the judges' own SFT stage {c['decision_sft_steps']} steps on {c['decision_sft_windows']} decision windows "
+            "(x 8 instructions) from the shared SFT, then ")
 
 
 def render_from(out: str | Path) -> str:
