@@ -207,7 +207,12 @@ def test_every_upstream_gpt4o_answer_yields_known_parameters():
 
 @pytest.mark.slow
 def test_shipped_oracle_reproduces_from_its_recorded_command():
-    """Rerun the oval's shipped oracle with the budget, seed and grid it records: the same parameters."""
+    """Rerun the oval's shipped oracle with the budget, seed and grid it records. Where the simulator's numbers are
+    bitwise those of the machine that wrote the file (the same default-MPC baselines), the search finds the same
+    parameters; on another CPU the rollouts differ in the last bits and a random search may pick other parameters,
+    so there the rerun must reach the shipped scores: the same baselines to 3 %, and each behaviour's improvement
+    within 2 points of the shipped one, or better (on an AMD EPYC the baselines differed by up to 1.35 % from the
+    file's, the improvements by at most 0.1 points)."""
     import json
 
     from robotxr1_cli.datagen.oracle import OracleConfig, optimise
@@ -217,11 +222,16 @@ def test_shipped_oracle_reproduces_from_its_recorded_command():
     assert shipped["command"] == f"rxr oracle --track oval --budget {shipped['budget']} --seed {shipped['seed']}"
     res = optimise(OracleConfig(track="oval", budget=shipped["budget"], seed=shipped["seed"],
                                 speeds=tuple(shipped["speeds"]), workers=2))
+    pairs = []
     for b, v in shipped["behaviours"].items():
-        if b == "speed":
-            assert [g["params"] for g in res["behaviours"]["speed"]["grid"]] == [g["params"] for g in v["grid"]]
-        else:
-            assert res["behaviours"][b]["params"] == v["params"], b
+        got = res["behaviours"][b]
+        pairs += list(zip(got["grid"], v["grid"])) if b == "speed" else [(got, v)]
+    assert len(pairs) == len(shipped["speeds"]) + len(shipped["behaviours"]) - 1
+    if all(g["baseline"] == w["baseline"] for g, w in pairs):
+        assert [g["params"] for g, _ in pairs] == [w["params"] for _, w in pairs]
+    for g, w in pairs:
+        assert g["baseline"] == pytest.approx(w["baseline"], rel=0.03)
+        assert g["improvement_pct"] >= w["improvement_pct"] - 2.0, (g, w)
 
 
 def test_oracle_falls_back_to_the_shipped_results_and_says_so(tmp_path, monkeypatch):
