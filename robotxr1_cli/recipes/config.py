@@ -127,9 +127,11 @@ class PipelineConfig:
 BUDGETS: dict[str, dict] = {
     "hour": {},
     "long": {"sft_short_steps": 300, "sft_steps": 600, "grpo_mpc_steps": 200, "grpo_decision_steps": 120,
-             "decision_sft_steps": 600, "decision_sft_windows": 800, "decision_validation_per_style": 6, "validation_tracks": "family:mixed:2:100"},
+             "decision_sft_steps": 600, "decision_sft_windows": 800, "decision_validation_per_style": 6,
+             "validation_tracks": "family:mixed:2:100"},
     "smoke": {"seeds": (0,), "sft_short_steps": 2, "sft_steps": 2, "grpo_mpc_steps": 2, "grpo_decision_steps": 2,
-              "decision_sft_steps": 2, "decision_sft_windows": 2, "eval_windows": 2, "untrained_windows": 1, "per_behaviour": 3, "decision_windows": 2,
+              "decision_sft_steps": 2, "decision_sft_windows": 2, "eval_windows": 2, "untrained_windows": 1,
+              "per_behaviour": 3, "decision_windows": 2,
               "completion_tokens": 16, "grpo_prompts_per_step": 1, "validation_tracks": "family:mixed:1:100",
               "validation_per_behaviour": 1, "decision_validation_per_style": 1},
 }

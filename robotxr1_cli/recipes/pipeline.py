@@ -420,20 +420,21 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         rows.append({"recipe": name, "teacher": r.teacher, "tracks": r.grpo_tracks, "sft": sft[key], "grpo": grpo})
     decision_recipe = "rxr" if "rxr" in recipes else cfg.recipes[0]
     dec_sft = sft[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)]
-    after: dict[str, str] = {}
-    if cfg.decision_sft_steps:  # the judge's own SFT stage runs first, beside the grpo-mpc jobs
+    judge_stage = "sft decision (judge stage)" if cfg.decision_sft_steps else None
+    if judge_stage:  # the judge's own SFT stage runs first, beside the grpo-mpc jobs
         with _stage(times, "data decision (judge stage)"):
             write_jsonl(out / "decision" / "sft_decision.jsonl", decision_stage_rows(cfg))
         stage = decision_sft_fields(cfg, dec_sft, out / "decision")
-        jobs.insert(0, ("sft decision (judge stage)", "sft", stage))
+        jobs.insert(0, (judge_stage, "sft", stage))
         dec_sft = stage["out"]
     grpo_dec = {}
+    after: dict[str, str] = {}  # grpo-decision starts from the judge stage's model
     for seed in cfg.seeds:
         run = out / f"grpo_dec_s{seed}"
         label = f"grpo-decision seed {seed}"
         jobs.append((label, "grpo-decision", grpo_decision_fields(cfg, dec_sft, run, seed)))
-        if cfg.decision_sft_steps:
-            after[label] = "sft decision (judge stage)"
+        if judge_stage:
+            after[label] = judge_stage
         grpo_dec[seed] = str(run / "merged")
     job_times: dict[str, float] = {}
     with _stage(times, f"training, {parallel} jobs at a time"):
@@ -464,10 +465,12 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
                 q = Path(path).parent.with_name(Path(path).parent.name + f"-{cfg.decision_quant}.gguf")
                 run_quantize(path, q, cfg.decision_quant, check=False, force=True)
                 grpo_dec[seed] = str(q)
-            q = Path(dec_sft).with_name(Path(dec_sft).name + f"-{cfg.decision_quant}.gguf")
-            if not q.exists() or cfg.decision_sft_steps:
+            if judge_stage:
+                q = Path(dec_sft).with_name(Path(dec_sft).name + f"-{cfg.decision_quant}.gguf")
                 run_quantize(dec_sft, q, cfg.decision_quant, check=False, force=True)
-            dec_judge = str(q)
+                dec_judge = str(q)
+            else:  # the shared SFT's GGUF, written above
+                dec_judge = gguf[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)][cfg.decision_quant]
     with _stage(times, "decision validation windows"):
         dec_val = decision_validation_windows(cfg, out)
     models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec, "decision_sft": dec_judge,
