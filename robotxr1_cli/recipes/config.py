@@ -52,9 +52,9 @@ class PipelineConfig:
     grpo_decision_steps: int = 8
     # The judge's own SFT stage: the shared SFT model trained further on decision rows only, for the decision role
     # (the drivers keep the shared SFT). Without it the judge answered like always-False (72.25 % on the test
-    # windows, 143998e). 100 steps: on the validation windows 100 and 150 steps judged alike (80.47 %), and the
-    # hour had no second to spare with 150 (docs/training.md).
-    decision_sft_steps: int = 100
+    # windows, 143998e). 150 steps, chosen on the validation windows: a 100-step run judged them at 78.91 %, the
+    # 150-step run at 80.47 % (docs/training.md).
+    decision_sft_steps: int = 150
     decision_sft_windows: int = 200  # decision windows of that stage (x 8 instructions), spread over the train set
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
     grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
