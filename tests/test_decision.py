@@ -107,3 +107,53 @@ def test_eval_decision_counts_and_accuracy(tiny_f16, dataset, tmp_path):
     key_of = {text: k for k, text in INSTRUCTIONS.items()}
     correct = sum(a == by_id[x["window_id"]]["labels"][key_of[x["instruction"]]] for a, x in zip(answers, recs))
     assert abs(rep["accuracy_pct"] - 100 * correct / 64) < 1e-9
+
+
+def test_parallel_judges_give_the_single_judges_answers_in_order(tiny_q5, dataset):
+    from robotxr1_cli.datagen.labels import spread
+    from robotxr1_cli.eval.decision import CHUNK_WINDOWS, ParallelJudge, run_eval_decision
+    from robotxr1_cli.llm.backends import load_backend
+    from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions
+
+    windows = spread(dataset, 3 * CHUNK_WINDOWS - 1)  # three tasks of unequal size over two workers
+    opts = LLMOptions(rag_k=1, max_new_tokens=24)
+    one = DecisionJudge(load_backend(str(tiny_q5), opts), opts)
+    a = run_eval_decision(one, windows)
+    seen = []
+    with ParallelJudge(str(tiny_q5), opts, 2, threads=1) as two:
+        b = run_eval_decision(two, windows, progress=lambda done, total: seen.append((done, total)))
+    assert len(two.records) == len(one.records) == 8 * len(windows)
+    keys = [(r["window_id"], r["instruction"], r["completion"]) for r in one.records]
+    assert [(r["window_id"], r["instruction"], r["completion"]) for r in two.records] == keys
+    assert b["model"] == a["model"] and b["per_instruction"] == a["per_instruction"]
+    assert b["accuracy_pct"] == a["accuracy_pct"]
+    assert len(seen) == 3 and seen[-1] == (len(keys), len(keys))  # one report a task, the last one complete
+
+
+def test_a_parallel_judge_names_a_model_it_cannot_load(tmp_path, dataset):
+    from robotxr1_cli.errors import BackendError
+    from robotxr1_cli.eval.decision import ParallelJudge, run_eval_decision
+    from robotxr1_cli.llm.roles import LLMOptions
+
+    with ParallelJudge(str(tmp_path / "missing.gguf"), LLMOptions(rag_k=0), 2, threads=1) as judge:
+        with pytest.raises(BackendError, match="missing.gguf not found"):
+            run_eval_decision(judge, dataset[:2])
+
+
+def test_reasoning_styles_keep_the_label_and_quote_what_they_say():
+    from robotxr1_cli.datagen.labels import REASONING, explain
+    from robotxr1_cli.datagen.sft import decision_answer
+    from robotxr1_cli.llm.parsing import parse_decision
+
+    w = win(s_speed=3.4)
+    rules, lab = explain(w, "fast")
+    cols, lab_c = explain(w, "fast", "columns")
+    bare, lab_b = explain(w, "fast", "rule-only")
+    assert lab is lab_c is lab_b is True
+    assert cols.startswith("s_speed: " + ", ".join(["3.40"] * len(w["samples"])) + ". ") and cols.endswith(rules)
+    assert "3.40" not in bare and explain(win(s_speed=-1.0), "fast", "rule-only")[0] == bare  # no window in it
+    for style in REASONING:  # every style's answer parses to the label
+        assert parse_decision(decision_answer(w, "fast", style)).answer is True
+        assert parse_decision(decision_answer(w, "stopped", style)).answer is False
+    with pytest.raises(ValueError, match="use one of rules, columns, rule-only"):
+        explain(w, "fast", "vibes")

@@ -177,12 +177,16 @@ def eval_decision(
     max_new_tokens: int = typer.Option(256, "--max-new-tokens", help="Token budget of one completion."),
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
     dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
+    workers: int = typer.Option(1, "--workers", help="Judge in N processes side by side, each with its own copy of "
+                                "the model and its share of the cores (a small model decodes about as fast on one "
+                                "thread as on two, so 2 on 2 cores nearly halves the time). Same answers as 1."),
 ):
     """Decision accuracy (the paper's decision table): every window x eight instructions, judged True/False."""
     from rich.table import Table
 
     from robotxr1_cli.datagen.labels import read_windows
-    from robotxr1_cli.eval.decision import run_eval_decision
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.eval.decision import ParallelJudge, run_eval_decision
     from robotxr1_cli.files import write_json
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import DecisionJudge, write_records
@@ -191,10 +195,20 @@ def eval_decision(
     require_llm(model, "eval-decision")
     windows = read_windows(dataset, limit)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
-    with console.status(f"loading {model}"):
-        judge = DecisionJudge(load_backend(model, opts), opts)
-    with progress_bar("judging", total=len(windows) * 8) as bar:
-        rep = run_eval_decision(judge, windows, progress=bar.advance_to)
+    if workers < 1:
+        raise BadConfig(f"--workers must be 1 or more, got {workers}")
+    judge: DecisionJudge | ParallelJudge
+    if workers > 1:
+        judge = ParallelJudge(model, opts, workers)  # each worker loads the model on its first cases
+    else:
+        with console.status(f"loading {model}"):
+            judge = DecisionJudge(load_backend(model, opts), opts)
+    try:
+        with progress_bar("judging", total=len(windows) * 8) as bar:
+            rep = run_eval_decision(judge, windows, progress=bar.advance_to)
+    finally:
+        if isinstance(judge, ParallelJudge):
+            judge.close()
     t = Table(title=f"Decision accuracy: {rep['model']} on {dataset.name} ({rep['cases']} cases)")
     for c in ("instruction", "accuracy %", "true/false", "failures"):
         t.add_column(c, justify="left" if c == "instruction" else "right")

@@ -79,22 +79,60 @@ def labels(window: dict) -> dict[str, bool]:
     }
 
 
-def explain(window: dict, key: str) -> tuple[str, bool]:
-    """Reasoning computed from the numbers for one instruction: (text, label)."""
+RULES: dict[str, str] = {  # each instruction's rule in words (the label rules above)
+    "stopped": "standing still needs both below 0.1 m/s in magnitude",
+    "reversing": "reversing needs a negative mean s_speed or the flag",
+    "forward": "driving forward needs more than 0.1 m/s",
+    "oscillating": "oscillating needs more than one sign change and |d| of at least 0.3 m",
+    "left_wall": "close to the left wall needs a mean d_left below 0.4 m while moving",
+    "centerline": "the centerline needs at most 0.3 m at every sample while moving",
+    "fast": "faster than 3 m/s needs a mean above 3",
+    "raceline": "the racing line needs |mean d| of at most 0.3 m while moving",
+}
+RULE_ONLY: dict[str, str] = {  # the rules with what they read named, for reasoning that quotes no number
+    "stopped": "Standing still needs a mean s_speed and a mean d_speed both below 0.1 m/s in magnitude.",
+    "reversing": "Reversing needs a negative mean s_speed or the reversing flag.",
+    "forward": "Driving forward needs a mean s_speed above 0.1 m/s.",
+    "oscillating": "Oscillating needs d to change sign more than once and |d| of at least 0.3 m.",
+    "left_wall": "Close to the left wall needs a mean d_left below 0.4 m while moving.",
+    "centerline": "The centerline needs |d_left - d_right| of at most 0.3 m at every sample while moving.",
+    "fast": "Faster than 3 m/s needs a mean s_speed above 3 m/s.",
+    "raceline": "The racing line needs |mean d| of at most 0.3 m while moving.",
+}
+COLUMNS: dict[str, tuple[str, ...]] = {  # the columns each rule reads
+    "stopped": ("s_speed", "d_speed"), "reversing": ("s_speed",), "forward": ("s_speed",), "oscillating": ("d",),
+    "left_wall": ("d_left",), "centerline": ("d_left", "d_right"), "fast": ("s_speed",), "raceline": ("d",),
+}
+REASONING = ("rules", "columns", "rule-only")  # how the rules' SFT answers reason (decision_answer)
+
+
+def explain(window: dict, key: str, style: str = "rules") -> tuple[str, bool]:
+    """Reasoning for one instruction: (text, label). ``rules``: the numbers the rule computes (means, largest
+    values) and the rule; ``columns``: the same after the column values it reads, one per sample, copied from the
+    table; ``rule-only``: the rule alone, no number (a judge then reads the table for its answer directly)."""
+    if style not in REASONING:
+        raise ValueError(f"reasoning style '{style}': use one of {', '.join(REASONING)}")
     f, lab = features(window), labels(window)[key]
+    if style == "rule-only":
+        return RULE_ONLY[key], lab
     ms, md = f["mean_s_speed"], f["mean_d_speed"]
     moving = not (abs(ms) < 0.1 and abs(md) < 0.1)
+    mv = "moving" if moving else "not moving"
     texts = {
-        "stopped": f"The mean s_speed is {ms:.2f} m/s and the mean d_speed is {md:.2f} m/s; standing still needs both below 0.1 m/s in magnitude.",
-        "reversing": f"The mean s_speed is {ms:.2f} m/s and the reversing flag is {bool(window.get('reversing', False))}; reversing needs a negative mean s_speed or the flag.",
-        "forward": f"The mean s_speed is {ms:.2f} m/s; driving forward needs more than 0.1 m/s.",
-        "oscillating": f"d changes sign {f['sign_changes']} times and the largest |d| is {f['max_abs_d']:.2f} m; oscillating needs more than one sign change and |d| of at least 0.3 m.",
-        "left_wall": f"The mean d_left is {f['mean_d_left']:.2f} m and the car is {'moving' if moving else 'not moving'}; close to the left wall needs a mean d_left below 0.4 m while moving.",
-        "centerline": f"The largest |d_left - d_right| is {f['max_wall_asym']:.2f} m and the car is {'moving' if moving else 'not moving'}; the centerline needs at most 0.3 m at every sample while moving.",
-        "fast": f"The mean s_speed is {ms:.2f} m/s; faster than 3 m/s needs a mean above 3.",
-        "raceline": f"The mean d is {f['mean_d']:.2f} m and the car is {'moving' if moving else 'not moving'}; the racing line needs |mean d| of at most 0.3 m while moving.",
+        "stopped": f"The mean s_speed is {ms:.2f} m/s and the mean d_speed is {md:.2f} m/s",
+        "reversing": f"The mean s_speed is {ms:.2f} m/s and the reversing flag is {bool(window.get('reversing', False))}",
+        "forward": f"The mean s_speed is {ms:.2f} m/s",
+        "oscillating": f"d changes sign {f['sign_changes']} times and the largest |d| is {f['max_abs_d']:.2f} m",
+        "left_wall": f"The mean d_left is {f['mean_d_left']:.2f} m and the car is {mv}",
+        "centerline": f"The largest |d_left - d_right| is {f['max_wall_asym']:.2f} m and the car is {mv}",
+        "fast": f"The mean s_speed is {ms:.2f} m/s",
+        "raceline": f"The mean d is {f['mean_d']:.2f} m and the car is {mv}",
     }
-    return texts[key], lab
+    text = f"{texts[key]}; {RULES[key]}."
+    if style == "columns":
+        cols = "; ".join(f"{c}: " + ", ".join(f"{x[c]:.2f}" for x in window["samples"]) for c in COLUMNS[key])
+        text = f"{cols}. {text}"
+    return text, lab
 
 
 def balance(windows: list[dict]) -> dict:

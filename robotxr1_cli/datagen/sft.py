@@ -143,9 +143,10 @@ def mpc_answer(behaviour: str, ref: float | None, params: dict, memories: list[s
     return f"<reasoning>{' '.join(parts)}</reasoning>\n<answer>new_mpc_params = {{{body}}}</answer>"
 
 
-def decision_answer(window: dict, key: str) -> str:
-    """The SFT target for a decision prompt: the rule's reasoning from the numbers, an explanation and the label."""
-    why, label = explain(window, key)
+def decision_answer(window: dict, key: str, reasoning: str = "rules") -> str:
+    """The SFT target for a decision prompt: the rule's reasoning (``labels.explain``'s style), an explanation and
+    the label."""
+    why, label = explain(window, key, reasoning)
     expl = (f"The state {'meets' if label else 'does not meet'} the rule for '{INSTRUCTIONS[key]}'.")
     return (f"<reasoning>{why}</reasoning>\n<explanation>{expl}</explanation>\n"
             f"<answer>Adhering to Human: {label}</answer>")
@@ -244,8 +245,10 @@ def _verify(rows: list[dict], track: str) -> tuple[list[dict], int]:
 
 
 def build_decision(windows: list[dict], teacher: DecisionJudge | None = None, rag_k: int = 5, rag_dir=None,
-                   seed: int = 0, progress=None, verify: bool = False) -> tuple[list[dict], dict]:
-    """Rows of decision SFT data: the rules' own reasoning, or a judge model's answers (``verify``: only right ones)."""
+                   seed: int = 0, progress=None, verify: bool = False,
+                   reasoning: str = "rules") -> tuple[list[dict], dict]:
+    """Rows of decision SFT data: the rules' own reasoning (``reasoning``: its style, ``labels.REASONING``), or a
+    judge model's answers (``verify``: only right ones)."""
     retr = retriever_for("decision", rag_k, rag_dir)
     hints = dict(zip(INSTRUCTIONS, retr.top_k_batch(list(INSTRUCTIONS.values()), rag_k))) if retr else {k: [] for k in INSTRUCTIONS}
     rows: list[dict] = []
@@ -255,7 +258,7 @@ def build_decision(windows: list[dict], teacher: DecisionJudge | None = None, ra
         msgs = decision_messages(INSTRUCTIONS[k], w, hints[k])
         label = bool(w["labels"][k])
         if teacher is None:
-            answer = decision_answer(w, k)
+            answer = decision_answer(w, k, reasoning)
         else:
             judged = teacher.judge_many([(INSTRUCTIONS[k], w)])[0]
             if judged is None:

@@ -106,7 +106,7 @@ def default_workers() -> int:
     return max(1, (os.cpu_count() or 1) // local)
 
 
-def _context():
+def process_context():
     """fork is fastest, but forking a process whose torch thread pools run can hang: then forkserver."""
     if os.name == "nt":
         return mp.get_context("spawn")
@@ -144,7 +144,7 @@ class RolloutPool:
 
     def _start(self):
         if self.workers > 1:
-            self._ex = ProcessPoolExecutor(self.workers, mp_context=_context(), initializer=_init_worker,
+            self._ex = ProcessPoolExecutor(self.workers, mp_context=process_context(), initializer=_init_worker,
                                            initargs=(self.cfg, os.getpid(), rxr_env()))
         else:
             self._roller = Rollers(self.cfg)

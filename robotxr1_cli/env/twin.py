@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from robotxr1_cli.env.mpc import MPC
-from robotxr1_cli.env.pool import _context, adopt_env, default_workers, rxr_env
+from robotxr1_cli.env.pool import adopt_env, default_workers, process_context, rxr_env
 from robotxr1_cli.env.rollout import Roller, RolloutConfig, make_mpc
 from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
 from robotxr1_cli.params import DEFAULTS, param_key
@@ -175,7 +175,7 @@ def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, bool
         _init_worker(rcfg)
         verdicts = [_check_job(j) for j in todo]
     else:
-        with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker,
+        with ProcessPoolExecutor(workers, mp_context=process_context(), initializer=_init_worker,
                                  initargs=(rcfg, rxr_env())) as ex:
             verdicts = list(ex.map(_check_job, todo))
     for (k, r), v in zip(distinct, verdicts):

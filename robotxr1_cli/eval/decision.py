@@ -7,9 +7,14 @@ wrong (and are counted as extraction failures), as in the paper.
 
 from __future__ import annotations
 
+import os
+import sys
 import time
+from typing import Sequence
 
 from robotxr1_cli.datagen.labels import INSTRUCTIONS, cases
+from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.llm.roles import DecisionJudge
 
 
 def run_eval_decision(judge, windows: list[dict], progress=None) -> dict:
@@ -33,3 +38,93 @@ def run_eval_decision(judge, windows: list[dict], progress=None) -> dict:
             "extraction_failures": sum(a is None for a in answers),
             "always_false_baseline_pct": 100.0 * sum(not lab for *_, lab in cs) / max(len(cs), 1),
             "per_instruction": per, "wall_seconds": round(time.perf_counter() - t0, 2)}
+
+
+# --- several judges side by side -------------------------------------------------------------------------------
+# A tiny model decodes about as fast on one thread as on two (llama.cpp's threads wait on each other for a matrix
+# this small), so N processes with a thread each judge about N times as many cases per second as one process.
+
+_WORKER: dict = {}
+CHUNK_WINDOWS = 4  # windows per task: a window's eight cases stay together (they share its prompt prefix)
+
+
+def _init_judge(spec: str, opts, threads: int, env: dict[str, str]) -> None:
+    from robotxr1_cli.env.pool import adopt_env
+
+    adopt_env(env)
+    os.environ["RXR_THREADS"] = os.environ["OMP_NUM_THREADS"] = str(threads)
+    if "torch" in sys.modules:  # a forked worker keeps its owner's torch thread pool size
+        sys.modules["torch"].set_num_threads(threads)
+    _WORKER.clear()
+    _WORKER["spec"], _WORKER["opts"] = spec, opts
+
+
+def _judge_chunk(chunk: list[tuple[str, dict]]) -> tuple[str, list[bool | None], list[dict]]:
+    if "judge" not in _WORKER:  # loaded on the first task, so a load error reaches the owner as itself
+        from robotxr1_cli.llm.backends import load_backend
+
+        _WORKER["judge"] = DecisionJudge(load_backend(_WORKER["spec"], _WORKER["opts"]), _WORKER["opts"])
+    judge = _WORKER["judge"]
+    n = len(judge.records)
+    answers = judge.judge_many(chunk)
+    return judge.name, answers, judge.records[n:]
+
+
+class ParallelJudge:
+    """``DecisionJudge.judge_many`` over ``workers`` processes, each with its own copy of the model ``spec`` names
+    and ``threads`` threads (default: the cores shared out). Answers and records keep the order of the cases, and
+    a window's cases go to one worker together, in order, as a single judge would take them.
+    Use it as a context manager (or call ``close``) so the workers stop."""
+
+    def __init__(self, spec: str, opts, workers: int, threads: int | None = None):
+        from concurrent.futures import ProcessPoolExecutor
+
+        from robotxr1_cli.env.pool import process_context, rxr_env
+
+        if workers < 2:
+            raise BadConfig(f"ParallelJudge needs at least 2 workers, got {workers}; use DecisionJudge for one")
+        self.workers = workers
+        threads = threads or max(1, (os.cpu_count() or 1) // workers)
+        self.name = spec
+        self.records: list[dict] = []
+        self._ex = ProcessPoolExecutor(workers, mp_context=process_context(), initializer=_init_judge,
+                                       initargs=(spec, opts, threads, rxr_env()))
+
+    def judge_many(self, cases: Sequence[tuple[str, dict]], progress=None) -> list[bool | None]:
+        """True or False per (instruction, window) case, None where nothing parsed (see ``DecisionJudge``)."""
+        from concurrent.futures import as_completed
+
+        chunks: list[list[tuple[str, dict]]] = []
+        for c in cases:  # a new chunk every CHUNK_WINDOWS windows (consecutive cases of one window share it)
+            if not chunks or (c[1] is not chunks[-1][-1][1] and
+                              len({id(w) for _, w in chunks[-1]}) >= CHUNK_WINDOWS):
+                chunks.append([])
+            chunks[-1].append(c)
+        futures = {self._ex.submit(_judge_chunk, ch): i for i, ch in enumerate(chunks)}
+        results: list = [None] * len(chunks)
+        done = 0
+        try:
+            for f in as_completed(futures):
+                results[futures[f]] = f.result()
+                done += len(chunks[futures[f]])
+                if progress:
+                    progress(done, len(cases))
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+        answers: list[bool | None] = []
+        for name, a, recs in results:
+            self.name = name
+            answers += a
+            self.records += recs
+        return answers
+
+    def close(self) -> None:
+        self._ex.shutdown(cancel_futures=True)
+
+    def __enter__(self) -> ParallelJudge:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

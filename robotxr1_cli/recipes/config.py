@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from robotxr1_cli.datagen.labels import REASONING
 from robotxr1_cli.errors import BadConfig
 
 
@@ -56,6 +57,7 @@ class PipelineConfig:
     # 150-step run at 80.47 % (docs/training.md).
     decision_sft_steps: int = 150
     decision_sft_windows: int = 200  # decision windows of that stage (x 8 instructions), spread over the train set
+    decision_reasoning: str = "rules"  # how that stage's answers reason: rules | columns | rule-only (labels.explain)
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
     grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
@@ -92,6 +94,8 @@ class PipelineConfig:
             raise BadConfig(f"--recipes '{','.join(self.recipes)}': use paper, rxr or both (paper,rxr)")
         if self.decision_quant not in ("q5_k_m", "f32", "hf"):
             raise BadConfig(f"decision_quant '{self.decision_quant}': use q5_k_m, f32 or hf")
+        if self.decision_reasoning not in REASONING:
+            raise BadConfig(f"decision_reasoning '{self.decision_reasoning}': use one of {', '.join(REASONING)}")
         if self.decision_sft_steps < 0 or self.decision_sft_windows < 1:
             raise BadConfig("decision_sft_steps must be at least 0 (0: no judge stage) and decision_sft_windows at least 1")
         if self.decision_validation_per_style < 1:

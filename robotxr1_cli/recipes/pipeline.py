@@ -37,7 +37,7 @@ from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, default_reference
 from robotxr1_cli.env.families import ensure
 from robotxr1_cli.env.pool import default_workers
 from robotxr1_cli.eval.control import EvalControlConfig, EvalMemo, run_eval_control
-from robotxr1_cli.eval.decision import run_eval_decision
+from robotxr1_cli.eval.decision import ParallelJudge, run_eval_decision
 from robotxr1_cli.files import atomic_path, write_json, write_jsonl
 from robotxr1_cli.llm.backends import load_backend
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions
@@ -130,7 +130,8 @@ def _data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
 def decision_stage_rows(cfg: PipelineConfig) -> list[dict]:
     """The judge stage's SFT rows: ``decision_sft_windows`` training windows spread over the shipped train set, each
     with all eight instructions and the rules' reasoning (the prompt the judge is evaluated with)."""
-    rows, _ = build_decision(read_windows(TRAIN_WINDOWS, cfg.decision_sft_windows), None, rag_k=cfg.rag_k, seed=0)
+    rows, _ = build_decision(read_windows(TRAIN_WINDOWS, cfg.decision_sft_windows), None, rag_k=cfg.rag_k, seed=0,
+                             reasoning=cfg.decision_reasoning)
     return rows
 
 
@@ -283,8 +284,12 @@ class _Evaluator:
         """Decision accuracy of a judge on ``windows`` (``label`` names the set: test, validation)."""
         key = ("decision", str(spec), label, len(windows))
         if key not in self.done:
-            judge = DecisionJudge(load_backend(str(spec), self.dec_opts), self.dec_opts)
-            self.done[key] = run_eval_decision(judge, windows)
+            opts, workers = self.dec_opts, default_workers()
+            if workers > 1:  # a process a core, a thread each: the same answers, a little sooner (language-model.md)
+                with ParallelJudge(str(spec), opts, workers) as judge:
+                    self.done[key] = run_eval_decision(judge, windows)
+            else:
+                self.done[key] = run_eval_decision(DecisionJudge(load_backend(str(spec), opts), opts), windows)
         rep = self.done[key]
         return {"name": name, "source": rep["model"], **{k: v for k, v in rep.items() if k != "model"}, **tags,
                 "set": label}

@@ -74,7 +74,8 @@ def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None
 
         lc.llama_model_default_params = params
         try:
-            return llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=n_threads or _threads(),
+            threads = n_threads or _threads()  # prompt processing too (the library's default is every core)
+            return llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=threads, n_threads_batch=threads,
                                    seed=seed, verbose=False)
         except ValueError as e:
             raise BackendError(f"llama.cpp could not load {path}: {e}") from None
