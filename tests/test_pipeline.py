@@ -218,3 +218,22 @@ def test_an_oracle_teacher_gets_its_sft_data_and_a_validation_row(tmp_path, monk
     ev = _Evaluator(cfg, tmp_path)
     (row,) = ev.validation("oracle", "oracle-oval teacher", {"model": "teacher"}, table_track="oval")
     assert row["track"] == "mixed-100" and row["improvement_pct"] is not None and row["extraction_failures"] == 0
+
+
+def test_the_judge_stage_reasons_in_the_chosen_style_with_the_budget_it_needs():
+    from robotxr1_cli.datagen.labels import COLUMNS, explain, read_windows
+    from robotxr1_cli.paths import TRAIN_WINDOWS
+    from robotxr1_cli.recipes.config import PipelineConfig
+    from robotxr1_cli.recipes.pipeline import decision_stage_rows
+
+    rules = PipelineConfig.for_budget("smoke")
+    cols = PipelineConfig.for_budget("smoke", decision_reasoning="columns")
+    assert rules.decision_budget() == rules.decision_tokens == 96 and cols.decision_budget() == 256
+    a, b = decision_stage_rows(rules), decision_stage_rows(cols)
+    assert [r["messages"][:-1] for r in a] == [r["messages"][:-1] for r in b]  # the same prompts
+    w = read_windows(TRAIN_WINDOWS, rules.decision_sft_windows)[0]
+    for ra, rb in zip(a[:8], b[:8]):
+        key = ra["instruction"]
+        assert explain(w, key)[0] in ra["messages"][-1]["content"]
+        assert rb["messages"][-1]["content"].startswith(f"<reasoning>{COLUMNS[key][0]}: ")
+        assert ra["label"] == rb["label"] and f"Adhering to Human: {ra['label']}" in rb["messages"][-1]["content"]

@@ -38,6 +38,7 @@ def tiny_pipeline(
     grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per recipe and seed."),
     grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+    decision_reasoning: str = typer.Option(None, "--decision-reasoning", help="How the judge stage's SFT answers reason: rules (the numbers each rule computes; chosen on validation), columns (the table values each rule reads, then the numbers) or rule-only (no number). [rules]"),
     verify: bool = typer.Option(None, "--verify/--no-verify", help="Drive B' again with the digital twin for the Q5_K_M drivers. [on]"),
     publish: Path = typer.Option(None, "--publish", help="Also write tiny-pipeline.md and tiny-pipeline.json into this folder (make tiny-pipeline: docs/results)."),
 ):
@@ -50,6 +51,7 @@ def tiny_pipeline(
         recipes=tuple(r.strip() for r in recipes.split(",") if r.strip()) if recipes is not None else None,
         grpo_mpc_steps=grpo_mpc_steps, grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
         grpo_tracks=grpo_tracks, oracle_track=oracle_track, validation_tracks=validation_tracks, verify=verify,
+        decision_reasoning=decision_reasoning,
         publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
     t = time.perf_counter()
     report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))

@@ -57,7 +57,11 @@ class PipelineConfig:
     # 150-step run at 80.47 % (docs/training.md).
     decision_sft_steps: int = 150
     decision_sft_windows: int = 200  # decision windows of that stage (x 8 instructions), spread over the train set
-    decision_reasoning: str = "rules"  # how that stage's answers reason: rules | columns | rule-only (labels.explain)
+    # How that stage's answers reason (labels.explain): rules (the numbers each rule computes), columns (the values
+    # it reads, copied from the table, first) or rule-only (no number). Chosen on the validation windows at 150
+    # steps: rules 80.47 %, rule-only 82.81 % (each instruction's majority label, whatever the window: it ignores
+    # the state), columns 70.31 % (always False; it miscopies the columns). rules stays (docs/training.md).
+    decision_reasoning: str = "rules"
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
     grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
@@ -77,6 +81,10 @@ class PipelineConfig:
     verify: bool = True  # B' of the Q5_K_M drivers again with the digital twin (its own row)
     publish: str | None = None  # a folder for tiny-pipeline.md and tiny-pipeline.json (docs/results)
     command: str = field(default="", repr=False)  # the command line that ran it (for the published files)
+
+    def decision_budget(self) -> int:
+        """The decision role's token budget: ``decision_tokens``, or 256 for the columns style (up to 226 tokens)."""
+        return max(self.decision_tokens, 256) if self.decision_reasoning == "columns" else self.decision_tokens
 
     def recipe(self, name: str) -> Recipe:
         """A recipe with this run's overrides."""

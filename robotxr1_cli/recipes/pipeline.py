@@ -169,7 +169,7 @@ def decision_sft_fields(cfg: PipelineConfig, sft: str, out: Path) -> dict:
 
 def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
     return {**_grpo_fields(cfg, sft, out, seed), "max_steps": cfg.grpo_decision_steps,
-            "max_completion_length": cfg.decision_tokens}
+            "max_completion_length": cfg.decision_budget()}
 
 
 def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say,
@@ -246,7 +246,7 @@ class _Evaluator:
     def __init__(self, cfg: PipelineConfig, out: Path):
         self.cfg = cfg
         self.opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.completion_tokens)
-        self.dec_opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.decision_tokens)
+        self.dec_opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.decision_budget())
         self.val_tracks = track_list(cfg.validation_tracks)
         ensure(self.val_tracks)
         self.val_sets = {t: str(check_set(out / f"validation_{t}.json", cfg.validation_per_behaviour, t, seed=2000))
