@@ -56,7 +56,7 @@ def test_tiny_pipeline_refuses_an_unknown_training_track_before_it_trains(tmp_pa
                        (("--teacher", "default"), "--teacher 'default': use upstream, memories"),
                        (("--validation-tracks", "grand_tour"), "the Grand Tour is B'"),
                        (("--validation-tracks", "nowhere"), "track 'nowhere' not found"),
-                       (("--decision-reasoning", "vibes"), "decision_reasoning 'vibes': use one of rules")):
+                       (("--decision-reasoning", "vibes"), "--decision-reasoning 'vibes': use one of rules")):
         p = _rxr("tiny-pipeline", "--out", str(tmp_path / "p"), *args)
         assert p.returncode == 1 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
         assert not (tmp_path / "p").exists()

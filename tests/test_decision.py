@@ -157,3 +157,39 @@ def test_reasoning_styles_keep_the_label_and_quote_what_they_say():
         assert parse_decision(decision_answer(w, "stopped", style)).answer is False
     with pytest.raises(ValueError, match="use one of rules, columns, rule-only"):
         explain(w, "fast", "vibes")
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_parallel_judges_die_with_their_killed_owner(tiny_q5):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import time\n"
+        "from robotxr1_cli.datagen.labels import read_windows\nfrom robotxr1_cli.paths import TEST_WINDOWS\n"
+        "from robotxr1_cli.eval.decision import ParallelJudge, run_eval_decision\n"
+        "from robotxr1_cli.llm.roles import LLMOptions\n"
+        f"j = ParallelJudge({str(tiny_q5)!r}, LLMOptions(rag_k=0, max_new_tokens=8), 2, threads=1)\n"
+        "run_eval_decision(j, read_windows(TEST_WINDOWS, 8))\n"
+        "print(' '.join(map(str, j.pids())), flush=True)\n"
+        "time.sleep(120)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    pids = [int(x) for x in p.stdout.readline().split()]
+    def alive(pid: int) -> bool:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                return f.read().split()[2] != "Z"  # a zombie has exited
+        except FileNotFoundError:
+            return False
+
+    assert len(pids) == 2 and all(alive(x) for x in pids)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(alive(x) for x in pids):
+        time.sleep(0.2)
+    assert not any(alive(x) for x in pids), "judge workers outlived their killed owner"

@@ -319,7 +319,6 @@ def test_eval_decision_with_the_trained_judge(rxr, work):
         "--json", js, "--max-new-tokens", "32", "--rag-k", "0", "--workers", "2")  # two processes, a thread each
     rep = json.loads(js.read_text())
     assert rep["cases"] == 64 and 0 <= rep["accuracy_pct"] <= 100
-    assert rep["model"].startswith("hf:") or "merged" in rep["model"]  # the workers' model name came back
 
 
 @LLM

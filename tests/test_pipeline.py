@@ -229,6 +229,7 @@ def test_the_judge_stage_reasons_in_the_chosen_style_with_the_budget_it_needs():
     rules = PipelineConfig.for_budget("smoke")
     cols = PipelineConfig.for_budget("smoke", decision_reasoning="columns")
     assert rules.decision_budget() == rules.decision_tokens == 96 and cols.decision_budget() == 256
+    assert PipelineConfig.for_budget("smoke", decision_reasoning="columns", decision_sft_steps=0).decision_budget() == 96
     a, b = decision_stage_rows(rules), decision_stage_rows(cols)
     assert [r["messages"][:-1] for r in a] == [r["messages"][:-1] for r in b]  # the same prompts
     w = read_windows(TRAIN_WINDOWS, rules.decision_sft_windows)[0]

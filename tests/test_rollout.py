@@ -177,8 +177,8 @@ def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_paren
     script = (
         "import sys, time, torch\n"  # torch's thread pools are up: the pool must not fork this process
         "torch.ones(64, 64) @ torch.ones(64, 64)\n"
-        "from robotxr1_cli.env.rollout import RolloutConfig\nfrom robotxr1_cli.env.pool import RolloutPool, _context\n"
-        "assert _context().get_start_method() == 'forkserver'\n"
+        "from robotxr1_cli.env.rollout import RolloutConfig\nfrom robotxr1_cli.env.pool import RolloutPool, process_context\n"
+        "assert process_context().get_start_method() == 'forkserver'\n"
         "pool = RolloutPool(RolloutConfig(track='oval', settle_s=0.5, record_samples=50), 2).__enter__()\n"
         "r = pool.map([({}, None), ({'qn': 5}, None)])\n"
         "assert not r[0].crashed\n"
@@ -196,11 +196,11 @@ def test_workers_of_a_forkserver_started_earlier_see_the_owners_current_rxr_home
 
     script = (
         "import os, torch\n"
-        "from robotxr1_cli.env.pool import rollout_many, _context\n"
+        "from robotxr1_cli.env.pool import rollout_many, process_context\n"
         "from robotxr1_cli.env.rollout import RolloutConfig\n"
         "from robotxr1_cli.env.twin import check_from_start\n"
         "from robotxr1_cli.env.families import ensure\n"
-        "assert _context().get_start_method() == 'forkserver'\n"
+        "assert process_context().get_start_method() == 'forkserver'\n"
         f"os.environ['RXR_HOME'] = {str(tmp_path / 'a')!r}\n"
         "cfg = RolloutConfig(track='oval', settle_s=0.5, record_samples=50)\n"
         "rollout_many(cfg, [({}, None), ({'qn': 5}, None)], workers=2)\n"  # the forkserver starts here

@@ -178,8 +178,9 @@ def eval_decision(
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
     dtype: str = lo.DTYPE, timeout: float = lo.TIMEOUT,
     workers: int = typer.Option(1, "--workers", help="Judge in N processes side by side, each with its own copy of "
-                                "the model and its share of the cores (a small model decodes about as fast on one "
-                                "thread as on two, so 2 on 2 cores nearly halves the time). Same answers as 1."),
+                                "the model and its share of the cores; greedy answers (--temperature 0) are the "
+                                "same as with 1. It pays on many cores: a small model scales poorly over threads "
+                                "(6 % faster with 2 on 2 cores)."),
 ):
     """Decision accuracy (the paper's decision table): every window x eight instructions, judged True/False."""
     from rich.table import Table

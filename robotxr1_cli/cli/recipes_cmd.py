@@ -38,7 +38,7 @@ def tiny_pipeline(
     grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per recipe and seed."),
     grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
-    decision_reasoning: str = typer.Option(None, "--decision-reasoning", help="How the judge stage's SFT answers reason: rules (the numbers each rule computes; chosen on validation), columns (the table values each rule reads, then the numbers) or rule-only (no number). [rules]"),
+    decision_reasoning: str = typer.Option(None, "--decision-reasoning", help="How the judge stage's SFT answers reason: rules (the numbers each rule computes), columns (the table values each rule reads, then the numbers) or rule-only (no number). On validation none beat each instruction's majority label, so rules, the only one that reads the state, stays (docs/training.md). [rules]"),
     verify: bool = typer.Option(None, "--verify/--no-verify", help="Drive B' again with the digital twin for the Q5_K_M drivers. [on]"),
     publish: Path = typer.Option(None, "--publish", help="Also write tiny-pipeline.md and tiny-pipeline.json into this folder (make tiny-pipeline: docs/results)."),
 ):

@@ -35,7 +35,7 @@ def _alive(pid: int) -> bool:
         return True
 
 
-def _exit_with_parent(main_pid: int) -> None:
+def exit_with_parent(main_pid: int) -> None:
     """A worker must never outlive the process that owns its pool (kill -9, an out-of-memory kill).
 
     The direct parent is the owner (fork) or the forkserver it started; the kernel kills the worker when
@@ -81,7 +81,7 @@ def adopt_env(env: dict[str, str]) -> None:
 
 def _init_worker(cfg: RolloutConfig, main_pid: int, env: dict[str, str]):
     global _ROLLER
-    _exit_with_parent(main_pid)
+    exit_with_parent(main_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     adopt_env(env)
     _ROLLER = Rollers(cfg)

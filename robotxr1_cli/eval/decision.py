@@ -41,16 +41,18 @@ def run_eval_decision(judge, windows: list[dict], progress=None) -> dict:
 
 
 # --- several judges side by side -------------------------------------------------------------------------------
-# A tiny model decodes about as fast on one thread as on two (llama.cpp's threads wait on each other for a matrix
-# this small), so N processes with a thread each judge about N times as many cases per second as one process.
+# N processes with a share of the cores each, in place of one process with all of them. For a model this small
+# llama.cpp's threads scale poorly, so processes can do better on many cores; on 2 cores the gain was 6 %
+# (docs/language-model.md).
 
 _WORKER: dict = {}
 CHUNK_WINDOWS = 4  # windows per task: a window's eight cases stay together (they share its prompt prefix)
 
 
-def _init_judge(spec: str, opts, threads: int, env: dict[str, str]) -> None:
-    from robotxr1_cli.env.pool import adopt_env
+def _init_judge(spec: str, opts, threads: int, env: dict[str, str], owner: int) -> None:
+    from robotxr1_cli.env.pool import adopt_env, exit_with_parent
 
+    exit_with_parent(owner)  # a judge never outlives the process that owns it
     adopt_env(env)
     os.environ["RXR_THREADS"] = os.environ["OMP_NUM_THREADS"] = str(threads)
     if "torch" in sys.modules:  # a forked worker keeps its owner's torch thread pool size
@@ -72,23 +74,28 @@ def _judge_chunk(chunk: list[tuple[str, dict]]) -> tuple[str, list[bool | None],
 
 class ParallelJudge:
     """``DecisionJudge.judge_many`` over ``workers`` processes, each with its own copy of the model ``spec`` names
-    and ``threads`` threads (default: the cores shared out). Answers and records keep the order of the cases, and
-    a window's cases go to one worker together, in order, as a single judge would take them.
-    Use it as a context manager (or call ``close``) so the workers stop."""
+    and ``threads`` threads (default: ``RXR_THREADS`` or every core, shared out). Answers and records keep the order
+    of the cases, and a window's cases go to one worker together, in order, as a single judge would take them:
+    greedy answers (temperature 0) are those of one process. Use it as a context manager (or call ``close``) so
+    the workers stop."""
 
     def __init__(self, spec: str, opts, workers: int, threads: int | None = None):
+        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        from robotxr1_cli.env.pool import process_context, rxr_env
+        from robotxr1_cli.env.pool import rxr_env
+        from robotxr1_cli.llm.backends.gguf import llm_threads
 
         if workers < 2:
             raise BadConfig(f"ParallelJudge needs at least 2 workers, got {workers}; use DecisionJudge for one")
         self.workers = workers
-        threads = threads or max(1, (os.cpu_count() or 1) // workers)
+        threads = threads or max(1, llm_threads() // workers)
         self.name = spec
         self.records: list[dict] = []
-        self._ex = ProcessPoolExecutor(workers, mp_context=process_context(), initializer=_init_judge,
-                                       initargs=(spec, opts, threads, rxr_env()))
+        # never fork: the owner may run threads (a progress bar's, torch's) that a forked child would inherit mid-lock
+        ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
+        self._ex = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_judge,
+                                       initargs=(spec, opts, threads, rxr_env(), os.getpid()))
 
     def judge_many(self, cases: Sequence[tuple[str, dict]], progress=None) -> list[bool | None]:
         """True or False per (instruction, window) case, None where nothing parsed (see ``DecisionJudge``)."""
@@ -119,6 +126,10 @@ class ParallelJudge:
             answers += a
             self.records += recs
         return answers
+
+    def pids(self) -> list[int]:
+        """The worker processes' ids (they start with the first cases)."""
+        return sorted(getattr(self._ex, "_processes", None) or {})
 
     def close(self) -> None:
         self._ex.shutdown(cancel_futures=True)

@@ -83,8 +83,10 @@ class PipelineConfig:
     command: str = field(default="", repr=False)  # the command line that ran it (for the published files)
 
     def decision_budget(self) -> int:
-        """The decision role's token budget: ``decision_tokens``, or 256 for the columns style (up to 226 tokens)."""
-        return max(self.decision_tokens, 256) if self.decision_reasoning == "columns" else self.decision_tokens
+        """The decision role's token budget: ``decision_tokens``, or 256 for a judge stage in the columns style
+        (its answers take up to 226 tokens)."""
+        columns = self.decision_reasoning == "columns" and self.decision_sft_steps > 0
+        return max(self.decision_tokens, 256) if columns else self.decision_tokens
 
     def recipe(self, name: str) -> Recipe:
         """A recipe with this run's overrides."""
@@ -103,7 +105,7 @@ class PipelineConfig:
         if self.decision_quant not in ("q5_k_m", "f32", "hf"):
             raise BadConfig(f"decision_quant '{self.decision_quant}': use q5_k_m, f32 or hf")
         if self.decision_reasoning not in REASONING:
-            raise BadConfig(f"decision_reasoning '{self.decision_reasoning}': use one of {', '.join(REASONING)}")
+            raise BadConfig(f"--decision-reasoning '{self.decision_reasoning}': use one of {', '.join(REASONING)}")
         if self.decision_sft_steps < 0 or self.decision_sft_windows < 1:
             raise BadConfig("decision_sft_steps must be at least 0 (0: no judge stage) and decision_sft_windows at least 1")
         if self.decision_validation_per_style < 1:

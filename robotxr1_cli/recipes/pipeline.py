@@ -129,7 +129,8 @@ def _data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
 
 def decision_stage_rows(cfg: PipelineConfig) -> list[dict]:
     """The judge stage's SFT rows: ``decision_sft_windows`` training windows spread over the shipped train set, each
-    with all eight instructions and the rules' reasoning (the prompt the judge is evaluated with)."""
+    with all eight instructions and the rules' answers in ``decision_reasoning``'s style (the prompt the judge is
+    evaluated with)."""
     rows, _ = build_decision(read_windows(TRAIN_WINDOWS, cfg.decision_sft_windows), None, rag_k=cfg.rag_k, seed=0,
                              reasoning=cfg.decision_reasoning)
     return rows
@@ -284,8 +285,10 @@ class _Evaluator:
         """Decision accuracy of a judge on ``windows`` (``label`` names the set: test, validation)."""
         key = ("decision", str(spec), label, len(windows))
         if key not in self.done:
+            # a GGUF judge: a process a core, a thread each, the same answers a little sooner (docs/language-model.md);
+            # a Hugging Face judge (the untrained model) stays in this process
             opts, workers = self.dec_opts, default_workers()
-            if workers > 1:  # a process a core, a thread each: the same answers, a little sooner (language-model.md)
+            if workers > 1 and str(spec).endswith(".gguf"):
                 with ParallelJudge(str(spec), opts, workers) as judge:
                     self.done[key] = run_eval_decision(judge, windows)
             else:

@@ -47,7 +47,7 @@ def use_extra_bufts() -> bool:
     return not cpu_has_amx()
 
 
-def _threads() -> int:
+def llm_threads() -> int:
     """llama.cpp's threads: ``$RXR_THREADS`` when set (tests running side by side), else every core."""
     env = os.environ.get("RXR_THREADS", "")
     return int(env) if env.isdigit() and int(env) > 0 else max(1, os.cpu_count() or 1)
@@ -74,7 +74,7 @@ def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None
 
         lc.llama_model_default_params = params
         try:
-            threads = n_threads or _threads()  # prompt processing too (the library's default is every core)
+            threads = n_threads or llm_threads()  # prompt processing too (the library's default is every core)
             return llama_cpp.Llama(model_path=str(path), n_ctx=n_ctx, n_threads=threads, n_threads_batch=threads,
                                    seed=seed, verbose=False)
         except ValueError as e:
