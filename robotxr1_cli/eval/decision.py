@@ -55,7 +55,7 @@ def _init_judge(spec: str, opts, threads: int, env: dict[str, str], owner: int) 
     exit_with_parent(owner)  # a judge never outlives the process that owns it
     adopt_env(env)
     os.environ["RXR_THREADS"] = os.environ["OMP_NUM_THREADS"] = str(threads)
-    if "torch" in sys.modules:  # a forked worker keeps its owner's torch thread pool size
+    if "torch" in sys.modules:  # already imported (by what the forkserver preloaded): its pool is sized now
         sys.modules["torch"].set_num_threads(threads)
     _WORKER.clear()
     _WORKER["spec"], _WORKER["opts"] = spec, opts
