@@ -104,3 +104,37 @@ def retriever_mpc(rxr_home):
     from robotxr1_cli.llm.rag import load_retriever
 
     return load_retriever("mpc")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"  # a zombie has exited
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+
+
+def _kill_owner_and_check_workers(script: str) -> None:
+    """Run ``script`` (it prints its pool's two worker pids), kill -9 it, and expect the workers gone within 10 s."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    pids = [int(x) for x in p.stdout.readline().split()]
+    assert len(pids) == 2 and all(_alive(x) for x in pids)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(x) for x in pids):
+        time.sleep(0.2)
+    assert not any(_alive(x) for x in pids), "workers outlived their killed owner"
+
+
+@pytest.fixture
+def kill_owner_and_check_workers():
+    """The check that a pool's workers die with their owner (rollout pools, parallel judges); Linux (/proc)."""
+    return _kill_owner_and_check_workers

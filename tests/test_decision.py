@@ -160,13 +160,7 @@ def test_reasoning_styles_keep_the_label_and_quote_what_they_say():
 
 
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
-def test_parallel_judges_die_with_their_killed_owner(tiny_q5):
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
+def test_parallel_judges_die_with_their_killed_owner(tiny_q5, kill_owner_and_check_workers):
     script = (
         "import time\n"
         "from robotxr1_cli.datagen.labels import read_windows\nfrom robotxr1_cli.paths import TEST_WINDOWS\n"
@@ -177,19 +171,4 @@ def test_parallel_judges_die_with_their_killed_owner(tiny_q5):
         "print(' '.join(map(str, j.pids())), flush=True)\n"
         "time.sleep(120)\n"
     )
-    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    pids = [int(x) for x in p.stdout.readline().split()]
-    def alive(pid: int) -> bool:
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                return f.read().split()[2] != "Z"  # a zombie has exited
-        except FileNotFoundError:
-            return False
-
-    assert len(pids) == 2 and all(alive(x) for x in pids)
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    deadline = time.time() + 10
-    while time.time() < deadline and any(alive(x) for x in pids):
-        time.sleep(0.2)
-    assert not any(alive(x) for x in pids), "judge workers outlived their killed owner"
+    kill_owner_and_check_workers(script)

@@ -109,38 +109,8 @@ def test_random_parameters_always_give_finite_metrics(grand_tour):
         assert r.crashed or r.metrics["E_C"] < 5
 
 
-def _alive(pid: int) -> bool:
-
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split()[2] != "Z"  # a zombie has exited
-    except FileNotFoundError:
-        return False
-    except OSError:
-        return True
-
-
-def _kill_owner_and_check_workers(script: str) -> None:
-    """Run ``script`` (it prints its pool's worker pids), kill -9 it, and expect the workers gone within 10 s."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    pids = [int(x) for x in p.stdout.readline().split()]
-    assert len(pids) == 2 and all(_alive(x) for x in pids)
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    deadline = time.time() + 10
-    while time.time() < deadline and any(_alive(x) for x in pids):
-        time.sleep(0.2)
-    assert not any(_alive(x) for x in pids), "rollout workers outlived their killed parent"
-
-
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
-def test_workers_exit_when_their_parent_is_killed(tmp_path):
+def test_workers_exit_when_their_parent_is_killed(tmp_path, kill_owner_and_check_workers):
 
     script = (
         "import sys, time\n"
@@ -150,7 +120,7 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path):
         "print(' '.join(map(str, pool.pids())), flush=True)\n"
         "time.sleep(120)\n"
     )
-    _kill_owner_and_check_workers(script)
+    kill_owner_and_check_workers(script)
 
 
 def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
@@ -172,7 +142,7 @@ def test_map_safe_turns_a_dead_worker_into_none_and_recovers():
 
 
 @pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
-def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_parent():
+def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_parent(kill_owner_and_check_workers):
 
     script = (
         "import sys, time, torch\n"  # torch's thread pools are up: the pool must not fork this process
@@ -185,7 +155,7 @@ def test_workers_started_after_torch_use_forkserver_and_still_die_with_the_paren
         "print(' '.join(map(str, pool.pids())), flush=True)\n"
         "time.sleep(120)\n"
     )
-    _kill_owner_and_check_workers(script)
+    kill_owner_and_check_workers(script)
 
 
 def test_workers_of_a_forkserver_started_earlier_see_the_owners_current_rxr_home(tmp_path):

@@ -88,7 +88,6 @@ class ParallelJudge:
 
         if workers < 2:
             raise BadConfig(f"ParallelJudge needs at least 2 workers, got {workers}; use DecisionJudge for one")
-        self.workers = workers
         threads = threads or max(1, llm_threads() // workers)
         self.name = spec
         self.records: list[dict] = []
@@ -100,26 +99,19 @@ class ParallelJudge:
     def judge_many(self, cases: Sequence[tuple[str, dict]], progress=None) -> list[bool | None]:
         """True or False per (instruction, window) case, None where nothing parsed (see ``DecisionJudge``)."""
         from concurrent.futures import as_completed
+        from itertools import groupby
 
-        chunks: list[list[tuple[str, dict]]] = []
-        for c in cases:  # a new chunk every CHUNK_WINDOWS windows (consecutive cases of one window share it)
-            if not chunks or (c[1] is not chunks[-1][-1][1] and
-                              len({id(w) for _, w in chunks[-1]}) >= CHUNK_WINDOWS):
-                chunks.append([])
-            chunks[-1].append(c)
+        # a window's consecutive cases stay together; a task takes CHUNK_WINDOWS windows
+        by_window = [list(g) for _, g in groupby(cases, key=lambda c: id(c[1]))]
+        chunks = [sum(by_window[i:i + CHUNK_WINDOWS], []) for i in range(0, len(by_window), CHUNK_WINDOWS)]
         futures = {self._ex.submit(_judge_chunk, ch): i for i, ch in enumerate(chunks)}
         results: list = [None] * len(chunks)
         done = 0
-        try:
-            for f in as_completed(futures):
-                results[futures[f]] = f.result()
-                done += len(chunks[futures[f]])
-                if progress:
-                    progress(done, len(cases))
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+        for f in as_completed(futures):  # on an error, close() cancels what has not started
+            results[futures[f]] = f.result()
+            done += len(chunks[futures[f]])
+            if progress:
+                progress(done, len(cases))
         answers: list[bool | None] = []
         for name, a, recs in results:
             self.name = name
@@ -129,7 +121,7 @@ class ParallelJudge:
 
     def pids(self) -> list[int]:
         """The worker processes' ids (they start with the first cases)."""
-        return sorted(getattr(self._ex, "_processes", None) or {})
+        return sorted(self._ex._processes or {})  # the standard library's only record of them (as RolloutPool)
 
     def close(self) -> None:
         self._ex.shutdown(cancel_futures=True)
