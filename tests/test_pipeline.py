@@ -160,6 +160,8 @@ def test_report_and_published_numbers_agree(tmp_path):
     assert twin["wall_contacts"] is None and twin["wall_hits"] == 0 and twin["quant"] == "q5_k_m"
     assert len(pub["rows"]) == len(res["control"]) and pub["validation"][0]["track"] == "mixed-100"
     assert pub["summary"]["rxr"]["grpo_f32"] == [4.0, 2.0] and len(pub["done_when"]) == 3
+    assert pub["config"]["grpo_mpc_steps"] == 1 and pub["config"]["seeds"] == [0, 1, 2]  # what a trend reads
+    assert "out" not in pub["config"]  # the run's own folder stays out of a published file
     assert wall_hits(res["control"][-1]) == 0  # a twin row counts the hits after the shield
 
 

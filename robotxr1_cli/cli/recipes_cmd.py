@@ -56,3 +56,29 @@ def tiny_pipeline(
     t = time.perf_counter()
     report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
     console.print(f"wrote {report}" + (f", {publish}/tiny-pipeline.md and tiny-pipeline.json" if publish else ""))
+
+
+def trend(
+    runs: list[Path] = typer.Argument(..., help="Published tiny-pipeline.json files (rxr tiny-pipeline --publish), e.g. docs/results/tiny-pipeline.json docs/results/paper-grpo30/tiny-pipeline.json."),
+    out: Path = typer.Option(Path("docs/results/trend.md"), "--out", help="The Markdown trend."),
+    plot: Path = typer.Option(None, "--plot", help="Also plot SFT+GRPO (mean ± sd) against grpo-mpc steps, B' and validation, as a PNG."),
+    csv: Path = typer.Option(None, "--csv", help="Also write the rows as CSV."),
+):
+    """Published tiny-pipeline runs side by side, by training budget: does a longer budget move the paper's claims?"""
+    from rich.table import Table
+
+    from robotxr1_cli.files import write_csv
+    from robotxr1_cli.recipes.trend import write_trend
+
+    rows = write_trend(list(runs), out, plot)
+    if csv:
+        write_csv(csv, rows)
+    table = Table("recipe", "grpo-mpc steps", "B' SFT", "B' SFT+GRPO", "gain", "2 x spread", "decision %")
+    for r in rows:
+        table.add_row(r["recipe"], str(r["grpo_mpc_steps"]), f"{r['b_sft']:+.1f}" if r["b_sft"] is not None else "-",
+                      f"{r['b_grpo']:+.1f} ± {r['b_grpo_sd']:.1f}" if r["b_grpo"] is not None else "-",
+                      f"{r['gain']:+.1f}" if r["gain"] is not None else "-",
+                      f"{r['twice_spread']:.1f}" if r["twice_spread"] is not None else "-",
+                      f"{r['decision']:.2f}" if r["decision"] is not None else "-")
+    console.print(table)
+    console.print(f"wrote {out}" + (f", {plot}" if plot else "") + (f", {csv}" if csv else ""))

@@ -311,10 +311,15 @@ def _pub_dec(r: dict) -> dict:
             "extraction_failures": r["extraction_failures"]}
 
 
+# the run's own paths and command line: the published file has the command, and a user's folders are theirs
+PRIVATE_CONFIG = ("out", "publish", "command")
+
+
 def published_json(res: dict) -> dict:
     """The numbers in the issue's schema: commit, command, seconds, B' rows, decision rows (and validation rows)."""
     return {"commit": res.get("commit"), "command": res.get("command"), "seconds": res.get("seconds"),
             "protocol": res["config"]["eval_protocol"], "recipes": res["recipes"],
+            "config": {k: v for k, v in res["config"].items() if k not in PRIVATE_CONFIG},
             "rows": [_pub_row(r) for r in res["control"]],
             "validation": [_pub_row(r) for r in res["validation"]],
             "decision": [_pub_dec(r) for r in res["decision"]],

@@ -1,0 +1,146 @@
+"""The trend across published tiny-pipeline runs (``rxr trend``): one row per run and recipe, by training budget.
+
+Each published ``tiny-pipeline.json`` holds one budget's numbers; set side by side they say whether a longer budget
+moves the paper's claims: SFT+GRPO against SFT on B' (mean ± sd over the GRPO seeds), the same on the validation
+tracks where the choices were made, and the decision accuracy of the judge chosen on the validation windows."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from robotxr1_cli.errors import BadData
+from robotxr1_cli.files import atomic_path
+
+# the budget fields a trend is ordered by, the training steps of each stage (config keys of a published run)
+BUDGET = ("sft_short_steps", "sft_steps", "grpo_mpc_steps", "decision_sft_steps", "grpo_decision_steps")
+
+
+def load_run(path: str | Path) -> dict:
+    """One published run, checked for what a trend reads (its summary and the config that made it)."""
+    p = Path(path)
+    try:
+        run = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise BadData(f"{p}: no such file; give tiny-pipeline.json files that `rxr tiny-pipeline --publish` wrote") from None
+    except json.JSONDecodeError as e:
+        raise BadData(f"{p}: not JSON ({e.msg} at line {e.lineno}); give a tiny-pipeline.json") from None
+    if not isinstance(run, dict) or "summary" not in run:
+        raise BadData(f"{p}: no 'summary'; give a tiny-pipeline.json that `rxr tiny-pipeline --publish` wrote")
+    missing = [k for k in BUDGET if k not in (run.get("config") or {})]
+    if missing:
+        raise BadData(f"{p}: its config lacks {', '.join(missing)} (published before runs recorded their budget); "
+                      "rerun it with `rxr tiny-pipeline --publish`")
+    run["file"] = str(p)
+    return run
+
+
+def _cell(pair) -> tuple[float | None, float | None]:
+    return (None, None) if not pair else (float(pair[0]), float(pair[1]))
+
+
+def _decision(run: dict) -> float | None:
+    """Test-window accuracy of the judge chosen on the validation windows (older runs: the best on test)."""
+    rows = [r for r in run.get("decision") or [] if r.get("model") == "sft+grpo"]
+    choice = (run.get("decision_choice") or {}).get("name")
+    chosen = [r for r in rows if r.get("name") == choice] if choice else rows
+    return max((r["accuracy"] for r in chosen), default=None)
+
+
+def trend_rows(runs: list[dict]) -> list[dict]:
+    """One row per run and recipe: its budget, B' and validation cells (mean, sd), the closed-loop gain against
+    twice the seed spread, the chosen judge's test accuracy and the run's wall time; by recipe, then budget."""
+    out = []
+    for run in runs:
+        cfg = run["config"]
+        for recipe, s in run["summary"].items():
+            sft, _ = _cell(s.get("sft_f32"))
+            grpo, sd = _cell(s.get("grpo_f32"))
+            vs, _ = _cell(s.get("val_sft"))
+            vg, vsd = _cell(s.get("val_grpo"))
+            q, qsd = _cell(s.get("grpo_q5_k_m"))
+            gain = None if grpo is None or sft is None else grpo - sft
+            out.append({"recipe": recipe, "commit": run.get("commit"), "file": run["file"],
+                        **{k: cfg[k] for k in BUDGET}, "seeds": len(cfg.get("seeds") or []),
+                        "seconds": run.get("seconds"), "b_sft": sft, "b_grpo": grpo, "b_grpo_sd": sd,
+                        "gain": gain, "twice_spread": None if sd is None else 2 * sd,
+                        "closed_loop_helps": None if gain is None or sd is None else gain > 2 * sd,
+                        "b_grpo_q5_k_m": q, "b_grpo_q5_k_m_sd": qsd, "val_sft": vs, "val_grpo": vg,
+                        "val_grpo_sd": vsd, "decision": _decision(run)})
+    return sorted(out, key=lambda r: (r["recipe"], *(r[k] for k in BUDGET)))
+
+
+def _pm(m, sd) -> str:
+    return "-" if m is None else f"{m:+.1f}" + ("" if sd is None else f" ± {sd:.1f}")
+
+
+def render_trend(rows: list[dict]) -> str:
+    """The trend as Markdown: a table per recipe, rows in budget order."""
+    lines = ["# tiny-pipeline trend", "",
+             "Published runs side by side, ordered by training budget (improvement % over the default MPC; "
+             "SFT+GRPO: mean ± sd over the GRPO seeds; SFT is one run). Closed loop helps when SFT+GRPO beats SFT "
+             "on B' by more than twice the seed spread. Decision: the test-window accuracy of the judge chosen on "
+             "the validation windows. Made by `rxr trend`.", ""]
+    for recipe in dict.fromkeys(r["recipe"] for r in rows):
+        lines += [f"## {recipe}", "",
+                  "| SFT steps | grpo-mpc steps | judge steps | grpo-decision steps | seeds | validation SFT+GRPO "
+                  "| B' SFT | B' SFT+GRPO | B' SFT+GRPO Q5_K_M | gain | 2 x spread | closed loop helps | decision % "
+                  "| seconds | commit |",
+                  "|" + "---|" * 15]
+        for r in (x for x in rows if x["recipe"] == recipe):
+            helps = {None: "-", True: "yes", False: "no"}[r["closed_loop_helps"]]
+            dec = "-" if r["decision"] is None else f"{r['decision']:.2f}"
+            twice = "-" if r["twice_spread"] is None else f"{r['twice_spread']:.1f}"
+            secs = "-" if r["seconds"] is None else f"{r['seconds']:.0f}"
+            lines.append(
+                f"| {r['sft_short_steps']} + {r['sft_steps']} | {r['grpo_mpc_steps']} | {r['decision_sft_steps']} "
+                f"| {r['grpo_decision_steps']} | {r['seeds']} | {_pm(r['val_grpo'], r['val_grpo_sd'])} "
+                f"| {_pm(r['b_sft'], None)} | {_pm(r['b_grpo'], r['b_grpo_sd'])} "
+                f"| {_pm(r['b_grpo_q5_k_m'], r['b_grpo_q5_k_m_sd'])} | {_pm(r['gain'], None)} "
+                f"| {twice} | {helps} | {dec} | {secs} | `{r['commit']}` |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_trend(rows: list[dict], path: str | Path) -> None:
+    """B' and validation SFT+GRPO (mean ± sd) against grpo-mpc steps, one colour per recipe; SFT dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, (key, sd_key, sft_key, title) in zip(axes, [("b_grpo", "b_grpo_sd", "b_sft", "B' (Grand Tour)"),
+                                                        ("val_grpo", "val_grpo_sd", "val_sft", "validation")]):
+        for i, recipe in enumerate(dict.fromkeys(r["recipe"] for r in rows)):
+            rs = [r for r in rows if r["recipe"] == recipe and r[key] is not None]
+            if not rs:
+                continue
+            x = [r["grpo_mpc_steps"] for r in rs]
+            colour = f"C{i}"
+            ax.errorbar(x, [r[key] for r in rs], yerr=[r[sd_key] or 0.0 for r in rs], marker="o", capsize=4,
+                        color=colour, label=f"{recipe} SFT+GRPO")
+            ax.plot(x, [r[sft_key] for r in rs], ls="--", color=colour, alpha=0.6, label=f"{recipe} SFT")
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set(title=title, xlabel="grpo-mpc steps")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("improvement over the default MPC [%]")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+
+
+def write_trend(paths: list[str | Path], out: str | Path, plot: str | Path | None = None) -> list[dict]:
+    """Read the published runs, write the Markdown trend (and its plot); return the rows."""
+    if not paths:
+        raise BadData("no runs given; pass tiny-pipeline.json files, e.g. docs/results/tiny-pipeline.json")
+    rows = trend_rows([load_run(p) for p in paths])
+    text = render_trend(rows)
+    if plot:
+        plot_trend(rows, plot)
+        text += f"\n![trend]({Path(plot).name})\n"
+    with atomic_path(out) as tmp:
+        Path(tmp).write_text(text)
+    return rows
