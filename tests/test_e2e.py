@@ -382,12 +382,12 @@ def test_bench_inference(rxr, work):
 
 @pytest.mark.slow
 @pytest.mark.xdist_group("e2e-pipeline")
-@covers("tiny-pipeline")
+@covers("tiny-pipeline", "trend")
 def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     from robotxr1_cli.recipes.report import render_from
 
     out, pub = user / "tiny-pipeline", user / "published"
-    r = rxr("tiny-pipeline", "--out", out, "--budget", "smoke", "--publish", pub)
+    r = rxr("tiny-pipeline", "--out", out, "--budget", "smoke", "--publish", pub, "--decision-sft-windows", 3)
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
     text = (out / "report.md").read_text()
     for row in ("default MPC", "oracle (ceiling)", "tiny untrained", "tiny SFT [paper]", "tiny SFT [rxr]",
@@ -418,7 +418,21 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     assert {(d["model"], d["windows"]) for d in js["decision"]} == {("untrained", 1), ("sft", 2), ("sft+grpo", 2)}
     # the judges start from the judge stage's SFT (decision rows only, on the shared SFT); the drivers from the shared
     judge = out / "decision" / "sft"
-    assert (judge / "config.json").is_file() and {r["role"] for r in jsonl(out / "decision" / "sft_decision.jsonl")} == {"decision"}
+    stage_rows = jsonl(out / "decision" / "sft_decision.jsonl")
+    assert (judge / "config.json").is_file() and {r["role"] for r in stage_rows} == {"decision"}
+    assert len(stage_rows) == 3 * 8 and js["config"]["decision_sft_windows"] == 3  # --decision-sft-windows 3
     assert yaml.safe_load((out / "grpo_dec_s0" / "pipeline_config.yaml").read_text())["model"] == str(judge)
     assert "tiny SFT Q5_K_M [rxr, judge stage]" in text and res["decision"][1]["source"].endswith("sft-q5_k_m.gguf")
     assert {d["model"] for d in js["decision_validation"]} == {"sft", "sft-shared", "sft+grpo"}
+    # the trend sets this smoke run (2 grpo-mpc steps) beside the published hour (10), in budget order
+    trend, png, csv = user / "trend" / "trend.md", user / "trend" / "trend.png", user / "trend" / "trend.csv"
+    r = rxr("trend", REPO / "docs" / "results" / "tiny-pipeline.json", pub / "tiny-pipeline.json", "--out", trend,
+            "--plot", png, "--csv", csv)
+    assert f"wrote {trend}" in r.stdout.replace("\n", "") and png.stat().st_size > 10_000
+    paper = trend.read_text().split("## paper")[1].split("## rxr")[0]
+    assert paper.index("| 2 + 2 | 2 |") < paper.index("| 80 + 120 | 10 |") and "`675ca4f`" in paper
+    assert len(csv.read_text().splitlines()) == 1 + 4  # the header, two runs x two recipes
+    bad = user / "old.json"
+    bad.write_text(json.dumps({"summary": {}}))
+    r = rxr("trend", bad, "--out", user / "trend" / "x.md", ok=False)
+    assert r.returncode == 1 and "its config lacks" in r.stderr and not (user / "trend" / "x.md").exists()

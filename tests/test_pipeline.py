@@ -240,3 +240,52 @@ def test_the_judge_stage_reasons_in_the_chosen_style_with_the_budget_it_needs():
         assert explain(w, key)[0] in ra["messages"][-1]["content"]
         assert rb["messages"][-1]["content"].startswith(f"<reasoning>{COLUMNS[key][0]}: ")
         assert ra["label"] == rb["label"] and f"Adhering to Human: {ra['label']}" in rb["messages"][-1]["content"]
+
+
+def test_the_trend_orders_runs_by_budget_and_tests_the_gain_against_the_spread(tmp_path):
+    from robotxr1_cli.errors import BadData
+    from robotxr1_cli.recipes.trend import load_run, trend_rows, write_trend
+
+    files = []
+    for steps, grpo in ((40, [10.0, 12.0, 14.0]), (10, [-50.0, -40.0, -60.0])):  # written longest first
+        res = _results(tmp_path, paper_grpo=grpo, rxr_grpo=[4.0, 6.0, 2.0], dec=(80.0, 86.0, 85.0))
+        res["config"]["grpo_mpc_steps"] = steps
+        res["config"].update(sft_short_steps=80, sft_steps=120, decision_sft_steps=150)
+        p = tmp_path / f"run{steps}.json"
+        p.write_text(json.dumps(published_json(res)))
+        files.append(p)
+    rows = trend_rows([load_run(p) for p in files])
+    assert [(r["recipe"], r["grpo_mpc_steps"]) for r in rows] == [("paper", 10), ("paper", 40), ("rxr", 10),
+                                                                  ("rxr", 40)]
+    short, long = rows[0], rows[1]
+    assert short["gain"] == pytest.approx(50.0) and short["twice_spread"] == pytest.approx(20.0)
+    assert short["closed_loop_helps"] and long["gain"] == pytest.approx(112.0) and long["closed_loop_helps"]
+    assert rows[2]["closed_loop_helps"] is False and rows[2]["gain"] == pytest.approx(4.0 - 5.0)  # SFT +5
+    assert long["decision"] is None and rows[3]["decision"] == 86.0  # the rxr judges; the best on test (no choice)
+    out = tmp_path / "trend.md"
+    write_trend(files, out, tmp_path / "trend.png")
+    text = out.read_text()
+    assert "| 80 + 120 | 10 | 150 | 1 | 3 | -100.0 | -50.0 ± 10.0 | -100.0 | -50.0 ± 10.0 |" in text
+    assert text.index("| 80 + 120 | 10 |") < text.index("| 80 + 120 | 40 |") and "![trend](trend.png)" in text
+    assert (tmp_path / "trend.png").stat().st_size > 10_000
+    old = json.loads(files[0].read_text())
+    del old["config"]
+    files[0].write_text(json.dumps(old))
+    with pytest.raises(BadData, match="config lacks sft_short_steps"):
+        load_run(files[0])
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(BadData, match="not JSON"):
+        load_run(tmp_path / "bad.json")
+    with pytest.raises(BadData, match="no runs given"):
+        write_trend([], out)
+    empty = tmp_path / "empty.json"
+    empty.write_text(json.dumps({"summary": {}, "config": {k: 1 for k in ("sft_short_steps", "sft_steps",
+                                 "grpo_mpc_steps", "decision_sft_steps", "grpo_decision_steps")}}))
+    with pytest.raises(BadData, match="no recipe in any run's summary"):
+        write_trend([empty], out, tmp_path / "x.png")
+    with pytest.raises(BadData, match="cannot read it"):
+        load_run(tmp_path)  # a folder
+    one = json.loads(files[1].read_text())
+    one["config"]["seeds"] = [0]
+    files[1].write_text(json.dumps(one))
+    assert all(r["closed_loop_helps"] is None for r in trend_rows([load_run(files[1])]))  # no spread to beat

@@ -38,6 +38,8 @@ def tiny_pipeline(
     grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per recipe and seed."),
     grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
+    decision_sft_steps: int = typer.Option(None, "--decision-sft-steps", help="Steps of the judges' own SFT stage (decision rows only, from the shared SFT); 0 turns it off. [150; long: 600]"),
+    decision_sft_windows: int = typer.Option(None, "--decision-sft-windows", help="Decision windows of that stage (x 8 instructions), spread over the train set. [200; long: 800]"),
     decision_reasoning: str = typer.Option(None, "--decision-reasoning", help="How the judge stage's SFT answers reason: rules (the numbers each rule computes), columns (the table values each rule reads, then the numbers) or rule-only (no number). On validation none beat each instruction's majority label, so rules, the only one that reads the state, stays (docs/training.md). [rules]"),
     verify: bool = typer.Option(None, "--verify/--no-verify", help="Drive B' again with the digital twin for the Q5_K_M drivers. [on]"),
     publish: Path = typer.Option(None, "--publish", help="Also write tiny-pipeline.md and tiny-pipeline.json into this folder (make tiny-pipeline: docs/results)."),
@@ -51,7 +53,8 @@ def tiny_pipeline(
         recipes=tuple(r.strip() for r in recipes.split(",") if r.strip()) if recipes is not None else None,
         grpo_mpc_steps=grpo_mpc_steps, grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
         grpo_tracks=grpo_tracks, oracle_track=oracle_track, validation_tracks=validation_tracks, verify=verify,
-        decision_reasoning=decision_reasoning,
+        decision_reasoning=decision_reasoning, decision_sft_steps=decision_sft_steps,
+        decision_sft_windows=decision_sft_windows,
         publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
     t = time.perf_counter()
     report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
@@ -59,8 +62,8 @@ def tiny_pipeline(
 
 
 def trend(
-    runs: list[Path] = typer.Argument(..., help="Published tiny-pipeline.json files (rxr tiny-pipeline --publish), e.g. docs/results/tiny-pipeline.json docs/results/paper-grpo30/tiny-pipeline.json."),
-    out: Path = typer.Option(Path("docs/results/trend.md"), "--out", help="The Markdown trend."),
+    runs: list[Path] = typer.Argument(..., help="Published tiny-pipeline.json files (rxr tiny-pipeline --publish), e.g. docs/results/tiny-pipeline.json docs/results/paper-grpo40/tiny-pipeline.json."),
+    out: Path = typer.Option(Path("trend.md"), "--out", help="The Markdown trend (the project's: docs/results/trend.md)."),
     plot: Path = typer.Option(None, "--plot", help="Also plot SFT+GRPO (mean ± sd) against grpo-mpc steps, B' and validation, as a PNG."),
     csv: Path = typer.Option(None, "--csv", help="Also write the rows as CSV."),
 ):

@@ -7,6 +7,7 @@ tracks where the choices were made, and the decision accuracy of the judge chose
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from robotxr1_cli.errors import BadData
@@ -25,9 +26,12 @@ def load_run(path: str | Path) -> dict:
         raise BadData(f"{p}: no such file; give tiny-pipeline.json files that `rxr tiny-pipeline --publish` wrote") from None
     except json.JSONDecodeError as e:
         raise BadData(f"{p}: not JSON ({e.msg} at line {e.lineno}); give a tiny-pipeline.json") from None
-    if not isinstance(run, dict) or "summary" not in run:
+    except (OSError, UnicodeDecodeError) as e:
+        raise BadData(f"{p}: cannot read it ({e}); give a tiny-pipeline.json file") from None
+    if not isinstance(run, dict) or not isinstance(run.get("summary"), dict):
         raise BadData(f"{p}: no 'summary'; give a tiny-pipeline.json that `rxr tiny-pipeline --publish` wrote")
-    missing = [k for k in BUDGET if k not in (run.get("config") or {})]
+    cfg = run.get("config") if isinstance(run.get("config"), dict) else {}
+    missing = [k for k in BUDGET if not isinstance(cfg.get(k), int)]
     if missing:
         raise BadData(f"{p}: its config lacks {', '.join(missing)} (published before runs recorded their budget); "
                       "rerun it with `rxr tiny-pipeline --publish`")
@@ -39,9 +43,10 @@ def _cell(pair) -> tuple[float | None, float | None]:
     return (None, None) if not pair else (float(pair[0]), float(pair[1]))
 
 
-def _decision(run: dict) -> float | None:
-    """Test-window accuracy of the judge chosen on the validation windows (older runs: the best on test)."""
-    rows = [r for r in run.get("decision") or [] if r.get("model") == "sft+grpo"]
+def _decision(run: dict, recipe: str) -> float | None:
+    """Test-window accuracy of the recipe's judge chosen on the validation windows (older runs: the best on test);
+    None for a recipe whose judges the run did not train (a run trains one recipe's)."""
+    rows = [r for r in run.get("decision") or [] if r.get("model") == "sft+grpo" and r.get("recipe") == recipe]
     choice = (run.get("decision_choice") or {}).get("name")
     chosen = [r for r in rows if r.get("name") == choice] if choice else rows
     return max((r["accuracy"] for r in chosen), default=None)
@@ -64,9 +69,11 @@ def trend_rows(runs: list[dict]) -> list[dict]:
                         **{k: cfg[k] for k in BUDGET}, "seeds": len(cfg.get("seeds") or []),
                         "seconds": run.get("seconds"), "b_sft": sft, "b_grpo": grpo, "b_grpo_sd": sd,
                         "gain": gain, "twice_spread": None if sd is None else 2 * sd,
-                        "closed_loop_helps": None if gain is None or sd is None else gain > 2 * sd,
+                        # one seed has no spread to beat: no verdict
+                        "closed_loop_helps": None if gain is None or sd is None or len(cfg.get("seeds") or []) < 2
+                        else gain > 2 * sd,
                         "b_grpo_q5_k_m": q, "b_grpo_q5_k_m_sd": qsd, "val_sft": vs, "val_grpo": vg,
-                        "val_grpo_sd": vsd, "decision": _decision(run)})
+                        "val_grpo_sd": vsd, "decision": _decision(run, recipe)})
     return sorted(out, key=lambda r: (r["recipe"], *(r[k] for k in BUDGET)))
 
 
@@ -83,10 +90,10 @@ def render_trend(rows: list[dict]) -> str:
              "the validation windows. Made by `rxr trend`.", ""]
     for recipe in dict.fromkeys(r["recipe"] for r in rows):
         lines += [f"## {recipe}", "",
-                  "| SFT steps | grpo-mpc steps | judge steps | grpo-decision steps | seeds | validation SFT+GRPO "
-                  "| B' SFT | B' SFT+GRPO | B' SFT+GRPO Q5_K_M | gain | 2 x spread | closed loop helps | decision % "
-                  "| seconds | commit |",
-                  "|" + "---|" * 15]
+                  "| SFT steps | grpo-mpc steps | judge steps | grpo-decision steps | seeds | validation SFT "
+                  "| validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT+GRPO Q5_K_M | gain | 2 x spread "
+                  "| closed loop helps | decision % | seconds | commit | run |",
+                  "|" + "---|" * 17]
         for r in (x for x in rows if x["recipe"] == recipe):
             helps = {None: "-", True: "yes", False: "no"}[r["closed_loop_helps"]]
             dec = "-" if r["decision"] is None else f"{r['decision']:.2f}"
@@ -94,10 +101,11 @@ def render_trend(rows: list[dict]) -> str:
             secs = "-" if r["seconds"] is None else f"{r['seconds']:.0f}"
             lines.append(
                 f"| {r['sft_short_steps']} + {r['sft_steps']} | {r['grpo_mpc_steps']} | {r['decision_sft_steps']} "
-                f"| {r['grpo_decision_steps']} | {r['seeds']} | {_pm(r['val_grpo'], r['val_grpo_sd'])} "
+                f"| {r['grpo_decision_steps']} | {r['seeds']} | {_pm(r['val_sft'], None)} "
+                f"| {_pm(r['val_grpo'], r['val_grpo_sd'])} "
                 f"| {_pm(r['b_sft'], None)} | {_pm(r['b_grpo'], r['b_grpo_sd'])} "
                 f"| {_pm(r['b_grpo_q5_k_m'], r['b_grpo_q5_k_m_sd'])} | {_pm(r['gain'], None)} "
-                f"| {twice} | {helps} | {dec} | {secs} | `{r['commit']}` |")
+                f"| {twice} | {helps} | {dec} | {secs} | `{r['commit']}` | {r['file']} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -109,20 +117,24 @@ def plot_trend(rows: list[dict], path: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    steps = sorted({r["grpo_mpc_steps"] for r in rows})
+    nudge = 0.01 * max(steps)  # recipes side by side at one step count, not on top of each other
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, (key, sd_key, sft_key, title) in zip(axes, [("b_grpo", "b_grpo_sd", "b_sft", "B' (Grand Tour)"),
                                                         ("val_grpo", "val_grpo_sd", "val_sft", "validation")]):
         for i, recipe in enumerate(dict.fromkeys(r["recipe"] for r in rows)):
-            rs = [r for r in rows if r["recipe"] == recipe and r[key] is not None]
+            rs = sorted((r for r in rows if r["recipe"] == recipe and r[key] is not None),
+                        key=lambda r: r["grpo_mpc_steps"])
             if not rs:
                 continue
-            x = [r["grpo_mpc_steps"] for r in rs]
+            x = [r["grpo_mpc_steps"] + i * nudge for r in rs]
             colour = f"C{i}"
             ax.errorbar(x, [r[key] for r in rs], yerr=[r[sd_key] or 0.0 for r in rs], marker="o", capsize=4,
                         color=colour, label=f"{recipe} SFT+GRPO")
-            ax.plot(x, [r[sft_key] for r in rs], ls="--", color=colour, alpha=0.6, label=f"{recipe} SFT")
+            ax.plot(x, [r[sft_key] for r in rs], ls="--", marker="s", color=colour, alpha=0.6,
+                    label=f"{recipe} SFT")
         ax.axhline(0.0, color="k", lw=0.8)
-        ax.set(title=title, xlabel="grpo-mpc steps")
+        ax.set(title=title, xlabel="grpo-mpc steps", xticks=steps)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("improvement over the default MPC [%]")
     axes[0].legend(fontsize=8)
@@ -137,10 +149,13 @@ def write_trend(paths: list[str | Path], out: str | Path, plot: str | Path | Non
     if not paths:
         raise BadData("no runs given; pass tiny-pipeline.json files, e.g. docs/results/tiny-pipeline.json")
     rows = trend_rows([load_run(p) for p in paths])
+    if not rows:
+        raise BadData("no recipe in any run's summary; give tiny-pipeline.json files that `rxr tiny-pipeline "
+                      "--publish` wrote")
     text = render_trend(rows)
     if plot:
         plot_trend(rows, plot)
-        text += f"\n![trend]({Path(plot).name})\n"
+        text += f"\n![trend]({os.path.relpath(Path(plot).resolve(), Path(out).resolve().parent)})\n"
     with atomic_path(out) as tmp:
         Path(tmp).write_text(text)
     return rows
