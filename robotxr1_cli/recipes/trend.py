@@ -30,7 +30,8 @@ def load_run(path: str | Path) -> dict:
         raise BadData(f"{p}: cannot read it ({e}); give a tiny-pipeline.json file") from None
     if not isinstance(run, dict) or not isinstance(run.get("summary"), dict):
         raise BadData(f"{p}: no 'summary'; give a tiny-pipeline.json that `rxr tiny-pipeline --publish` wrote")
-    cfg = run.get("config") if isinstance(run.get("config"), dict) else {}
+    cfg = run.get("config")
+    cfg = cfg if isinstance(cfg, dict) else {}
     missing = [k for k in BUDGET if not isinstance(cfg.get(k), int)]
     if missing:
         raise BadData(f"{p}: its config lacks {', '.join(missing)} (published before runs recorded their budget); "
