@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 SHARED_TRACKS := ../shared/data/tracks
 
-.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train tiny-pipeline chat-demo data oracle clean
+.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train tiny-pipeline trend chat-demo data oracle clean
 
 install:
 	$(PY) -m venv $(VENV)
@@ -63,6 +63,11 @@ tiny-train: models/tiny/config.json
 # an hour on 2 cores; the report and its numbers go to docs/results/tiny-pipeline.md and .json.
 tiny-pipeline:
 	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results
+
+# Every published tiny-pipeline run side by side, by training budget (the hour, and the longer runs beside it).
+trend:
+	$(BIN)/rxr trend docs/results/tiny-pipeline.json docs/results/*/tiny-pipeline.json --out docs/results/trend.md \
+		--plot docs/results/trend.png --csv docs/results/trend.csv
 
 # The paper's appendix chat with the oracle, scripted, as fast as the machine allows.
 chat-demo:

@@ -28,7 +28,7 @@ def _ints(flag: str, value: str | None) -> tuple[int, ...] | None:
 
 def tiny_pipeline(
     out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; results.json and report.md are written there."),
-    budget: str = typer.Option("hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same recipes with 4-5x the SFT and 15-20x the GRPO steps, two validation tracks: a GPU, or hours on a CPU) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
+    budget: str = typer.Option("hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same recipes with 4-5x the SFT and 15-20x the GRPO steps, two validation tracks: a GPU, or an estimated 6-10 hours on 2 cores, from the hour's per-step times) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
     recipes: str = typer.Option(None, "--recipes", help="paper (the paper's own SFT data, GRPO on Circle), rxr (rxr's best, chosen on validation) or both, comma-separated. [paper,rxr]"),
     seeds: str = typer.Option(None, "--seeds", help="GRPO seeds, comma-separated; the report gives mean ± sd. [0,1,2]"),
     teacher: str = typer.Option(None, "--teacher", help="Override every recipe's MPC SFT teacher: upstream (GPT-4o's answers, shipped in datasets/upstream_sft), memories, memories:varied, oracle (the oracle of --oracle-track) or oracle:FILE.json."),
@@ -76,12 +76,13 @@ def trend(
     rows = write_trend(list(runs), out, plot)
     if csv:
         write_csv(csv, rows)
-    table = Table("recipe", "grpo-mpc steps", "B' SFT", "B' SFT+GRPO", "gain", "2 x spread", "decision %")
+    table = Table("recipe", "grpo-mpc steps", "B' SFT", "B' SFT+GRPO", "gain", "2 x spread", "helps", "decision %")
     for r in rows:
         table.add_row(r["recipe"], str(r["grpo_mpc_steps"]), f"{r['b_sft']:+.1f}" if r["b_sft"] is not None else "-",
                       f"{r['b_grpo']:+.1f} ± {r['b_grpo_sd']:.1f}" if r["b_grpo"] is not None else "-",
                       f"{r['gain']:+.1f}" if r["gain"] is not None else "-",
                       f"{r['twice_spread']:.1f}" if r["twice_spread"] is not None else "-",
+                      {None: "-", True: "yes", False: "no"}[r["closed_loop_helps"]],
                       f"{r['decision']:.2f}" if r["decision"] is not None else "-")
     console.print(table)
     console.print(f"wrote {out}" + (f", {plot}" if plot else "") + (f", {csv}" if csv else ""))
