@@ -194,7 +194,9 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
     s = summary(res)
     L += ["", "`make tiny-pipeline` runs both recipes (`rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results`); "
           "`--recipes paper` or `--recipes rxr` runs one, `--teacher` and `--grpo-tracks` change every recipe's (how "
-          "the validation runs tried others), `--budget long` runs the same recipes longer.", "",
+          "the validation runs tried others), `--budget long` runs the same recipes longer and `--grpo-mpc-steps` or "
+          "`--decision-sft-steps` one stage; `make trend` sets the published runs side by side by budget "
+          "(docs/results/trend.md).", "",
           "## Summary (improvement % over the default MPC)", "",
           "SFT+GRPO cells: mean ± sd over the GRPO seeds (validation: each seed's mean over the validation tracks). "
           "SFT is one run per teacher: its B' cells have no spread, its validation cell's spread is over the validation "
