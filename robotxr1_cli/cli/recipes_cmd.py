@@ -76,9 +76,10 @@ def trend(
     rows = write_trend(list(runs), out, plot)
     if csv:
         write_csv(csv, rows)
-    table = Table("recipe", "grpo-mpc steps", "B' SFT", "B' SFT+GRPO", "gain", "2 x spread", "helps", "decision %")
+    table = Table("recipe", "grpo-mpc steps", "judge steps", "B' SFT", "B' SFT+GRPO", "gain", "2 x spread", "helps",
+                  "decision %")
     for r in rows:
-        table.add_row(r["recipe"], str(r["grpo_mpc_steps"]), f"{r['b_sft']:+.1f}" if r["b_sft"] is not None else "-",
+        table.add_row(r["recipe"], str(r["grpo_mpc_steps"]), str(r["decision_sft_steps"]), f"{r['b_sft']:+.1f}" if r["b_sft"] is not None else "-",
                       f"{r['b_grpo']:+.1f} ± {r['b_grpo_sd']:.1f}" if r["b_grpo"] is not None else "-",
                       f"{r['gain']:+.1f}" if r["gain"] is not None else "-",
                       f"{r['twice_spread']:.1f}" if r["twice_spread"] is not None else "-",

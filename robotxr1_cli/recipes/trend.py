@@ -88,7 +88,8 @@ def render_trend(rows: list[dict]) -> str:
              "Published runs side by side, ordered by training budget (improvement % over the default MPC; "
              "SFT+GRPO: mean ± sd over the GRPO seeds; SFT is one run). Closed loop helps when SFT+GRPO beats SFT "
              "on B' by more than twice the seed spread. Decision: the test-window accuracy of the judge chosen on "
-             "the validation windows. Made by `rxr trend`.", ""]
+             "the validation windows. Seconds are each run's wall time on the machine that ran it: compare them only "
+             "between runs of one machine on one day. Made by `rxr trend`.", ""]
     for recipe in dict.fromkeys(r["recipe"] for r in rows):
         lines += [f"## {recipe}", "",
                   "| SFT steps | grpo-mpc steps | judge steps | grpo-decision steps | seeds | validation SFT "
