@@ -71,7 +71,7 @@ def trend(
     from rich.table import Table
 
     from robotxr1_cli.files import write_csv
-    from robotxr1_cli.recipes.trend import write_trend
+    from robotxr1_cli.recipes.trend import VERDICT, cell, write_trend
 
     rows = write_trend(list(runs), out, plot)
     if csv:
@@ -79,11 +79,9 @@ def trend(
     table = Table("recipe", "grpo-mpc steps", "judge steps", "B' SFT", "B' SFT+GRPO", "gain", "2 x spread", "helps",
                   "decision %")
     for r in rows:
-        table.add_row(r["recipe"], str(r["grpo_mpc_steps"]), str(r["decision_sft_steps"]), f"{r['b_sft']:+.1f}" if r["b_sft"] is not None else "-",
-                      f"{r['b_grpo']:+.1f} ± {r['b_grpo_sd']:.1f}" if r["b_grpo"] is not None else "-",
-                      f"{r['gain']:+.1f}" if r["gain"] is not None else "-",
+        table.add_row(r["recipe"], str(r["grpo_mpc_steps"]), str(r["decision_sft_steps"]), cell(r["b_sft"]),
+                      cell(r["b_grpo"], r["b_grpo_sd"]), cell(r["gain"]),
                       f"{r['twice_spread']:.1f}" if r["twice_spread"] is not None else "-",
-                      {None: "-", True: "yes", False: "no"}[r["closed_loop_helps"]],
-                      f"{r['decision']:.2f}" if r["decision"] is not None else "-")
+                      VERDICT[r["closed_loop_helps"]], f"{r['decision']:.2f}" if r["decision"] is not None else "-")
     console.print(table)
     console.print(f"wrote {out}" + (f", {plot}" if plot else "") + (f", {csv}" if csv else ""))

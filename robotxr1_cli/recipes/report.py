@@ -30,6 +30,11 @@ def _pct(x) -> str:
     return "-" if x is None else f"{x:+.1f}"
 
 
+def closed_loop_helps(grpo: float, sd: float, sft: float) -> bool:
+    """The issue's test of the paper's claim: SFT+GRPO beats SFT by more than twice the seed spread."""
+    return grpo - sft > 2 * sd
+
+
 def wall_hits(row: dict) -> int:
     """Prompts whose drive touched a wall (the twin's row: after the shield)."""
     if row.get("twin"):
@@ -99,7 +104,7 @@ def done_when(res: dict) -> list[str]:
     p = s.get("paper", {})
     if p.get("grpo_f32") and p.get("sft_f32"):
         (g, sd), (sft, _) = p["grpo_f32"], p["sft_f32"]
-        ok = g - sft > 2 * sd
+        ok = closed_loop_helps(g, sd, sft)
         lines.append(f"- Closed loop helps (paper recipe, B'): SFT+GRPO {g:+.1f} ± {sd:.1f} against SFT {sft:+.1f}; "
                      f"the gain {g - sft:+.1f} is {'more' if ok else 'not more'} than twice the seed spread "
                      f"({2 * sd:.1f}): **{'met' if ok else 'not met'}**.")

@@ -12,6 +12,9 @@ from pathlib import Path
 
 from robotxr1_cli.errors import BadData
 from robotxr1_cli.files import atomic_path
+from robotxr1_cli.recipes.report import _fmt_ms, _pct, closed_loop_helps
+
+VERDICT = {None: "-", True: "yes", False: "no"}  # closed_loop_helps of a row, as printed
 
 # the budget fields a trend is ordered by, the training steps of each stage (config keys of a published run)
 BUDGET = ("sft_short_steps", "sft_steps", "grpo_mpc_steps", "decision_sft_steps", "grpo_decision_steps")
@@ -71,15 +74,16 @@ def trend_rows(runs: list[dict]) -> list[dict]:
                         "seconds": run.get("seconds"), "b_sft": sft, "b_grpo": grpo, "b_grpo_sd": sd,
                         "gain": gain, "twice_spread": None if sd is None else 2 * sd,
                         # one seed has no spread to beat: no verdict
-                        "closed_loop_helps": None if gain is None or sd is None or len(cfg.get("seeds") or []) < 2
-                        else gain > 2 * sd,
+                        "closed_loop_helps": None if grpo is None or sft is None or sd is None
+                        or len(cfg.get("seeds") or []) < 2 else closed_loop_helps(grpo, sd, sft),
                         "b_grpo_q5_k_m": q, "b_grpo_q5_k_m_sd": qsd, "val_sft": vs, "val_grpo": vg,
                         "val_grpo_sd": vsd, "decision": _decision(run, recipe)})
     return sorted(out, key=lambda r: (r["recipe"], *(r[k] for k in BUDGET)))
 
 
-def _pm(m, sd) -> str:
-    return "-" if m is None else f"{m:+.1f}" + ("" if sd is None else f" ± {sd:.1f}")
+def cell(m: float | None, sd: float | None = None) -> str:
+    """A table cell: +m, or +m ± sd with a spread, or - without a number (the report's formats)."""
+    return _pct(m) if m is None or sd is None else _fmt_ms((m, sd))
 
 
 def render_trend(rows: list[dict]) -> str:
@@ -97,16 +101,16 @@ def render_trend(rows: list[dict]) -> str:
                   "| closed loop helps | decision % | seconds | commit | run |",
                   "|" + "---|" * 17]
         for r in (x for x in rows if x["recipe"] == recipe):
-            helps = {None: "-", True: "yes", False: "no"}[r["closed_loop_helps"]]
+            helps = VERDICT[r["closed_loop_helps"]]
             dec = "-" if r["decision"] is None else f"{r['decision']:.2f}"
             twice = "-" if r["twice_spread"] is None else f"{r['twice_spread']:.1f}"
             secs = "-" if r["seconds"] is None else f"{r['seconds']:.0f}"
             lines.append(
                 f"| {r['sft_short_steps']} + {r['sft_steps']} | {r['grpo_mpc_steps']} | {r['decision_sft_steps']} "
-                f"| {r['grpo_decision_steps']} | {r['seeds']} | {_pm(r['val_sft'], None)} "
-                f"| {_pm(r['val_grpo'], r['val_grpo_sd'])} "
-                f"| {_pm(r['b_sft'], None)} | {_pm(r['b_grpo'], r['b_grpo_sd'])} "
-                f"| {_pm(r['b_grpo_q5_k_m'], r['b_grpo_q5_k_m_sd'])} | {_pm(r['gain'], None)} "
+                f"| {r['grpo_decision_steps']} | {r['seeds']} | {cell(r['val_sft'], None)} "
+                f"| {cell(r['val_grpo'], r['val_grpo_sd'])} "
+                f"| {cell(r['b_sft'], None)} | {cell(r['b_grpo'], r['b_grpo_sd'])} "
+                f"| {cell(r['b_grpo_q5_k_m'], r['b_grpo_q5_k_m_sd'])} | {cell(r['gain'], None)} "
                 f"| {twice} | {helps} | {dec} | {secs} | `{r['commit']}` | {r['file']} |")
         lines.append("")
     return "\n".join(lines)
