@@ -415,11 +415,11 @@ def test_upstream_teacher_maps_decision_actions_to_rxr_labels():
 def test_the_pipelines_upstream_teacher_writes_gpt4o_rows_in_both_sft_stages(tmp_path):
     from robotxr1_cli.files import read_jsonl
     from robotxr1_cli.recipes.config import PipelineConfig
-    from robotxr1_cli.recipes.pipeline import _data
+    from robotxr1_cli.recipes.pipeline import sft_data
 
     cfg = PipelineConfig.for_budget("smoke", out=str(tmp_path))
     assert cfg.recipe("paper").teacher == "upstream" and cfg.recipe("paper").grpo_tracks == "circle"
-    card = _data(cfg, "upstream", tmp_path)
+    card = sft_data(cfg, "upstream", tmp_path)
     short, real = read_jsonl(tmp_path / "sft_short.jsonl"), read_jsonl(tmp_path / "sft_real.jsonl")
     assert card["rows"] == 150 and card["source"].endswith("gpt_distil_mpc_dataset.json")
     assert len(short) == 150 and all(r["messages"][-1]["content"].startswith("<answer>") for r in short)

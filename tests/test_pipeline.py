@@ -206,13 +206,13 @@ def test_an_oracle_teacher_gets_its_sft_data_and_a_validation_row(tmp_path, monk
     its own answers scored on validation from the oval's table)."""
     from robotxr1_cli.files import read_jsonl
     from robotxr1_cli.recipes.config import PipelineConfig
-    from robotxr1_cli.recipes.pipeline import _data, _Evaluator, teacher_key
+    from robotxr1_cli.recipes.pipeline import _Evaluator, sft_data, teacher_key
 
     monkeypatch.setenv("RXR_HOME", str(tmp_path / "home"))
     cfg = PipelineConfig.for_budget("smoke", out=str(tmp_path / "run"), teacher="oracle")
     cfg.check()
     assert {cfg.recipe(n).teacher for n in cfg.recipes} == {"oracle"} and teacher_key("oracle", "oval") == "oracle-oval"
-    card = _data(cfg, "oracle", tmp_path)
+    card = sft_data(cfg, "oracle", tmp_path)
     real = read_jsonl(tmp_path / "sft_real.jsonl")
     mpc = [r for r in real if r["role"] == "mpc"]
     assert card["rows"] == len(mpc) == 4 * cfg.per_behaviour and len(real) - len(mpc) == 8 * cfg.decision_windows

@@ -61,6 +61,33 @@ def tiny_pipeline(
     console.print(f"wrote {report}" + (f", {publish}/tiny-pipeline.md and tiny-pipeline.json" if publish else ""))
 
 
+def tiny_judge(
+    out: str = typer.Option("runs/tiny-judge", "--out", help="Run folder; results.json and report.md are written there."),
+    sft: Path = typer.Option(None, "--sft", help="The shared SFT model the judge stage starts from: a tiny-pipeline run's upstream/sft folder. Left out: the tiny model and that SFT are built here first (about 7 minutes on 2 cores)."),
+    steps: int = typer.Option(800, "--steps", help="Steps of the judge's own SFT stage (decision rows only); 800 x 8 rows is one pass over 800 windows x 8 instructions."),
+    windows: int = typer.Option(800, "--windows", help="Decision windows of that stage, spread over the shipped train set (it holds 800)."),
+    save_every: int = typer.Option(200, "--save-every", help="A checkpoint every N steps; each is judged on the validation windows and the best one goes on."),
+    seeds: str = typer.Option("0,1,2", "--seeds", help="grpo-decision seeds, comma-separated; the best on validation is tested."),
+    grpo_decision_steps: int = typer.Option(8, "--grpo-decision-steps", help="grpo-decision steps per seed."),
+    reasoning: str = typer.Option("rules", "--reasoning", help="How the judge stage's answers reason: rules, columns or rule-only (docs/training.md)."),
+    validation_track: str = typer.Option("family:mixed:1:100", "--validation-track", help="The held-out track the validation windows are driven on (never the Grand Tour)."),
+    validation_per_style: int = typer.Option(6, "--validation-per-style", help="Validation windows per driving style (8 styles)."),
+    eval_windows: int = typer.Option(None, "--eval-windows", help="Use N of the 200 test windows (a quick check; the paper's comparison needs all 200)."),
+    publish: Path = typer.Option(None, "--publish", help="Also write tiny-judge.md and tiny-judge.json into this folder (docs/results/tiny-judge)."),
+):
+    """The decision judge alone at a longer budget: judge-stage SFT with checkpoints, the checkpoint and the grpo-decision seed chosen on validation windows, then the test windows once."""
+    from robotxr1_cli.recipes.judge import JudgeConfig, run_tiny_judge
+
+    cfg = JudgeConfig(out=out, sft=str(sft) if sft else None, steps=steps, windows=windows, save_every=save_every,
+                      seeds=_ints("--seeds", seeds) or (0,), grpo_decision_steps=grpo_decision_steps,
+                      reasoning=reasoning, validation_track=validation_track,
+                      validation_per_style=validation_per_style, eval_windows=eval_windows,
+                      publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
+    t = time.perf_counter()
+    report = run_tiny_judge(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"))
+    console.print(f"wrote {report}" + (f", {publish}/tiny-judge.md and tiny-judge.json" if publish else ""))
+
+
 def trend(
     runs: list[Path] = typer.Argument(..., help="Published tiny-pipeline.json files (rxr tiny-pipeline --publish), e.g. docs/results/tiny-pipeline.json docs/results/paper-grpo40/tiny-pipeline.json."),
     out: Path = typer.Option(Path("trend.md"), "--out", help="The Markdown trend (the project's: docs/results/trend.md)."),

@@ -53,7 +53,7 @@ from robotxr1_cli.train.sft import run_sft
 
 
 @contextmanager
-def _stage(times: dict, name: str):
+def timed(times: dict, name: str):
     """Time a stage of the run into ``times[name]`` (wall seconds)."""
     t = time.perf_counter()
     try:
@@ -108,7 +108,7 @@ def teacher_key(teacher: str, oracle_track: str) -> str:
     return teacher.replace(":", "-")
 
 
-def _data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
+def sft_data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
     """SFT sets for one teacher in ``out``: the answer format on short prompts, then the real prompt for both
     roles; returns the MPC card. ``upstream``: the paper's own MPC data (GPT-4o's 150 answers in rxr's format)."""
     if teacher == "upstream":
@@ -136,7 +136,7 @@ def decision_stage_rows(cfg: PipelineConfig) -> list[dict]:
     return rows
 
 
-def _sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str) -> str:
+def sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str) -> str:
     """Full fine-tuning in two stages in ``out``; returns the SFT model's folder."""
     stages = ((f"sft {label} (short prompts)", tiny, "sft_short.jsonl", "sft_short", cfg.sft_short_steps,
                cfg.sft_short_learning_rate),
@@ -145,7 +145,7 @@ def _sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: 
     for name, model, data, folder, steps, lr in stages:
         run = build_config(SFTRunConfig, model=str(model), datasets=(str(out / data),), out=str(out / folder), full=True,
                            max_steps=steps, learning_rate=lr, save_steps=10_000)
-        with _stage(times, name):
+        with timed(times, name):
             run_sft(run)
     return str(out / "sft")
 
@@ -285,17 +285,21 @@ class _Evaluator:
         """Decision accuracy of a judge on ``windows`` (``label`` names the set: test, validation)."""
         key = ("decision", str(spec), label, len(windows))
         if key not in self.done:
-            # a GGUF judge: a process a core, a thread each, the same answers a little sooner (docs/language-model.md);
-            # a Hugging Face judge (the untrained model) stays in this process
-            opts, workers = self.dec_opts, default_workers()
-            if workers > 1 and str(spec).endswith(".gguf"):
-                with ParallelJudge(str(spec), opts, workers) as judge:
-                    self.done[key] = run_eval_decision(judge, windows)
-            else:
-                self.done[key] = run_eval_decision(DecisionJudge(load_backend(str(spec), opts), opts), windows)
-        rep = self.done[key]
-        return {"name": name, "source": rep["model"], **{k: v for k, v in rep.items() if k != "model"}, **tags,
-                "set": label}
+            self.done[key] = judge_accuracy(str(spec), self.dec_opts, windows)
+        return {"name": name, **self.done[key], **tags, "set": label}
+
+
+def judge_accuracy(spec: str, opts: LLMOptions, windows: list[dict]) -> dict:
+    """eval-decision's report of one judge on ``windows``, its ``model`` key renamed ``source``. A GGUF judge runs a
+    process a core, a thread each: the same answers a little sooner (docs/language-model.md); a Hugging Face judge
+    (the untrained model) stays in this process."""
+    workers = default_workers()
+    if workers > 1 and spec.endswith(".gguf"):
+        with ParallelJudge(spec, opts, workers) as judge:
+            rep = run_eval_decision(judge, windows)
+    else:
+        rep = run_eval_decision(DecisionJudge(load_backend(spec, opts), opts), windows)
+    return {"source": rep["model"], **{k: v for k, v in rep.items() if k != "model"}}
 
 
 def decision_validation_windows(cfg: PipelineConfig, out: Path) -> list[dict]:
@@ -401,7 +405,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     times: dict[str, float] = {}
     tiny = out / "tiny"
     say("init-tiny")
-    with _stage(times, "init-tiny"):
+    with timed(times, "init-tiny"):
         build_tiny(tiny, force=True)
     recipes = {name: cfg.recipe(name) for name in cfg.recipes}
     teachers = {teacher_key(r.teacher, cfg.oracle_track): r.teacher for r in recipes.values()}
@@ -410,9 +414,9 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     for key, teacher in teachers.items():
         say(f"data and SFT: the {teacher} teacher (MPC) and the rules (decision)")
         (out / key).mkdir(exist_ok=True)
-        with _stage(times, f"data {key}"):
-            cards[key] = _data(cfg, teacher, out / key)
-        sft[key] = _sft_stages(cfg, tiny, out / key, times, key)
+        with timed(times, f"data {key}"):
+            cards[key] = sft_data(cfg, teacher, out / key)
+        sft[key] = sft_stages(cfg, tiny, out / key, times, key)
     rows: list[dict] = []
     parallel = 2 if default_workers() >= 2 else 1  # two trainers side by side use 2 cores better than one
     per_job = max(1, default_workers() // parallel)
@@ -430,7 +434,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     dec_sft = sft[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)]
     judge_stage = "sft decision (judge stage)" if cfg.decision_sft_steps else None
     if judge_stage:  # the judge's own SFT stage runs first, beside the grpo-mpc jobs
-        with _stage(times, "data decision (judge stage)"):
+        with timed(times, "data decision (judge stage)"):
             write_jsonl(out / "decision" / "sft_decision.jsonl", decision_stage_rows(cfg))
         stage = decision_sft_fields(cfg, dec_sft, out / "decision")
         jobs.insert(0, (judge_stage, "sft", stage))
@@ -445,13 +449,13 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
             after[label] = judge_stage
         grpo_dec[seed] = str(run / "merged")
     job_times: dict[str, float] = {}
-    with _stage(times, f"training, {parallel} jobs at a time"):
+    with timed(times, f"training, {parallel} jobs at a time"):
         run_parallel(jobs, parallel, per_job, job_times, say, after)
     for _, command, fields in jobs:
         if command != "sft":
             plot_training(fields["out"])
     say("GGUF: f32 (the model's own answers, through llama.cpp) and Q5_K_M")
-    with _stage(times, "quantize"):
+    with timed(times, "quantize"):
         gguf: dict[str, dict[str, str]] = {}
         for key, path in sft.items():
             gguf[key] = {}
@@ -479,11 +483,11 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
                 dec_judge = str(q)
             else:  # the shared SFT's GGUF, written above
                 dec_judge = gguf[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)][cfg.decision_quant]
-    with _stage(times, "decision validation windows"):
+    with timed(times, "decision validation windows"):
         dec_val = decision_validation_windows(cfg, out)
     models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec, "decision_sft": dec_judge,
               "decision_recipe": decision_recipe, "decision_validation": dec_val}
-    with _stage(times, "evaluate"):
+    with timed(times, "evaluate"):
         res = _evaluate(cfg, out, models, say)
     seconds = round(time.perf_counter() - t_start, 1)
     results = {**res, "times": times, "job_times": job_times, "seconds": seconds, "commit": commit,

@@ -257,17 +257,7 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
             params = ", ".join(f"{k} {v:g}" for k, v in h["params"].items())
             L.append(f"| {params} | {'; '.join(h['prompts'])} | {h['models']} | "
                      + " | ".join("hit" if h["crashes_on"].get(t) else "drives" for t in tracks) + " |")
-    dec = res["decision"]
-    L += ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", "",
-          "| instruction | " + " | ".join(r["name"] for r in dec) + " |", "|---" * (len(dec) + 1) + "|"]
-    for k, text in INSTRUCTIONS.items():
-        L.append(f"| {text} | " + " | ".join(f"{r['per_instruction'][k]['accuracy_pct']:.1f}" for r in dec) + " |")
-    L.append("| **overall** | " + " | ".join(f"**{r['accuracy_pct']:.2f}**" for r in dec) + " |")
-    L.append("| test windows (cases) | " + " | ".join(f"{r['windows']} ({r['cases']})" for r in dec) + " |")
-    L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in dec) + " |")
-    L.append("| above always False? | " + " | ".join("no" if no_better_than_false(r) else "yes" for r in dec) + " |")
-    L += ["", f"Always answering False: {dec[-1]['always_false_baseline_pct']:.2f} % (on {dec[-1]['windows']} windows). "
-          f"The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO {PAPER_3B['decision_sft+grpo']:.2f} %."]
+    L += ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", ""] + decision_table(res["decision"])
     choice, dval = res.get("decision_choice"), res.get("decision_validation") or []
     if choice and dval:
         L += ["", f"The grpo-decision seed on the test windows was chosen on {choice['windows']} validation windows "
@@ -292,6 +282,21 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
     return "\n".join(L) + "\n"
 
 
+def decision_table(dec: list[dict]) -> list[str]:
+    """Decision rows as the paper's Table 3 (a column a judge, a row an instruction), then the always-False
+    baseline and the paper's 3B."""
+    L = ["| instruction | " + " | ".join(r["name"] for r in dec) + " |", "|---" * (len(dec) + 1) + "|"]
+    for k, text in INSTRUCTIONS.items():
+        L.append(f"| {text} | " + " | ".join(f"{r['per_instruction'][k]['accuracy_pct']:.1f}" for r in dec) + " |")
+    L.append("| **overall** | " + " | ".join(f"**{r['accuracy_pct']:.2f}**" for r in dec) + " |")
+    L.append("| test windows (cases) | " + " | ".join(f"{r['windows']} ({r['cases']})" for r in dec) + " |")
+    L.append("| extraction failures | " + " | ".join(str(r["extraction_failures"]) for r in dec) + " |")
+    L.append("| above always False? | " + " | ".join("no" if no_better_than_false(r) else "yes" for r in dec) + " |")
+    return L + ["", f"Always answering False: {dec[-1]['always_false_baseline_pct']:.2f} % (on {dec[-1]['windows']} "
+                f"windows). The paper's 3B: SFT {PAPER_3B['decision_sft']:.2f} %, SFT+GRPO "
+                f"{PAPER_3B['decision_sft+grpo']:.2f} %."]
+
+
 def _judge_stage(c: dict) -> str:
     """The decision judges' own SFT stage, in words (a run from before it had none)."""
     if not c.get("decision_sft_steps"):
@@ -312,7 +317,7 @@ def _pub_row(r: dict) -> dict:
             "extraction_failures": r["extraction_failures"]}
 
 
-def _pub_dec(r: dict) -> dict:
+def pub_decision(r: dict) -> dict:
     return {"model": r["model"], "name": r["name"], "recipe": r.get("recipe"), "seed": r.get("seed"),
             "quant": r.get("quant"), "accuracy": r["accuracy_pct"], "windows": r["windows"], "cases": r["cases"],
             "extraction_failures": r["extraction_failures"]}
@@ -329,8 +334,8 @@ def published_json(res: dict) -> dict:
             "config": {k: v for k, v in res["config"].items() if k not in PRIVATE_CONFIG},
             "rows": [_pub_row(r) for r in res["control"]],
             "validation": [_pub_row(r) for r in res["validation"]],
-            "decision": [_pub_dec(r) for r in res["decision"]],
-            "decision_validation": [_pub_dec(r) for r in res.get("decision_validation") or []],
+            "decision": [pub_decision(r) for r in res["decision"]],
+            "decision_validation": [pub_decision(r) for r in res.get("decision_validation") or []],
             "decision_choice": res.get("decision_choice"),
             "summary": {k: {m: (None if v is None else list(v)) for m, v in x.items()} for k, x in summary(res).items()},
             "done_when": done_when(res)}

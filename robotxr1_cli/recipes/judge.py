@@ -1,0 +1,233 @@
+"""``rxr tiny-judge``: the tiny pipeline's decision judge alone, at a budget the hour cannot give it.
+
+The hour trains the judge's own SFT stage beside the drivers and stops it at
+150 steps. Here that stage runs alone, from the shared SFT model of a
+tiny-pipeline run (or one built here the same way: the tiny model, then the
+paper's own SFT data in two steps), with a checkpoint every ``save_every``
+steps. Every checkpoint is judged on validation windows driven on a held-out
+generated track; the best one (a tie goes to the earlier step) starts
+grpo-decision for each seed; the best seed on the same windows is the judge,
+and only then do the test windows run, once, for that stage's choice and the
+chosen seed. The test windows decide nothing.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from robotxr1_cli.datagen.labels import REASONING, read_windows
+from robotxr1_cli.deploy.quantize import run_quantize
+from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.files import atomic_path, write_json, write_jsonl
+from robotxr1_cli.llm.roles import LLMOptions
+from robotxr1_cli.llm.tiny import build_tiny
+from robotxr1_cli.paths import TEST_WINDOWS
+from robotxr1_cli.recipes.config import PipelineConfig
+from robotxr1_cli.recipes.pipeline import (
+    decision_sft_fields,
+    decision_stage_rows,
+    decision_validation_windows,
+    git_commit,
+    grpo_decision_fields,
+    judge_accuracy,
+    run_parallel,
+    sft_data,
+    sft_stages,
+    timed,
+)
+from robotxr1_cli.recipes.report import PAPER_3B, decision_table, pub_decision
+from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
+from robotxr1_cli.train.sft import run_sft
+
+
+@dataclass
+class JudgeConfig:
+    """Every setting of ``rxr tiny-judge``; the defaults spend about 45 minutes on 2 cores."""
+
+    out: str = "runs/tiny-judge"
+    sft: str | None = None  # the shared SFT model (a tiny-pipeline run's upstream/sft); None: built here
+    steps: int = 800  # the judge stage: 800 steps x 8 rows = one pass over the 800 train windows x 8 instructions
+    windows: int = 800
+    save_every: int = 200  # a checkpoint every N steps, each judged on the validation windows
+    seeds: tuple[int, ...] = (0, 1, 2)  # grpo-decision seeds
+    grpo_decision_steps: int = 8
+    reasoning: str = "rules"
+    validation_track: str = "family:mixed:1:100"  # held out: never trained on, never the Grand Tour
+    validation_per_style: int = 6  # validation windows per driving style (8 styles)
+    eval_windows: int | None = None  # test windows; None: all 200
+    quant: str = "q5_k_m"  # the judges as deploy-chat runs them
+    sft_short_steps: int = 80  # the shared SFT built here (no --sft): the hour's two steps
+    sft_steps: int = 120
+    publish: str | None = None  # a folder for tiny-judge.md and tiny-judge.json (docs/results)
+    command: str = field(default="", repr=False)
+
+    def pipeline(self) -> PipelineConfig:
+        """The tiny pipeline's settings with this run's judge budget (the data, SFT and grpo-decision they name)."""
+        return PipelineConfig(out=self.out, seeds=self.seeds, sft_short_steps=self.sft_short_steps,
+                              sft_steps=self.sft_steps, decision_sft_steps=self.steps,
+                              decision_sft_windows=self.windows, decision_reasoning=self.reasoning,
+                              grpo_decision_steps=self.grpo_decision_steps, validation_tracks=self.validation_track,
+                              decision_validation_per_style=self.validation_per_style, eval_windows=self.eval_windows)
+
+    def check(self) -> None:
+        """Bad budgets, seeds, reasoning, tracks and a missing SFT model fail before anything trains."""
+        from robotxr1_cli.env.families import ensure
+        from robotxr1_cli.env.tracks import find_track_file
+
+        if self.steps < 1 or self.windows < 1 or self.save_every < 1 or self.grpo_decision_steps < 1:
+            raise BadConfig("--steps, --windows, --save-every and --grpo-decision-steps must each be at least 1")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise BadConfig("--seeds needs at least one seed, each once")
+        if self.reasoning not in REASONING:
+            raise BadConfig(f"--reasoning '{self.reasoning}': use one of {', '.join(REASONING)}")
+        if self.validation_per_style < 1:
+            raise BadConfig("--validation-per-style must be at least 1: the checkpoint and the seed are chosen there")
+        if self.quant not in ("q5_k_m", "f32"):
+            raise BadConfig(f"--quant '{self.quant}': use q5_k_m or f32")
+        val = track_list(self.validation_track)
+        if len(val) != 1 or val[0] == "grand_tour":
+            raise BadConfig(f"--validation-track '{self.validation_track}': name one held-out track, not the Grand Tour")
+        ensure(val)
+        find_track_file(val[0])
+        if self.sft and not (Path(self.sft) / "config.json").is_file():
+            raise BadConfig(f"--sft {self.sft}: no model there (config.json); give a tiny-pipeline run's "
+                            "upstream/sft folder, or leave --sft out to build one")
+
+
+def _candidates(sft_out: Path, steps: int) -> list[tuple[int, Path]]:
+    """(step, model folder) of every checkpoint the judge stage saved, and its final model."""
+    found = []
+    for ck in (sft_out / "checkpoints").glob("checkpoint-*"):
+        step = int(ck.name.split("-")[1])
+        if step < steps and (ck / "config.json").is_file():
+            found.append((step, ck))
+    return sorted(found) + [(steps, sft_out)]
+
+
+def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
+    """Train, choose on validation and test the judge into ``cfg.out``; writes results.json and report.md (and the
+    published pair); returns the report's path."""
+    cfg.check()
+    t_start = time.perf_counter()
+    commit = git_commit()
+    pcfg = cfg.pipeline()
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    times: dict[str, float] = {}
+    sft = cfg.sft
+    if not sft:
+        say("init-tiny, then SFT on the paper's own data (the shared SFT the judge starts from)")
+        with timed(times, "init-tiny"):
+            build_tiny(out / "tiny", force=True)
+        (out / "upstream").mkdir(exist_ok=True)
+        with timed(times, "data upstream"):
+            sft_data(pcfg, "upstream", out / "upstream")
+        sft = sft_stages(pcfg, out / "tiny", out / "upstream", times, "upstream")
+    dec = out / "decision"
+    with timed(times, "data decision (judge stage)"):
+        write_jsonl(dec / "sft_decision.jsonl", decision_stage_rows(pcfg))
+    fields = {**decision_sft_fields(pcfg, sft, dec), "save_steps": cfg.save_every}
+    say(f"sft: the judge stage, {cfg.steps} steps on {cfg.windows} windows, a checkpoint every {cfg.save_every}")
+    with timed(times, "sft decision (judge stage)"):
+        run_sft(build_config(SFTRunConfig, **fields))
+    opts = LLMOptions(rag_k=pcfg.rag_k, max_new_tokens=pcfg.decision_budget())
+    with timed(times, "decision validation windows"):
+        val = decision_validation_windows(pcfg, out)
+    label = cfg.quant.upper()
+
+    def judged(model: Path, gguf: Path, name: str, tags: dict, windows: list[dict], set_name: str) -> dict:
+        if not gguf.is_file():
+            run_quantize(str(model), gguf, cfg.quant, check=False, force=True)
+        return {"name": name, **judge_accuracy(str(gguf), opts, windows), **tags, "quant": cfg.quant, "set": set_name}
+
+    say(f"validation: every checkpoint on {len(val)} windows")
+    stage_val = []
+    with timed(times, "validation of the checkpoints"):
+        for step, model in _candidates(Path(fields["out"]), cfg.steps):
+            stage_val.append({**judged(model, dec / f"judge-{step}-{cfg.quant}.gguf",
+                                       f"tiny SFT {label} [judge stage, step {step}]",
+                                       {"model": "sft", "stage": "judge", "step": step, "path": str(model)},
+                                       val, "validation"), "step": step})
+    best = max(stage_val, key=lambda d: (d["accuracy_pct"], -d["step"]))  # a tie goes to the earlier step
+    say(f"grpo-decision from step {best['step']} ({best['accuracy_pct']:.2f} % on validation), seeds "
+        + ", ".join(map(str, cfg.seeds)))
+    jobs = [(f"grpo-decision seed {s}", "grpo-decision", grpo_decision_fields(pcfg, best["path"], out / f"grpo_dec_s{s}", s))
+            for s in cfg.seeds]
+    job_times: dict[str, float] = {}
+    with timed(times, "grpo-decision, 2 jobs at a time"):
+        run_parallel(jobs, 2, 1, job_times, say)
+    grpo_val = []
+    with timed(times, "validation of the seeds"):
+        for s in cfg.seeds:
+            grpo_val.append(judged(out / f"grpo_dec_s{s}" / "merged", out / f"grpo_dec_s{s}-{cfg.quant}.gguf",
+                                   f"tiny SFT+GRPO {label} seed {s} (from step {best['step']})",
+                                   {"model": "sft+grpo", "seed": s, "step": best["step"]}, val, "validation"))
+    chosen = max(grpo_val, key=lambda d: (d["accuracy_pct"], -d["seed"]))  # a tie goes to the lower seed
+    say(f"test windows, once: step {best['step']} and seed {chosen['seed']}")
+    test = read_windows(TEST_WINDOWS, cfg.eval_windows)
+    with timed(times, "test windows"):
+        decision = [judged(Path(best["path"]), dec / f"judge-{best['step']}-{cfg.quant}.gguf", best["name"],
+                           {"model": "sft", "stage": "judge", "step": best["step"]}, test, "test"),
+                    judged(out / f"grpo_dec_s{chosen['seed']}" / "merged",
+                           out / f"grpo_dec_s{chosen['seed']}-{cfg.quant}.gguf", chosen["name"],
+                           {"model": "sft+grpo", "seed": chosen["seed"], "step": best["step"]}, test, "test")]
+    results = {"commit": commit, "command": cfg.command, "run": str(out), "seconds": round(time.perf_counter() - t_start, 1),
+               "config": cfg.__dict__ | {"seeds": list(cfg.seeds)}, "sft": sft, "times": times, "job_times": job_times,
+               "validation_windows": len(val), "validation_track": track_list(cfg.validation_track)[0],
+               "stage_validation": stage_val, "grpo_validation": grpo_val,
+               "choice": {"step": best["step"], "seed": chosen["seed"]}, "decision": decision}
+    write_json(out / "results.json", results)
+    text = render_judge(results)
+    with atomic_path(out / "report.md") as tmp:
+        tmp.write_text(text)
+    if cfg.publish:
+        pub = Path(cfg.publish)
+        pub.mkdir(parents=True, exist_ok=True)
+        with atomic_path(pub / "tiny-judge.md") as tmp:
+            tmp.write_text(text)
+        write_json(pub / "tiny-judge.json", published_judge(results))
+    return out / "report.md"
+
+
+PRIVATE = ("out", "publish", "command", "sft")
+
+
+def published_judge(res: dict) -> dict:
+    """The numbers: commit, command, seconds, the choices and every validation and test row."""
+    return {"commit": res["commit"], "command": res["command"], "seconds": res["seconds"],
+            "config": {k: v for k, v in res["config"].items() if k not in PRIVATE}, "choice": res["choice"],
+            "validation_windows": res["validation_windows"], "validation_track": res["validation_track"],
+            "stage_validation": [pub_decision(r) | {"step": r["step"]} for r in res["stage_validation"]],
+            "grpo_validation": [pub_decision(r) for r in res["grpo_validation"]],
+            "decision": [pub_decision(r) for r in res["decision"]]}
+
+
+def render_judge(res: dict) -> str:
+    """The Markdown report: what was chosen on validation and on what, then the test windows' table."""
+    c, ch = res["config"], res["choice"]
+    grpo = res["decision"][-1]
+    L = ["# The tiny judge", "",
+         f"Commit `{res['commit']}`, command `{res['command'] or 'rxr tiny-judge'}`, {res['seconds']:.0f} s on this "
+         f"machine. Run folder: `{res['run']}`.", "",
+         f"The judge stage ({c['steps']} steps on {c['windows']} decision windows x 8 instructions, answers "
+         f"reasoning in the '{c['reasoning']}' style, from the shared SFT), a checkpoint every {c['save_every']} steps; "
+         f"grpo-decision {c['grpo_decision_steps']} steps per seed from the best checkpoint; {c['quant'].upper()} "
+         "GGUF judges through llama.cpp with their answer grammar.", "",
+         f"## Choices, on {res['validation_windows']} validation windows driven on {res['validation_track']} "
+         "(never trained on)", "",
+         "| judge | validation % | extraction failures |", "|---|---|---|"]
+    L += [f"| {d['name']} | {d['accuracy_pct']:.2f} | {d['extraction_failures']} |"
+          for d in res["stage_validation"] + res["grpo_validation"]]
+    L += ["", f"Chosen: the judge stage at step {ch['step']} (a tie goes to the earlier step), then grpo-decision "
+          f"seed {ch['seed']} (a tie goes to the lower seed). The test windows ran once, after both choices.", "",
+          "## Decision accuracy (test windows; layout of the paper's Table 3)", ""]
+    L += decision_table(res["decision"])
+    verdict = "met" if grpo["accuracy_pct"] >= PAPER_3B["decision_sft+grpo"] and not c["eval_windows"] else "not met"
+    L += ["", f"SFT+GRPO {grpo['accuracy_pct']:.2f} % against the paper's 3B {PAPER_3B['decision_sft+grpo']:.2f} % "
+          f"on {grpo['windows']} test windows: **{verdict}**.", "",
+          "## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
+    L += [f"| {k} | {v:.0f} |" for k, v in res["times"].items()]
+    L += [f"| **total** | **{sum(res['times'].values()):.0f}** |", ""]
+    return "\n".join(L) + "\n"
