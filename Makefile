@@ -3,7 +3,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 SHARED_TRACKS := ../shared/data/tracks
 
-.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train tiny-pipeline trend chat-demo data oracle clean
+.PHONY: install lint test test-quick bench bench-llm demo demo-llm baseline tiny tiny-train tiny-pipeline tiny-judge trend chat-demo data oracle clean
 
 install:
 	$(PY) -m venv $(VENV)
@@ -63,6 +63,11 @@ tiny-train: models/tiny/config.json
 # an hour on 2 cores; the report and its numbers go to docs/results/tiny-pipeline.md and .json.
 tiny-pipeline:
 	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results
+
+# The decision judge alone at a longer budget (800 judge-stage steps, checkpoints and seeds chosen on validation
+# windows, then the test windows once): about 50 minutes on 2 cores; docs/results/tiny-judge.
+tiny-judge:
+	$(BIN)/rxr tiny-judge --out runs/tiny-judge --publish docs/results/tiny-judge
 
 # Every published tiny-pipeline run side by side, by training budget (the hour, and the longer runs beside it).
 trend:

@@ -322,6 +322,41 @@ def test_eval_decision_with_the_trained_judge(rxr, work):
 
 
 @LLM
+@covers("tiny-judge")
+def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rxr, work):
+    from robotxr1_cli.recipes.judge import render_judge_from
+
+    out, pub = work / "tiny_judge", work / "published_judge"
+    bad = rxr("tiny-judge", "--sft", work / "nothing", "--out", out, ok=False)
+    assert bad.returncode == 1 and "no model there" in bad.stderr and not out.exists()
+    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 4, "--save-every", 2, "--windows", 2,
+            "--seeds", "0,1", "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2,
+            "--publish", pub)
+    assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
+    res = json.loads((out / "results.json").read_text())
+    stage = res["stage_validation"]
+    assert [d["step"] for d in stage] == [2, 4] and all(d["windows"] == 8 and d["set"] == "validation" for d in stage)
+    best = max(stage, key=lambda d: (d["accuracy_pct"], -d["step"]))  # the best checkpoint; a tie: the earlier
+    assert res["choice"]["step"] == best["step"]
+    start = yaml.safe_load((out / "grpo_dec_s1" / "pipeline_config.yaml").read_text())["model"]
+    judge = out / "decision" / "sft"  # grpo-decision starts from the chosen checkpoint (step 4: the final model)
+    assert start == str(judge / "checkpoints" / "checkpoint-2" if best["step"] == 2 else judge)
+    seeds = res["grpo_validation"]
+    assert [d["seed"] for d in seeds] == [0, 1]
+    assert res["choice"]["seed"] == max(seeds, key=lambda d: (d["accuracy_pct"], -d["seed"]))["seed"]
+    test = res["decision"]  # only the two chosen judges see the test windows
+    assert [(d["model"], d["set"], d["windows"], d["cases"]) for d in test] == [("sft", "test", 2, 16),
+                                                                               ("sft+grpo", "test", 2, 16)]
+    assert test[1]["seed"] == res["choice"]["seed"] and test[0]["step"] == res["choice"]["step"]
+    text = (out / "report.md").read_text()
+    assert "Chosen: the judge stage at step" in text and "| Drive on the racing line |" in text
+    assert (pub / "tiny-judge.md").read_text() == text and render_judge_from(out) == text
+    js = json.loads((pub / "tiny-judge.json").read_text())
+    assert js["command"].startswith("rxr tiny-judge") and js["choice"] == res["choice"] and js["commit"]
+    assert js["decision"][1]["accuracy"] == test[1]["accuracy_pct"]
+
+
+@LLM
 @covers("ask")
 def test_ask_the_driver(rxr, work):
     r = rxr("ask", "Drive at 2 m/s", "--model", work / "driver.gguf", "--drive", "--track", "oval", "--rag-k", "0",

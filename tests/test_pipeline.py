@@ -289,3 +289,35 @@ def test_the_trend_orders_runs_by_budget_and_tests_the_gain_against_the_spread(t
     one["config"]["seeds"] = [0]
     files[1].write_text(json.dumps(one))
     assert all(r["closed_loop_helps"] is None for r in trend_rows([load_run(files[1])]))  # no spread to beat
+
+
+@pytest.mark.slow
+def test_tiny_judge_without_an_sft_model_builds_the_shared_sft_first(tmp_path, monkeypatch):
+    """No --sft: the tiny model and the paper-data SFT (both steps) are built in the run folder, and the judge stage
+    starts from that model; candidates are every checkpoint and the final model."""
+    from robotxr1_cli.recipes.judge import JudgeConfig, run_tiny_judge
+
+    monkeypatch.setenv("RXR_HOME", str(tmp_path / "home"))
+    out = tmp_path / "judge"
+    cfg = JudgeConfig(out=str(out), sft_short_steps=1, sft_steps=1, steps=3, save_every=2, windows=1, seeds=(0,),
+                      grpo_decision_steps=1, validation_per_style=1, eval_windows=1)
+    run_tiny_judge(cfg, say=lambda s: None)
+    res = json.loads((out / "results.json").read_text())
+    assert res["sft"] == str(out / "upstream" / "sft") and (out / "upstream" / "sft" / "config.json").is_file()
+    assert {"init-tiny", "sft upstream (short prompts)", "sft upstream (real prompts)"} <= set(res["times"])
+    assert [d["step"] for d in res["stage_validation"]] == [2, 3]  # checkpoint-2 and the final model at step 3
+    rows = [json.loads(x) for x in (out / "decision" / "sft_decision.jsonl").read_text().splitlines()]
+    assert len(rows) == 8 and {r["role"] for r in rows} == {"decision"}  # one window x eight instructions
+    assert [d["windows"] for d in res["decision"]] == [1, 1]
+
+
+def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.recipes.judge import JudgeConfig
+
+    for bad, says in ((dict(save_every=0), "--save-every"), (dict(seeds=()), "--seeds"),
+                      (dict(reasoning="vibes"), "--reasoning"), (dict(validation_track="grand_tour"), "Grand Tour"),
+                      (dict(sft=str(tmp_path)), "no model there")):
+        with pytest.raises(BadConfig, match=says):
+            JudgeConfig(out=str(tmp_path / "j"), **bad).check()
+    assert not (tmp_path / "j").exists()

@@ -13,13 +13,16 @@ chosen seed. The test windows decide nothing.
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import REASONING, read_windows
 from robotxr1_cli.deploy.quantize import run_quantize
-from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.env.pool import default_workers
+from robotxr1_cli.errors import BadConfig, RxrError
 from robotxr1_cli.files import atomic_path, write_json, write_jsonl
 from robotxr1_cli.llm.roles import LLMOptions
 from robotxr1_cli.llm.tiny import build_tiny
@@ -91,19 +94,25 @@ class JudgeConfig:
             raise BadConfig(f"--validation-track '{self.validation_track}': name one held-out track, not the Grand Tour")
         ensure(val)
         find_track_file(val[0])
+        if (Path(self.out) / "decision" / "sft" / "checkpoints").is_dir():
+            raise BadConfig(f"--out {self.out} holds an earlier tiny-judge run; choose another --out or remove it")
         if self.sft and not (Path(self.sft) / "config.json").is_file():
             raise BadConfig(f"--sft {self.sft}: no model there (config.json); give a tiny-pipeline run's "
                             "upstream/sft folder, or leave --sft out to build one")
 
 
-def _candidates(sft_out: Path, steps: int) -> list[tuple[int, Path]]:
-    """(step, model folder) of every checkpoint the judge stage saved, and its final model."""
+def _candidates(sft_out: Path, steps: int, every: int) -> list[tuple[int, Path]]:
+    """(step, model folder) of every checkpoint the judge stage saved, and its final model. Each checkpoint gets the
+    final model's rxr_tiny.json, so what starts from it (grpo-decision) trains with the tiny model's settings too."""
     found = []
-    for ck in (sft_out / "checkpoints").glob("checkpoint-*"):
-        step = int(ck.name.split("-")[1])
-        if step < steps and (ck / "config.json").is_file():
-            found.append((step, ck))
-    return sorted(found) + [(steps, sft_out)]
+    for step in range(every, steps, every):
+        ck = sft_out / "checkpoints" / f"checkpoint-{step}"
+        if not (ck / "config.json").is_file():
+            raise RxrError(f"the judge stage saved no checkpoint at step {step} in {ck.parent}")
+        if (sft_out / "rxr_tiny.json").is_file():
+            shutil.copyfile(sft_out / "rxr_tiny.json", ck / "rxr_tiny.json")
+        found.append((step, ck))
+    return found + [(steps, sft_out)]
 
 
 def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
@@ -128,7 +137,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     dec = out / "decision"
     with timed(times, "data decision (judge stage)"):
         write_jsonl(dec / "sft_decision.jsonl", decision_stage_rows(pcfg))
-    fields = {**decision_sft_fields(pcfg, sft, dec), "save_steps": cfg.save_every}
+    fields = {**decision_sft_fields(pcfg, sft, dec), "save_steps": cfg.save_every, "keep_checkpoints": 0}
     say(f"sft: the judge stage, {cfg.steps} steps on {cfg.windows} windows, a checkpoint every {cfg.save_every}")
     with timed(times, "sft decision (judge stage)"):
         run_sft(build_config(SFTRunConfig, **fields))
@@ -145,7 +154,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     say(f"validation: every checkpoint on {len(val)} windows")
     stage_val = []
     with timed(times, "validation of the checkpoints"):
-        for step, model in _candidates(Path(fields["out"]), cfg.steps):
+        for step, model in _candidates(Path(fields["out"]), cfg.steps, cfg.save_every):
             stage_val.append({**judged(model, dec / f"judge-{step}-{cfg.quant}.gguf",
                                        f"tiny SFT {label} [judge stage, step {step}]",
                                        {"model": "sft", "stage": "judge", "step": step, "path": str(model)},
@@ -157,7 +166,8 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
             for s in cfg.seeds]
     job_times: dict[str, float] = {}
     with timed(times, "grpo-decision, 2 jobs at a time"):
-        run_parallel(jobs, 2, 1, job_times, say)
+        parallel = 2 if default_workers() >= 2 else 1
+        run_parallel(jobs, parallel, max(1, default_workers() // parallel), job_times, say)
     grpo_val = []
     with timed(times, "validation of the seeds"):
         for s in cfg.seeds:
@@ -191,7 +201,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     return out / "report.md"
 
 
-PRIVATE = ("out", "publish", "command", "sft")
+PRIVATE = ("out", "publish", "command", "sft")  # the run's own paths; the command names --sft
 
 
 def published_judge(res: dict) -> dict:
@@ -204,6 +214,11 @@ def published_judge(res: dict) -> dict:
             "decision": [pub_decision(r) for r in res["decision"]]}
 
 
+def render_judge_from(out: str | Path) -> str:
+    """The report again from a run's results.json (after a change to the layout)."""
+    return render_judge(json.loads((Path(out) / "results.json").read_text()))
+
+
 def render_judge(res: dict) -> str:
     """The Markdown report: what was chosen on validation and on what, then the test windows' table."""
     c, ch = res["config"], res["choice"]
@@ -212,8 +227,10 @@ def render_judge(res: dict) -> str:
          f"Commit `{res['commit']}`, command `{res['command'] or 'rxr tiny-judge'}`, {res['seconds']:.0f} s on this "
          f"machine. Run folder: `{res['run']}`.", "",
          f"The judge stage ({c['steps']} steps on {c['windows']} decision windows x 8 instructions, answers "
-         f"reasoning in the '{c['reasoning']}' style, from the shared SFT), a checkpoint every {c['save_every']} steps; "
-         f"grpo-decision {c['grpo_decision_steps']} steps per seed from the best checkpoint; {c['quant'].upper()} "
+         f"reasoning in the '{c['reasoning']}' style, from the shared SFT `{res['sft']}`), a checkpoint every "
+         f"{c['save_every']} steps; "
+         f"grpo-decision {c['grpo_decision_steps']} step{'s' if c['grpo_decision_steps'] != 1 else ''} per seed "
+         f"from the best checkpoint; {c['quant'].upper()} "
          "GGUF judges through llama.cpp with their answer grammar.", "",
          f"## Choices, on {res['validation_windows']} validation windows driven on {res['validation_track']} "
          "(never trained on)", "",

@@ -79,6 +79,7 @@ class TrainCommon:
     learning_rate: float = opt(2e-4, "Peak learning rate.")
     max_steps: int = opt(150, "Optimizer steps.")
     save_steps: int = opt(50, "Checkpoint every K steps.")
+    keep_checkpoints: int = 3  # the newest N checkpoints stay on disk; 0 keeps every one (rxr tiny-judge judges each)
     logging_steps: int = 1
     warmup_steps: int = 0
     warmup_ratio: float = 0.0
@@ -97,6 +98,8 @@ class TrainCommon:
 
     def check(self) -> None:
         """Raise BadConfig on a setting out of range; with wandb in ``report_to``, set its mode (offline without key)."""
+        if self.keep_checkpoints < 0:
+            raise BadConfig("keep_checkpoints must be at least 0 (0 keeps every checkpoint)")
         if self.max_steps < 1:
             raise BadConfig(f"max_steps must be at least 1, got {self.max_steps}")
         if self.save_steps < 1:

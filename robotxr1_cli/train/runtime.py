@@ -86,7 +86,7 @@ def common_args(cfg, device: str) -> dict:
         save_steps=cfg.save_steps, save_strategy="steps", seed=cfg.seed, data_seed=cfg.seed,
         bf16=bf16, fp16=device == "cuda" and not bf16, use_cpu=device == "cpu",
         report_to=list(cfg.report_to), disable_tqdm=True,
-        dataloader_num_workers=0, save_total_limit=3,
+        dataloader_num_workers=0, save_total_limit=cfg.keep_checkpoints or None,
     )
 
 
