@@ -329,18 +329,23 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     out, pub = work / "tiny_judge", work / "published_judge"
     bad = rxr("tiny-judge", "--sft", work / "nothing", "--out", out, ok=False)
     assert bad.returncode == 1 and "no model there" in bad.stderr and not out.exists()
-    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 4, "--save-every", 2, "--windows", 2,
+    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 2,
             "--seeds", "0,1", "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2,
             "--publish", pub)
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
     res = json.loads((out / "results.json").read_text())
     stage = res["stage_validation"]
-    assert [d["step"] for d in stage] == [2, 4] and all(d["windows"] == 8 and d["set"] == "validation" for d in stage)
+    # four saves: every one is judged (the trainers keep only the newest three unless told otherwise)
+    assert [d["step"] for d in stage] == [2, 4, 6, 8] and all(d["windows"] == 8 and d["set"] == "validation"
+                                                             for d in stage)
     best = max(stage, key=lambda d: (d["accuracy_pct"], -d["step"]))  # the best checkpoint; a tie: the earlier
     assert res["choice"]["step"] == best["step"]
     start = yaml.safe_load((out / "grpo_dec_s1" / "pipeline_config.yaml").read_text())["model"]
-    judge = out / "decision" / "sft"  # grpo-decision starts from the chosen checkpoint (step 4: the final model)
-    assert start == str(judge / "checkpoints" / "checkpoint-2" if best["step"] == 2 else judge)
+    judge = out / "decision" / "sft"  # grpo-decision starts from the chosen checkpoint (step 8: the final model)
+    assert start == str(judge if best["step"] == 8 else judge / "checkpoints" / f"checkpoint-{best['step']}")
+    trained = json.loads((out / "grpo_dec_s1" / "rxr_train.json").read_text())["config"]
+    assert (trained["learning_rate"], trained["num_generations"]) == (2e-4, 4)  # the tiny model's settings, whatever
+    # the checkpoint (a checkpoint without the tiny marker would train at the 3B defaults)
     seeds = res["grpo_validation"]
     assert [d["seed"] for d in seeds] == [0, 1]
     assert res["choice"]["seed"] == max(seeds, key=lambda d: (d["accuracy_pct"], -d["seed"]))["seed"]
@@ -354,6 +359,9 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     js = json.loads((pub / "tiny-judge.json").read_text())
     assert js["command"].startswith("rxr tiny-judge") and js["choice"] == res["choice"] and js["commit"]
     assert js["decision"][1]["accuracy"] == test[1]["accuracy_pct"]
+    again = rxr("tiny-judge", "--sft", work / "sft", "--out", out, ok=False)  # nothing of the first run is touched
+    assert again.returncode == 1 and "holds an earlier tiny-judge run" in again.stderr
+    assert json.loads((out / "results.json").read_text()) == res
 
 
 @LLM

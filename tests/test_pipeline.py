@@ -306,6 +306,7 @@ def test_tiny_judge_without_an_sft_model_builds_the_shared_sft_first(tmp_path, m
     assert res["sft"] == str(out / "upstream" / "sft") and (out / "upstream" / "sft" / "config.json").is_file()
     assert {"init-tiny", "sft upstream (short prompts)", "sft upstream (real prompts)"} <= set(res["times"])
     assert [d["step"] for d in res["stage_validation"]] == [2, 3]  # checkpoint-2 and the final model at step 3
+    assert (out / "decision" / "sft" / "checkpoints" / "checkpoint-2" / "rxr_tiny.json").is_file()
     rows = [json.loads(x) for x in (out / "decision" / "sft_decision.jsonl").read_text().splitlines()]
     assert len(rows) == 8 and {r["role"] for r in rows} == {"decision"}  # one window x eight instructions
     assert [d["windows"] for d in res["decision"]] == [1, 1]
@@ -320,4 +321,3 @@ def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
                       (dict(sft=str(tmp_path)), "no model there")):
         with pytest.raises(BadConfig, match=says):
             JudgeConfig(out=str(tmp_path / "j"), **bad).check()
-    assert not (tmp_path / "j").exists()

@@ -272,3 +272,14 @@ def test_grpo_mpc_runs_as_two_processes_under_accelerate_launch(tiny_dir, tmp_pa
         assert recs and {x["step"] for x in recs} == {1, 2}, name
     summary = json.loads((out / "rxr_train.json").read_text())
     assert summary["world_size"] == 2 and summary["rank"] == 0 and (out / "adapter_config.json").is_file()
+
+
+def test_a_trainer_keeps_its_newest_checkpoints_or_every_one_when_told(tmp_path):
+    from robotxr1_cli.train.runtime import common_args
+
+    cfg = SFTRunConfig(out=str(tmp_path / "run"), datasets=("x.jsonl",))
+    assert common_args(cfg, "cpu")["save_total_limit"] == 3
+    every = SFTRunConfig(out=str(tmp_path / "run"), datasets=("x.jsonl",), keep_checkpoints=0)
+    assert common_args(every, "cpu")["save_total_limit"] is None  # rxr tiny-judge judges each checkpoint
+    with pytest.raises(BadConfig, match="keep_checkpoints"):
+        SFTRunConfig(out=str(tmp_path / "run"), datasets=("x.jsonl",), keep_checkpoints=-1).check()
