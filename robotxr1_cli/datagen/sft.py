@@ -277,6 +277,19 @@ def build_decision(windows: list[dict], teacher: DecisionJudge | None = None, ra
     return rows, card
 
 
+def balance_labels(rows: list[dict]) -> list[dict]:
+    """Decision rows with each instruction's minority label repeated until it matches its majority (True and False
+    equally often per instruction), in their order: a judge trained on them gains nothing from a label prior."""
+    out: list[dict] = []
+    for k in INSTRUCTIONS:
+        mine = [r for r in rows if r["instruction"] == k]
+        true, false = [r for r in mine if r["label"]], [r for r in mine if not r["label"]]
+        n = max(len(true), len(false))
+        for group in (true, false):
+            out += [group[i % len(group)] for i in range(n)] if group else []
+    return out
+
+
 def write_card(path: Path, card: dict) -> Path:
     """Dataset card as JSON and Markdown next to the data file."""
     write_json(path.with_suffix(".card.json"), card)

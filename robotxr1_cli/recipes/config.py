@@ -62,6 +62,10 @@ class PipelineConfig:
     # steps: rules 80.47 %, rule-only 82.81 % (each instruction's majority label, whatever the window: it ignores
     # the state), columns 70.31 % (always False; it miscopies the columns). rules stays (docs/training.md).
     decision_reasoning: str = "rules"
+    # Each instruction's True and False rows equally often in that stage (the minority repeated; datagen.sft
+    # balance_labels): off in the hour. On the train windows six instructions are True in one window of eight, and
+    # the judges answer those six with the majority label (docs/training.md, "The judge alone").
+    decision_balance: bool = False
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
     grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)

@@ -57,6 +57,7 @@ class JudgeConfig:
     seeds: tuple[int, ...] = (0, 1, 2)  # grpo-decision seeds
     grpo_decision_steps: int = 8
     reasoning: str = "rules"
+    balance: bool = False  # each instruction's True and False rows equally often in the judge stage
     validation_track: str = "family:mixed:1:100"  # held out: never trained on, never the Grand Tour
     validation_per_style: int = 6  # validation windows per driving style (8 styles)
     eval_windows: int | None = None  # test windows; None: all 200
@@ -71,6 +72,7 @@ class JudgeConfig:
         return PipelineConfig(out=self.out, seeds=self.seeds, sft_short_steps=self.sft_short_steps,
                               sft_steps=self.sft_steps, decision_sft_steps=self.steps,
                               decision_sft_windows=self.windows, decision_reasoning=self.reasoning,
+                              decision_balance=self.balance,
                               grpo_decision_steps=self.grpo_decision_steps, validation_tracks=self.validation_track,
                               decision_validation_per_style=self.validation_per_style, eval_windows=self.eval_windows)
 
@@ -227,7 +229,9 @@ def render_judge(res: dict) -> str:
          f"Commit `{res['commit']}`, command `{res['command'] or 'rxr tiny-judge'}`, {res['seconds']:.0f} s on this "
          f"machine. Run folder: `{res['run']}`.", "",
          f"The judge stage ({c['steps']} steps on {c['windows']} decision windows x 8 instructions, answers "
-         f"reasoning in the '{c['reasoning']}' style, from the shared SFT `{res['sft']}`), a checkpoint every "
+         f"reasoning in the '{c['reasoning']}' style"
+         + (", each instruction's labels balanced" if c.get("balance") else "")
+         + f", from the shared SFT `{res['sft']}`), a checkpoint every "
          f"{c['save_every']} steps; "
          f"grpo-decision {c['grpo_decision_steps']} step{'s' if c['grpo_decision_steps'] != 1 else ''} per seed "
          f"from the best checkpoint; {c['quant'].upper()} "

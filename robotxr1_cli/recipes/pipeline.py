@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import read_windows
-from robotxr1_cli.datagen.sft import build_decision, build_mpc, phrasings
+from robotxr1_cli.datagen.sft import balance_labels, build_decision, build_mpc, phrasings
 from robotxr1_cli.datagen.upstream import UpstreamSet, mpc_rows
 from robotxr1_cli.deploy.quantize import run_quantize
 from robotxr1_cli.env.behaviours import BEHAVIOURS, METRIC_OF, default_reference
@@ -130,10 +130,10 @@ def sft_data(cfg: PipelineConfig, teacher: str, out: Path) -> dict:
 def decision_stage_rows(cfg: PipelineConfig) -> list[dict]:
     """The judge stage's SFT rows: ``decision_sft_windows`` training windows spread over the shipped train set, each
     with all eight instructions and the rules' answers in ``decision_reasoning``'s style (the prompt the judge is
-    evaluated with)."""
+    evaluated with); with ``decision_balance`` each instruction's labels are balanced."""
     rows, _ = build_decision(read_windows(TRAIN_WINDOWS, cfg.decision_sft_windows), None, rag_k=cfg.rag_k, seed=0,
                              reasoning=cfg.decision_reasoning)
-    return rows
+    return balance_labels(rows) if cfg.decision_balance else rows
 
 
 def sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str) -> str:
