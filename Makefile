@@ -65,7 +65,8 @@ tiny-pipeline:
 	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results
 
 # The decision judge alone at a longer budget (800 judge-stage steps, checkpoints and seeds chosen on validation
-# windows, then the test windows once): about 50 minutes on 2 cores; docs/results/tiny-judge.
+# windows, then the test windows once): about 55 minutes on 2 cores; docs/results/tiny-judge (--balance:
+# docs/results/tiny-judge-balanced).
 tiny-judge:
 	$(BIN)/rxr tiny-judge --out runs/tiny-judge --publish docs/results/tiny-judge
 

@@ -426,3 +426,18 @@ def test_the_pipelines_upstream_teacher_writes_gpt4o_rows_in_both_sft_stages(tmp
     mpc = [r for r in real if r["role"] == "mpc"]
     assert len(mpc) == 150 and mpc[0]["messages"][-1]["content"].startswith("<reasoning>To finish a lap")
     assert len(real) - len(mpc) == cfg.decision_windows * 8  # the decision rows stay the rules'
+
+
+def test_balanced_decision_rows_give_each_instruction_both_labels_equally_often():
+    from collections import Counter
+
+    from robotxr1_cli.datagen.labels import INSTRUCTIONS
+    from robotxr1_cli.datagen.sft import balance_labels
+
+    rows = [{"instruction": k, "label": i % 8 == j, "id": (k, i)} for j, k in enumerate(INSTRUCTIONS) for i in range(16)]
+    out = balance_labels(rows)
+    counts = Counter((r["instruction"], r["label"]) for r in out)
+    assert all(counts[(k, True)] == counts[(k, False)] == 14 for k in INSTRUCTIONS)  # 2 True repeated to 14
+    assert {r["id"] for r in out} == {r["id"] for r in rows}  # every row stays, none is invented
+    one_sided = [{"instruction": "fast", "label": False, "id": i} for i in range(3)]
+    assert balance_labels(one_sided) == one_sided  # nothing to repeat a label from: the rows as they are

@@ -329,11 +329,16 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     out, pub = work / "tiny_judge", work / "published_judge"
     bad = rxr("tiny-judge", "--sft", work / "nothing", "--out", out, ok=False)
     assert bad.returncode == 1 and "no model there" in bad.stderr and not out.exists()
-    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 2,
+    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 3,
             "--seeds", "0,1", "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2,
-            "--publish", pub)
+            "--balance", "--publish", pub)
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
     res = json.loads((out / "results.json").read_text())
+    rows = jsonl(out / "decision" / "sft_decision.jsonl")  # --balance: True and False alike per instruction
+    by = {(k, lab): sum(r["instruction"] == k and r["label"] == lab for r in rows) for k in {r["instruction"] for r in rows}
+          for lab in (True, False)}
+    assert all(by[(k, True)] == by[(k, False)] or 0 in (by[(k, True)], by[(k, False)]) for k, _ in by)
+    assert len(rows) > 3 * 8 and res["config"]["balance"] is True  # a minority label was repeated
     stage = res["stage_validation"]
     # four saves: every one is judged (the trainers keep only the newest three unless told otherwise)
     assert [d["step"] for d in stage] == [2, 4, 6, 8] and all(d["windows"] == 8 and d["set"] == "validation"
