@@ -23,7 +23,7 @@ from robotxr1_cli.datagen.labels import REASONING, read_windows
 from robotxr1_cli.deploy.quantize import run_quantize
 from robotxr1_cli.env.pool import default_workers
 from robotxr1_cli.errors import BadConfig, RxrError
-from robotxr1_cli.files import atomic_path, write_json, write_jsonl
+from robotxr1_cli.files import write_jsonl
 from robotxr1_cli.llm.roles import LLMOptions
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.paths import TEST_WINDOWS
@@ -39,6 +39,7 @@ from robotxr1_cli.recipes.pipeline import (
     sft_data,
     sft_stages,
     timed,
+    write_run,
 )
 from robotxr1_cli.recipes.report import PAPER_3B, decision_table, pub_decision
 from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
@@ -190,17 +191,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
                "validation_windows": len(val), "validation_track": track_list(cfg.validation_track)[0],
                "stage_validation": stage_val, "grpo_validation": grpo_val,
                "choice": {"step": best["step"], "seed": chosen["seed"]}, "decision": decision}
-    write_json(out / "results.json", results)
-    text = render_judge(results)
-    with atomic_path(out / "report.md") as tmp:
-        tmp.write_text(text)
-    if cfg.publish:
-        pub = Path(cfg.publish)
-        pub.mkdir(parents=True, exist_ok=True)
-        with atomic_path(pub / "tiny-judge.md") as tmp:
-            tmp.write_text(text)
-        write_json(pub / "tiny-judge.json", published_judge(results))
-    return out / "report.md"
+    return write_run(out, results, render_judge(results), cfg.publish, "tiny-judge", published_judge(results))
 
 
 PRIVATE = ("out", "publish", "command", "sft")  # the run's own paths; the command names --sft

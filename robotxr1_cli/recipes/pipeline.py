@@ -496,16 +496,21 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
                "recipes": {n: {"teacher": r.teacher, "grpo_tracks": r.grpo_tracks, "about": r.about}
                            for n, r in recipes.items()},
                "teacher_cards": cards}
+    return write_run(out, results, render_report(results, out), cfg.publish, "tiny-pipeline", published_json(results))
+
+
+def write_run(out: Path, results: dict, text: str, publish: str | None, name: str, published: dict) -> Path:
+    """A recipe's results.json and report.md in ``out`` and, with ``publish``, NAME.md and NAME.json (the published
+    numbers) there, each written atomically; returns the report's path."""
     write_json(out / "results.json", results)
-    text = render_report(results, out)
     report = out / "report.md"
     with atomic_path(report) as tmp:
         tmp.write_text(text)
-    if cfg.publish:
-        pub = Path(cfg.publish)
+    if publish:
+        pub = Path(publish)
         pub.mkdir(parents=True, exist_ok=True)
-        with atomic_path(pub / "tiny-pipeline.md") as tmp:
+        with atomic_path(pub / f"{name}.md") as tmp:
             tmp.write_text(text)
-        write_json(pub / "tiny-pipeline.json", published_json(results))
+        write_json(pub / f"{name}.json", published)
     return report
 
