@@ -331,7 +331,7 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     assert bad.returncode == 1 and "no model there" in bad.stderr and not out.exists()
     r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 3,
             "--seeds", "0,1", "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2,
-            "--balance", "--publish", pub)
+            "--balance", "--calibrate-steps", 4, "--calibrate-every", 2, "--publish", pub)
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
     res = json.loads((out / "results.json").read_text())
     rows = jsonl(out / "decision" / "sft_decision.jsonl")  # --balance: True and False alike per instruction
@@ -339,15 +339,23 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
           for lab in (True, False)}
     assert all(by[(k, True)] == by[(k, False)] or 0 in (by[(k, True)], by[(k, False)]) for k, _ in by)
     assert len(rows) > 3 * 8 and res["config"]["balance"] is True  # a minority label was repeated
+    natural = jsonl(out / "decision" / "sft_decision_natural.jsonl")  # calibration: the rows as they come, 3 x 8
+    assert len(natural) == 3 * 8 and sorted(map(json.dumps, natural)) == sorted(set(map(json.dumps, rows)))
+    cal = json.loads((out / "decision" / "calibrated" / "rxr_train.json").read_text())["config"]
+    assert (cal["model"], cal["learning_rate"], cal["max_steps"]) == (str(out / "decision" / "sft"), 2e-4, 4)
     stage = res["stage_validation"]
-    # four saves: every one is judged (the trainers keep only the newest three unless told otherwise)
-    assert [d["step"] for d in stage] == [2, 4, 6, 8] and all(d["windows"] == 8 and d["set"] == "validation"
-                                                             for d in stage)
+    # four saves of the balanced stage, two of the calibration: every one is judged (the trainers keep only the
+    # newest three unless told otherwise), numbered on from the stage before
+    assert [(d["stage"], d["step"]) for d in stage] == [("judge", 2), ("judge", 4), ("judge", 6), ("judge", 8),
+                                                        ("calibration", 10), ("calibration", 12)]
+    assert all(d["windows"] == 8 and d["set"] == "validation" for d in stage)
     best = max(stage, key=lambda d: (d["accuracy_pct"], -d["step"]))  # the best checkpoint; a tie: the earlier
     assert res["choice"]["step"] == best["step"]
     start = yaml.safe_load((out / "grpo_dec_s1" / "pipeline_config.yaml").read_text())["model"]
-    judge = out / "decision" / "sft"  # grpo-decision starts from the chosen checkpoint (step 8: the final model)
-    assert start == str(judge if best["step"] == 8 else judge / "checkpoints" / f"checkpoint-{best['step']}")
+    # grpo-decision starts from the chosen checkpoint (steps 8 and 12: the stages' final models)
+    where = {2: "sft/checkpoints/checkpoint-2", 4: "sft/checkpoints/checkpoint-4", 6: "sft/checkpoints/checkpoint-6",
+             8: "sft", 10: "calibrated/checkpoints/checkpoint-2", 12: "calibrated"}
+    assert start == str(out / "decision" / where[best["step"]])
     trained = json.loads((out / "grpo_dec_s1" / "rxr_train.json").read_text())["config"]
     assert (trained["learning_rate"], trained["num_generations"]) == (2e-4, 4)  # the tiny model's settings, whatever
     # the checkpoint (a checkpoint without the tiny marker would train at the 3B defaults)
@@ -360,6 +368,7 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     assert test[1]["seed"] == res["choice"]["seed"] and test[0]["step"] == res["choice"]["step"]
     text = (out / "report.md").read_text()
     assert "Chosen: the judge stage at step" in text and "| Drive on the racing line |" in text
+    assert "then 4 steps on the natural rows at lr 0.0002" in text and "[calibration on the natural rows, step 12]" in text
     assert (pub / "tiny-judge.md").read_text() == text and render_judge_from(out) == text
     js = json.loads((pub / "tiny-judge.json").read_text())
     assert js["command"].startswith("rxr tiny-judge") and js["choice"] == res["choice"] and js["commit"]

@@ -318,6 +318,7 @@ def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
 
     for bad, says in ((dict(save_every=0), "--save-every"), (dict(seeds=()), "--seeds"),
                       (dict(reasoning="vibes"), "--reasoning"), (dict(validation_track="grand_tour"), "Grand Tour"),
-                      (dict(sft=str(tmp_path)), "no model there")):
+                      (dict(sft=str(tmp_path)), "no model there"), (dict(calibrate_steps=10), "add --balance"),
+                      (dict(balance=True, calibrate_steps=10, calibrate_every=0), "--calibrate-every")):
         with pytest.raises(BadConfig, match=says):
             JudgeConfig(out=str(tmp_path / "j"), **bad).check()

@@ -71,6 +71,9 @@ def tiny_judge(
     grpo_decision_steps: int = typer.Option(8, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     reasoning: str = typer.Option("rules", "--reasoning", help="How the judge stage's answers reason: rules, columns or rule-only (docs/training.md)."),
     balance: bool = typer.Option(False, "--balance/--no-balance", help="Give the judge stage each instruction's True and False rows equally often (the minority repeated); without it six instructions are True in one window of eight."),
+    calibrate_steps: int = typer.Option(0, "--calibrate-steps", help="With --balance: this many steps more on the natural rows after the balanced stage, so the judge relearns each instruction's label prior; its checkpoints are candidates too."),
+    calibrate_lr: float = typer.Option(2e-4, "--calibrate-lr", help="Learning rate of that calibration stage."),
+    calibrate_every: int = typer.Option(50, "--calibrate-every", help="A checkpoint every N calibration steps, each judged on the validation windows."),
     validation_track: str = typer.Option("family:mixed:1:100", "--validation-track", help="The held-out track the validation windows are driven on (never the Grand Tour)."),
     validation_per_style: int = typer.Option(6, "--validation-per-style", help="Validation windows per driving style (8 styles)."),
     eval_windows: int = typer.Option(None, "--eval-windows", help="Use N of the 200 test windows (a quick check; the paper's comparison needs all 200)."),
@@ -81,7 +84,8 @@ def tiny_judge(
 
     cfg = JudgeConfig(out=out, sft=str(sft) if sft else None, steps=steps, windows=windows, save_every=save_every,
                       seeds=_ints("--seeds", seeds) or (0,), grpo_decision_steps=grpo_decision_steps,
-                      reasoning=reasoning, balance=balance, validation_track=validation_track,
+                      reasoning=reasoning, balance=balance, calibrate_steps=calibrate_steps,
+                      calibrate_lr=calibrate_lr, calibrate_every=calibrate_every, validation_track=validation_track,
                       validation_per_style=validation_per_style, eval_windows=eval_windows,
                       publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
     t = time.perf_counter()

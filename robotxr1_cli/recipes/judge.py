@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import REASONING, read_windows
@@ -59,6 +59,9 @@ class JudgeConfig:
     grpo_decision_steps: int = 8
     reasoning: str = "rules"
     balance: bool = False  # each instruction's True and False rows equally often in the judge stage
+    calibrate_steps: int = 0  # after a balanced stage: this many steps more on the natural (unbalanced) rows
+    calibrate_lr: float = 2e-4  # that stage's learning rate (linear decay from it, as every SFT stage)
+    calibrate_every: int = 50  # a checkpoint every N steps of that stage, each judged on validation as well
     validation_track: str = "family:mixed:1:100"  # held out: never trained on, never the Grand Tour
     validation_per_style: int = 6  # validation windows per driving style (8 styles)
     eval_windows: int | None = None  # test windows; None: all 200
@@ -88,6 +91,10 @@ class JudgeConfig:
             raise BadConfig("--seeds needs at least one seed, each once")
         if self.reasoning not in REASONING:
             raise BadConfig(f"--reasoning '{self.reasoning}': use one of {', '.join(REASONING)}")
+        if self.calibrate_steps < 0 or self.calibrate_every < 1 or self.calibrate_lr <= 0:
+            raise BadConfig("--calibrate-steps must be 0 or more, --calibrate-every at least 1, --calibrate-lr above 0")
+        if self.calibrate_steps and not self.balance:
+            raise BadConfig("--calibrate-steps continues a balanced judge stage on the natural rows; add --balance")
         if self.validation_per_style < 1:
             raise BadConfig("--validation-per-style must be at least 1: the checkpoint and the seed are chosen there")
         if self.quant not in ("q5_k_m", "f32"):
@@ -104,9 +111,10 @@ class JudgeConfig:
                             "upstream/sft folder, or leave --sft out to build one")
 
 
-def _candidates(sft_out: Path, steps: int, every: int) -> list[tuple[int, Path]]:
-    """(step, model folder) of every checkpoint the judge stage saved, and its final model. Each checkpoint gets the
-    final model's rxr_tiny.json, so what starts from it (grpo-decision) trains with the tiny model's settings too."""
+def _candidates(sft_out: Path, steps: int, every: int, before: int = 0) -> list[tuple[int, Path]]:
+    """(step, model folder) of every checkpoint an SFT stage saved, and its final model, numbered from ``before``
+    (the steps of the stages it continues). Each checkpoint gets the final model's rxr_tiny.json, so what starts
+    from it (grpo-decision) trains with the tiny model's settings too."""
     found = []
     for step in range(every, steps, every):
         ck = sft_out / "checkpoints" / f"checkpoint-{step}"
@@ -114,8 +122,8 @@ def _candidates(sft_out: Path, steps: int, every: int) -> list[tuple[int, Path]]
             raise RxrError(f"the judge stage saved no checkpoint at step {step} in {ck.parent}")
         if (sft_out / "rxr_tiny.json").is_file():
             shutil.copyfile(sft_out / "rxr_tiny.json", ck / "rxr_tiny.json")
-        found.append((step, ck))
-    return found + [(steps, sft_out)]
+        found.append((before + step, ck))
+    return found + [(before + steps, sft_out)]
 
 
 def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
@@ -144,6 +152,19 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     say(f"sft: the judge stage, {cfg.steps} steps on {cfg.windows} windows, a checkpoint every {cfg.save_every}")
     with timed(times, "sft decision (judge stage)"):
         run_sft(build_config(SFTRunConfig, **fields))
+    stages = [("judge", cand) for cand in _candidates(Path(fields["out"]), cfg.steps, cfg.save_every)]
+    if cfg.calibrate_steps:
+        # the balanced stage learns to read the state; this one, on the rows as they come, relearns the labels' prior
+        write_jsonl(dec / "sft_decision_natural.jsonl", decision_stage_rows(replace(pcfg, decision_balance=False)))
+        cal = {**fields, "model": fields["out"], "datasets": [str(dec / "sft_decision_natural.jsonl")],
+               "out": str(dec / "calibrated"), "max_steps": cfg.calibrate_steps, "learning_rate": cfg.calibrate_lr,
+               "save_steps": cfg.calibrate_every}
+        say(f"sft: calibration, {cfg.calibrate_steps} steps on the natural rows at lr {cfg.calibrate_lr:g}, "
+            f"a checkpoint every {cfg.calibrate_every}")
+        with timed(times, "sft decision (calibration)"):
+            run_sft(build_config(SFTRunConfig, **cal))
+        stages += [("calibration", cand) for cand in _candidates(Path(cal["out"]), cfg.calibrate_steps,
+                                                                   cfg.calibrate_every, before=cfg.steps)]
     opts = LLMOptions(rag_k=pcfg.rag_k, max_new_tokens=pcfg.decision_budget())
     with timed(times, "decision validation windows"):
         val = decision_validation_windows(pcfg, out)
@@ -157,10 +178,10 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     say(f"validation: every checkpoint on {len(val)} windows")
     stage_val = []
     with timed(times, "validation of the checkpoints"):
-        for step, model in _candidates(Path(fields["out"]), cfg.steps, cfg.save_every):
+        for stage, (step, model) in stages:
             stage_val.append({**judged(model, dec / f"judge-{step}-{cfg.quant}.gguf",
-                                       f"tiny SFT {label} [judge stage, step {step}]",
-                                       {"model": "sft", "stage": "judge", "step": step, "path": str(model)},
+                                       f"tiny SFT {label} [{STAGE_NAMES[stage]}, step {step}]",
+                                       {"model": "sft", "stage": stage, "step": step, "path": str(model)},
                                        val, "validation"), "step": step})
     best = max(stage_val, key=lambda d: (d["accuracy_pct"], -d["step"]))  # a tie goes to the earlier step
     say(f"grpo-decision from step {best['step']} ({best['accuracy_pct']:.2f} % on validation), seeds "
@@ -182,7 +203,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     test = read_windows(TEST_WINDOWS, cfg.eval_windows)
     with timed(times, "test windows"):
         decision = [judged(Path(best["path"]), dec / f"judge-{best['step']}-{cfg.quant}.gguf", best["name"],
-                           {"model": "sft", "stage": "judge", "step": best["step"]}, test, "test"),
+                           {"model": "sft", "stage": best["stage"], "step": best["step"]}, test, "test"),
                     judged(out / f"grpo_dec_s{chosen['seed']}" / "merged",
                            out / f"grpo_dec_s{chosen['seed']}-{cfg.quant}.gguf", chosen["name"],
                            {"model": "sft+grpo", "seed": chosen["seed"], "step": best["step"]}, test, "test")]
@@ -194,6 +215,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     return write_run(out, results, render_judge(results), cfg.publish, "tiny-judge", published_judge(results))
 
 
+STAGE_NAMES = {"judge": "judge stage", "calibration": "calibration on the natural rows"}
 PRIVATE = ("out", "publish", "command", "sft")  # the run's own paths; the command names --sft
 
 
@@ -222,6 +244,8 @@ def render_judge(res: dict) -> str:
          f"The judge stage ({c['steps']} steps on {c['windows']} decision windows x 8 instructions, answers "
          f"reasoning in the '{c['reasoning']}' style"
          + (", each instruction's labels balanced" if c.get("balance") else "")
+         + (f", then {c['calibrate_steps']} steps on the natural rows at lr {c['calibrate_lr']:g} with a checkpoint "
+            f"every {c['calibrate_every']}" if c.get("calibrate_steps") else "")
          + f", from the shared SFT `{res['sft']}`), a checkpoint every "
          f"{c['save_every']} steps; "
          f"grpo-decision {c['grpo_decision_steps']} step{'s' if c['grpo_decision_steps'] != 1 else ''} per seed "
