@@ -324,7 +324,7 @@ def test_eval_decision_with_the_trained_judge(rxr, work):
 @LLM
 @covers("tiny-judge")
 def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rxr, work):
-    from robotxr1_cli.recipes.judge import render_judge_from
+    from robotxr1_cli.recipes.judge import STAGE_NAMES, render_judge_from
 
     out, pub = work / "tiny_judge", work / "published_judge"
     bad = rxr("tiny-judge", "--sft", work / "nothing", "--out", out, ok=False)
@@ -367,7 +367,8 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
                                                                                ("sft+grpo", "test", 2, 16)]
     assert test[1]["seed"] == res["choice"]["seed"] and test[0]["step"] == res["choice"]["step"]
     text = (out / "report.md").read_text()
-    assert "Chosen: the judge stage at step" in text and "| Drive on the racing line |" in text
+    assert f"Chosen: the {STAGE_NAMES[best['stage']]} at step {best['step']} " in text
+    assert res["choice"]["stage"] == best["stage"] and "| Drive on the racing line |" in text
     assert "then 4 steps on the natural rows at lr 0.0002" in text and "[calibration on the natural rows, step 12]" in text
     assert (pub / "tiny-judge.md").read_text() == text and render_judge_from(out) == text
     js = json.loads((pub / "tiny-judge.json").read_text())

@@ -60,7 +60,7 @@ class JudgeConfig:
     reasoning: str = "rules"
     balance: bool = False  # each instruction's True and False rows equally often in the judge stage
     calibrate_steps: int = 0  # after a balanced stage: this many steps more on the natural (unbalanced) rows
-    calibrate_lr: float = 2e-4  # that stage's learning rate (linear decay from it, as every SFT stage)
+    calibrate_lr: float = 2e-4  # that stage's peak learning rate (the tiny model's 10 warm-up steps, linear decay)
     calibrate_every: int = 50  # a checkpoint every N steps of that stage, each judged on validation as well
     validation_track: str = "family:mixed:1:100"  # held out: never trained on, never the Grand Tour
     validation_per_style: int = 6  # validation windows per driving style (8 styles)
@@ -111,7 +111,7 @@ class JudgeConfig:
                             "upstream/sft folder, or leave --sft out to build one")
 
 
-def _candidates(sft_out: Path, steps: int, every: int, before: int = 0) -> list[tuple[int, Path]]:
+def _candidates(sft_out: Path, steps: int, every: int, before: int = 0, stage: str = "judge") -> list[tuple[int, Path]]:
     """(step, model folder) of every checkpoint an SFT stage saved, and its final model, numbered from ``before``
     (the steps of the stages it continues). Each checkpoint gets the final model's rxr_tiny.json, so what starts
     from it (grpo-decision) trains with the tiny model's settings too."""
@@ -119,7 +119,7 @@ def _candidates(sft_out: Path, steps: int, every: int, before: int = 0) -> list[
     for step in range(every, steps, every):
         ck = sft_out / "checkpoints" / f"checkpoint-{step}"
         if not (ck / "config.json").is_file():
-            raise RxrError(f"the judge stage saved no checkpoint at step {step} in {ck.parent}")
+            raise RxrError(f"the {STAGE_NAMES[stage]} saved no checkpoint at step {step} in {ck.parent}")
         if (sft_out / "rxr_tiny.json").is_file():
             shutil.copyfile(sft_out / "rxr_tiny.json", ck / "rxr_tiny.json")
         found.append((before + step, ck))
@@ -164,7 +164,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
         with timed(times, "sft decision (calibration)"):
             run_sft(build_config(SFTRunConfig, **cal))
         stages += [("calibration", cand) for cand in _candidates(Path(cal["out"]), cfg.calibrate_steps,
-                                                                   cfg.calibrate_every, before=cfg.steps)]
+                                                                   cfg.calibrate_every, cfg.steps, "calibration")]
     opts = LLMOptions(rag_k=pcfg.rag_k, max_new_tokens=pcfg.decision_budget())
     with timed(times, "decision validation windows"):
         val = decision_validation_windows(pcfg, out)
@@ -211,7 +211,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
                "config": cfg.__dict__ | {"seeds": list(cfg.seeds)}, "sft": sft, "times": times, "job_times": job_times,
                "validation_windows": len(val), "validation_track": track_list(cfg.validation_track)[0],
                "stage_validation": stage_val, "grpo_validation": grpo_val,
-               "choice": {"step": best["step"], "seed": chosen["seed"]}, "decision": decision}
+               "choice": {"step": best["step"], "stage": best["stage"], "seed": chosen["seed"]}, "decision": decision}
     return write_run(out, results, render_judge(results), cfg.publish, "tiny-judge", published_judge(results))
 
 
@@ -224,7 +224,8 @@ def published_judge(res: dict) -> dict:
     return {"commit": res["commit"], "command": res["command"], "seconds": res["seconds"],
             "config": {k: v for k, v in res["config"].items() if k not in PRIVATE}, "choice": res["choice"],
             "validation_windows": res["validation_windows"], "validation_track": res["validation_track"],
-            "stage_validation": [pub_decision(r) | {"step": r["step"]} for r in res["stage_validation"]],
+            "stage_validation": [pub_decision(r) | {"stage": r.get("stage", "judge"), "step": r["step"]}
+                                 for r in res["stage_validation"]],
             "grpo_validation": [pub_decision(r) for r in res["grpo_validation"]],
             "decision": [pub_decision(r) for r in res["decision"]]}
 
@@ -244,11 +245,10 @@ def render_judge(res: dict) -> str:
          f"The judge stage ({c['steps']} steps on {c['windows']} decision windows x 8 instructions, answers "
          f"reasoning in the '{c['reasoning']}' style"
          + (", each instruction's labels balanced" if c.get("balance") else "")
-         + (f", then {c['calibrate_steps']} steps on the natural rows at lr {c['calibrate_lr']:g} with a checkpoint "
-            f"every {c['calibrate_every']}" if c.get("calibrate_steps") else "")
-         + f", from the shared SFT `{res['sft']}`), a checkpoint every "
-         f"{c['save_every']} steps; "
-         f"grpo-decision {c['grpo_decision_steps']} step{'s' if c['grpo_decision_steps'] != 1 else ''} per seed "
+         + f", from the shared SFT `{res['sft']}`), a checkpoint every {c['save_every']} steps; "
+         + (f"then {c['calibrate_steps']} steps on the natural rows at lr {c['calibrate_lr']:g}, a checkpoint "
+            f"every {c['calibrate_every']} (steps numbered on from the judge stage); " if c.get("calibrate_steps") else "")
+         + f"grpo-decision {c['grpo_decision_steps']} step{'s' if c['grpo_decision_steps'] != 1 else ''} per seed "
          f"from the best checkpoint; {c['quant'].upper()} "
          "GGUF judges through llama.cpp with their answer grammar.", "",
          f"## Choices, on {res['validation_windows']} validation windows driven on {res['validation_track']} "
@@ -256,7 +256,8 @@ def render_judge(res: dict) -> str:
          "| judge | validation % | extraction failures |", "|---|---|---|"]
     L += [f"| {d['name']} | {d['accuracy_pct']:.2f} | {d['extraction_failures']} |"
           for d in res["stage_validation"] + res["grpo_validation"]]
-    L += ["", f"Chosen: the judge stage at step {ch['step']} (a tie goes to the earlier step), then grpo-decision "
+    stage = next((d.get("stage", "judge") for d in res["stage_validation"] if d["step"] == ch["step"]), "judge")
+    L += ["", f"Chosen: the {STAGE_NAMES[stage]} at step {ch['step']} (a tie goes to the earlier step), then grpo-decision "
           f"seed {ch['seed']} (a tie goes to the lower seed). The test windows ran once, after both choices.", "",
           "## Decision accuracy (test windows; layout of the paper's Table 3)", ""]
     L += decision_table(res["decision"])
