@@ -64,11 +64,12 @@ tiny-train: models/tiny/config.json
 tiny-pipeline:
 	$(BIN)/rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results
 
-# The decision judge alone at a longer budget (800 judge-stage steps, checkpoints and seeds chosen on validation
-# windows, then the test windows once): about 55 minutes on 2 cores; docs/results/tiny-judge (--balance:
-# docs/results/tiny-judge-balanced).
+# The decision judge alone at a longer budget (800 judge-stage steps on balanced rows, 200 calibration steps on the
+# natural rows, checkpoints and seeds chosen on validation windows, then the test windows once): about an hour on
+# 2 cores; docs/results/tiny-judge-calibrated (the earlier runs: docs/results/tiny-judge, --no-balance
+# --calibrate-steps 0; docs/results/tiny-judge-balanced, --calibrate-steps 0).
 tiny-judge:
-	$(BIN)/rxr tiny-judge --out runs/tiny-judge --publish docs/results/tiny-judge
+	$(BIN)/rxr tiny-judge --out runs/tiny-judge-calibrated --publish docs/results/tiny-judge-calibrated
 
 # Every published tiny-pipeline run side by side, by training budget (the hour, and the longer runs beside it).
 trend:

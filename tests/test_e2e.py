@@ -331,7 +331,7 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     assert bad.returncode == 1 and "no model there" in bad.stderr and not out.exists()
     r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 3,
             "--seeds", "0,1", "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2,
-            "--balance", "--calibrate-steps", 4, "--calibrate-every", 2, "--publish", pub)
+            "--calibrate-steps", 4, "--calibrate-every", 2, "--publish", pub)  # balanced rows: the default
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
     res = json.loads((out / "results.json").read_text())
     rows = jsonl(out / "decision" / "sft_decision.jsonl")  # --balance: True and False alike per instruction

@@ -300,7 +300,7 @@ def test_tiny_judge_without_an_sft_model_builds_the_shared_sft_first(tmp_path, m
     monkeypatch.setenv("RXR_HOME", str(tmp_path / "home"))
     out = tmp_path / "judge"
     cfg = JudgeConfig(out=str(out), sft_short_steps=1, sft_steps=1, steps=3, save_every=2, windows=1, seeds=(0,),
-                      grpo_decision_steps=1, validation_per_style=1, eval_windows=1)
+                      grpo_decision_steps=1, validation_per_style=1, eval_windows=1, balance=False, calibrate_steps=0)
     run_tiny_judge(cfg, say=lambda s: None)
     res = json.loads((out / "results.json").read_text())
     assert res["sft"] == str(out / "upstream" / "sft") and (out / "upstream" / "sft" / "config.json").is_file()
@@ -310,6 +310,7 @@ def test_tiny_judge_without_an_sft_model_builds_the_shared_sft_first(tmp_path, m
     rows = [json.loads(x) for x in (out / "decision" / "sft_decision.jsonl").read_text().splitlines()]
     assert len(rows) == 8 and {r["role"] for r in rows} == {"decision"}  # one window x eight instructions
     assert [d["windows"] for d in res["decision"]] == [1, 1]
+    assert not (out / "decision" / "calibrated").exists() and res["choice"]["stage"] == "judge"
 
 
 def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
@@ -318,7 +319,7 @@ def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
 
     for bad, says in ((dict(save_every=0), "--save-every"), (dict(seeds=()), "--seeds"),
                       (dict(reasoning="vibes"), "--reasoning"), (dict(validation_track="grand_tour"), "Grand Tour"),
-                      (dict(sft=str(tmp_path)), "no model there"), (dict(calibrate_steps=10), "add --balance"),
+                      (dict(sft=str(tmp_path)), "no model there"), (dict(balance=False), "add --balance"),
                       (dict(balance=True, calibrate_steps=10, calibrate_every=0), "--calibrate-every")):
         with pytest.raises(BadConfig, match=says):
             JudgeConfig(out=str(tmp_path / "j"), **bad).check()

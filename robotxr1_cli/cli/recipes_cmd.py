@@ -70,8 +70,8 @@ def tiny_judge(
     seeds: str = typer.Option("0,1,2", "--seeds", help="grpo-decision seeds, comma-separated; the best on validation is tested."),
     grpo_decision_steps: int = typer.Option(8, "--grpo-decision-steps", help="grpo-decision steps per seed."),
     reasoning: str = typer.Option("rules", "--reasoning", help="How the judge stage's answers reason: rules, columns or rule-only (docs/training.md)."),
-    balance: bool = typer.Option(False, "--balance/--no-balance", help="Give the judge stage each instruction's True and False rows equally often (the minority repeated); without it six instructions are True in one window of eight."),
-    calibrate_steps: int = typer.Option(0, "--calibrate-steps", help="With --balance: this many steps more on the natural rows after the balanced stage, so the judge relearns each instruction's label prior; its checkpoints are candidates too."),
+    balance: bool = typer.Option(True, "--balance/--no-balance", help="Give the judge stage each instruction's True and False rows equally often (the minority repeated); without it six instructions are True in one window of eight. --no-balance needs --calibrate-steps 0."),
+    calibrate_steps: int = typer.Option(200, "--calibrate-steps", help="After the balanced stage: this many steps more on the natural rows, so the judge relearns each instruction's label prior; its checkpoints are candidates too. 0: none."),
     calibrate_lr: float = typer.Option(2e-4, "--calibrate-lr", help="Learning rate of that calibration stage."),
     calibrate_every: int = typer.Option(50, "--calibrate-every", help="A checkpoint every N calibration steps, each judged on the validation windows."),
     validation_track: str = typer.Option("family:mixed:1:100", "--validation-track", help="The held-out track the validation windows are driven on (never the Grand Tour)."),
@@ -79,7 +79,7 @@ def tiny_judge(
     eval_windows: int = typer.Option(None, "--eval-windows", help="Use N of the 200 test windows (a quick check; the paper's comparison needs all 200)."),
     publish: Path = typer.Option(None, "--publish", help="Also write tiny-judge.md and tiny-judge.json into this folder (docs/results/tiny-judge)."),
 ):
-    """The decision judge alone at a longer budget: judge-stage SFT with checkpoints, the checkpoint and the grpo-decision seed chosen on validation windows, then the test windows once."""
+    """The decision judge alone at a longer budget: judge-stage SFT on balanced rows, then calibration on the natural rows, every checkpoint judged; the checkpoint and the grpo-decision seed chosen on validation windows, then the test windows once (about an hour on 2 cores)."""
     from robotxr1_cli.recipes.judge import JudgeConfig, run_tiny_judge
 
     cfg = JudgeConfig(out=out, sft=str(sft) if sft else None, steps=steps, windows=windows, save_every=save_every,

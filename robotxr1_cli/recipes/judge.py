@@ -4,7 +4,10 @@ The hour trains the judge's own SFT stage beside the drivers and stops it at
 150 steps. Here that stage runs alone, from the shared SFT model of a
 tiny-pipeline run (or one built here the same way: the tiny model, then the
 paper's own SFT data in two steps), with a checkpoint every ``save_every``
-steps. Every checkpoint is judged on validation windows driven on a held-out
+steps. By default its rows are balanced per instruction, and a second stage
+(calibration) goes on from it on the rows as they come, so the judge that
+learnt to read the state relearns how rare each label is. Every checkpoint
+of both stages is judged on validation windows driven on a held-out
 generated track; the best one (a tie goes to the earlier step) starts
 grpo-decision for each seed; the best seed on the same windows is the judge,
 and only then do the test windows run, once, for that stage's choice and the
@@ -48,7 +51,7 @@ from robotxr1_cli.train.sft import run_sft
 
 @dataclass
 class JudgeConfig:
-    """Every setting of ``rxr tiny-judge``; the defaults spend about 45 minutes on 2 cores."""
+    """Every setting of ``rxr tiny-judge``; the defaults spend about an hour on 2 cores."""
 
     out: str = "runs/tiny-judge"
     sft: str | None = None  # the shared SFT model (a tiny-pipeline run's upstream/sft); None: built here
@@ -58,8 +61,10 @@ class JudgeConfig:
     seeds: tuple[int, ...] = (0, 1, 2)  # grpo-decision seeds
     grpo_decision_steps: int = 8
     reasoning: str = "rules"
-    balance: bool = False  # each instruction's True and False rows equally often in the judge stage
-    calibrate_steps: int = 0  # after a balanced stage: this many steps more on the natural (unbalanced) rows
+    # The judge stage sees each instruction's True and False rows equally often, then calibration relearns the labels'
+    # prior on the rows as they come (chosen on validation: 88.80 % against 85.68 % unbalanced, docs/training.md)
+    balance: bool = True
+    calibrate_steps: int = 200  # after the balanced stage: this many steps more on the natural (unbalanced) rows
     calibrate_lr: float = 2e-4  # that stage's peak learning rate (the tiny model's 10 warm-up steps, linear decay)
     calibrate_every: int = 50  # a checkpoint every N steps of that stage, each judged on validation as well
     validation_track: str = "family:mixed:1:100"  # held out: never trained on, never the Grand Tour
@@ -94,7 +99,8 @@ class JudgeConfig:
         if self.calibrate_steps < 0 or self.calibrate_every < 1 or self.calibrate_lr <= 0:
             raise BadConfig("--calibrate-steps must be 0 or more, --calibrate-every at least 1, --calibrate-lr above 0")
         if self.calibrate_steps and not self.balance:
-            raise BadConfig("--calibrate-steps continues a balanced judge stage on the natural rows; add --balance")
+            raise BadConfig("--calibrate-steps continues a balanced judge stage on the natural rows: add --balance, "
+                            "or give --calibrate-steps 0 with --no-balance")
         if self.validation_per_style < 1:
             raise BadConfig("--validation-per-style must be at least 1: the checkpoint and the seed are chosen there")
         if self.quant not in ("q5_k_m", "f32"):
