@@ -488,7 +488,8 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
             "--plot", png, "--csv", csv)
     assert f"wrote {trend}" in r.stdout.replace("\n", "") and png.stat().st_size > 10_000
     paper = trend.read_text().split("## paper")[1].split("## rxr")[0]
-    assert paper.index("| 2 + 2 | 2 |") < paper.index("| 80 + 120 | 10 |") and "`675ca4f`" in paper
+    hour = json.loads((REPO / "docs" / "results" / "tiny-pipeline.json").read_text())["commit"]
+    assert paper.index("| 2 + 2 | 2 |") < paper.index("| 80 + 120 | 10 |") and f"`{hour}`" in paper
     assert len(csv.read_text().splitlines()) == 1 + 4  # the header, two runs x two recipes
     bad = user / "old.json"
     bad.write_text(json.dumps({"summary": {}}))
