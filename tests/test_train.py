@@ -138,11 +138,17 @@ def test_kill_9_then_resume_continues_to_max_steps(tiny_dir, tmp_path, rxr_home)
     time.sleep(1.0)  # let the checkpoint's files land
     os.kill(p.pid, signal.SIGKILL)  # the main process only: its rollout workers must follow it
     p.wait()
+    # a kill can land inside a save (CI once caught checkpoint-3 without its trainer_state.json); make sure one does
+    last = max(int(d.name.rsplit("-", 1)[1]) for d in (out / "checkpoints").glob("checkpoint-*"))
+    cut = out / "checkpoints" / f"checkpoint-{last + 1}"
+    cut.mkdir()
+    (cut / "adapter_config.json").write_text("{}")
     # without --resume the run refuses to train over the checkpoints
     refused = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert refused.returncode == 1 and "--resume" in refused.stderr
     done = subprocess.run(cmd + ["--resume"], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
+    assert f"removed {cut}" in done.stderr  # and the run saved that step again (the keep limit may rotate it out)
     rows = _rows(out / "metrics.jsonl")
     steps = [r["step"] for r in rows]
     # 12 steps: the killed run cannot finish in the second it is given (with 4 it sometimes did)
@@ -154,6 +160,34 @@ def test_kill_9_then_resume_continues_to_max_steps(tiny_dir, tmp_path, rxr_home)
     assert 0 < lr[4] < lr[3]  # the cosine schedule carried on; a restart would warm up from 0 again
     info = json.loads((out / "rxr_train.json").read_text())
     assert info["steps"] == 12 and 2 <= int(info["resumed_from"].rsplit("-", 1)[1]) < 12
+
+
+def test_resume_skips_a_checkpoint_whose_save_was_cut_off(tmp_path, caplog):
+    from robotxr1_cli.train.runtime import checkpoint_to_resume
+
+    ck = tmp_path / "run" / "checkpoints"
+    for step, state in ((2, '{"global_step": 2}'), (10, '{"global_step": 10}'), (11, '{"global_st'), (12, None)):
+        d = ck / f"checkpoint-{step}"
+        d.mkdir(parents=True)
+        (d / "adapter_model.safetensors").write_bytes(b"\0" * 8)
+        if state is not None:
+            (d / "trainer_state.json").write_text(state)  # 11: killed while writing it; 12: before it
+    (ck / "checkpoint-x").mkdir()  # not a step: ignored
+    cfg = build_config(GRPOMPCConfig, out=str(tmp_path / "run"), max_steps=20, resume=True)
+    with caplog.at_level("WARNING"):
+        assert checkpoint_to_resume(cfg) == str(ck / "checkpoint-10")  # by step, not by name: 10 after 2
+    assert sorted(d.name for d in ck.iterdir()) == ["checkpoint-10", "checkpoint-2", "checkpoint-x"]
+    assert "checkpoint-11" in caplog.text and "checkpoint-12" in caplog.text
+    with pytest.raises(BadConfig, match="checkpoint-10 already reached --max-steps 10"):
+        checkpoint_to_resume(build_config(GRPOMPCConfig, out=str(tmp_path / "run"), max_steps=10, resume=True))
+    with pytest.raises(BadConfig, match="earlier run \\(checkpoint-10\\); pass --resume"):
+        checkpoint_to_resume(build_config(GRPOMPCConfig, out=str(tmp_path / "run"), max_steps=20))
+    # only cut-off saves: nothing to resume from, and the error names them
+    (tmp_path / "cut" / "checkpoints" / "checkpoint-1").mkdir(parents=True)
+    with pytest.raises(BadConfig, match="no complete checkpoint .*checkpoint-1 cut off while saving"):
+        checkpoint_to_resume(build_config(GRPOMPCConfig, out=str(tmp_path / "cut"), max_steps=20, resume=True))
+    with pytest.raises(BadConfig, match="earlier run \\(checkpoint-1\\)"):
+        checkpoint_to_resume(build_config(GRPOMPCConfig, out=str(tmp_path / "cut"), max_steps=20))
 
 
 def test_config_file_flags_and_unknown_keys(tmp_path):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import logging
 import os
 import shutil
 import time
@@ -90,21 +91,44 @@ def common_args(cfg, device: str) -> dict:
     )
 
 
-def checkpoint_to_resume(cfg) -> str | None:
-    """The last checkpoint with ``--resume``; refuse to train over an earlier run's checkpoints without it."""
-    from transformers.trainer_utils import get_last_checkpoint
+def checkpoint_folders(folder: Path) -> tuple[list[Path], list[Path]]:
+    """(complete, incomplete) ``checkpoint-N`` folders of ``folder``, each by step. The trainer writes
+    ``trainer_state.json`` last, so a folder without a readable one is a save that was cut off (a kill -9, a full
+    disk): resuming from it fails inside the trainer."""
+    complete, incomplete = [], []
+    folders = [d for d in folder.glob("checkpoint-*") if d.is_dir() and d.name[len("checkpoint-"):].isdigit()]
+    for d in sorted(folders, key=lambda d: step_of(str(d))):
+        try:
+            json.loads((d / "trainer_state.json").read_text())
+            complete.append(d)
+        except (OSError, ValueError):
+            incomplete.append(d)
+    return complete, incomplete
 
+
+def checkpoint_to_resume(cfg) -> str | None:
+    """The last complete checkpoint with ``--resume``; refuse to train over an earlier run's checkpoints without it.
+    Cut-off saves after that checkpoint are removed on resume (the resumed run saves those steps again)."""
     ck = Path(cfg.out) / "checkpoints"
-    last = get_last_checkpoint(str(ck)) if ck.is_dir() else None
+    complete, incomplete = checkpoint_folders(ck) if ck.is_dir() else ([], [])
+    last = str(complete[-1]) if complete else None
     if cfg.resume:
         if last is None:
-            raise BadConfig(f"--resume: no checkpoint in {ck}; start without --resume")
+            cut = f" ({', '.join(d.name for d in incomplete)} cut off while saving)" if incomplete else ""
+            raise BadConfig(f"--resume: no complete checkpoint in {ck}{cut}; start without --resume in another --out")
         if step_of(last) >= cfg.max_steps:  # the trainer would run one step past max_steps
             raise BadConfig(f"--resume: {Path(last).name} already reached --max-steps {cfg.max_steps}, so the run is "
                             "finished; pass a larger --max-steps to train further")
+        if process_rank()[0] == 0:
+            for d in incomplete:
+                if step_of(str(d)) > step_of(last):
+                    shutil.rmtree(d, ignore_errors=True)
+                    logging.getLogger(__name__).warning("removed %s: its save was cut off; the run saves that step "
+                                                        "again", d)
         return last
-    if last is not None:
-        raise BadConfig(f"{cfg.out} holds checkpoints of an earlier run ({Path(last).name}); pass --resume to "
+    if complete or incomplete:
+        name = (complete or incomplete)[-1].name
+        raise BadConfig(f"{cfg.out} holds checkpoints of an earlier run ({name}); pass --resume to "
                         "continue it, or choose another --out")
     return None
 
