@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -375,8 +376,39 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     assert js["command"].startswith("rxr tiny-judge") and js["choice"] == res["choice"] and js["commit"]
     assert js["decision"][1]["accuracy"] == test[1]["accuracy_pct"]
     again = rxr("tiny-judge", "--sft", work / "sft", "--out", out, ok=False)  # nothing of the first run is touched
-    assert again.returncode == 1 and "holds an earlier tiny-judge run" in again.stderr
+    assert again.returncode == 1 and "holds an earlier tiny-judge run" in again.stderr and "--resume" in again.stderr
     assert json.loads((out / "results.json").read_text()) == res
+    args = ["--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 3, "--seeds", "0,1",
+            "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2, "--calibrate-steps", 4,
+            "--calibrate-every", 2]
+    other = rxr("tiny-judge", *args[:-1], 3, "--resume", ok=False)  # other settings: nothing is kept, nothing runs
+    assert other.returncode == 1 and "started with other settings (calibrate_every)" in " ".join(other.stderr.split())
+    # --resume after a finished run: every training stage is kept, and the numbers come out the same
+    weights = out / "decision" / "sft" / "model.safetensors"
+    mtime = weights.stat().st_mtime_ns
+    rxr("tiny-judge", *args, "--resume")
+    kept = json.loads((out / "results.json").read_text())
+    stages = ["sft decision (judge stage)", "sft decision (calibration)", "grpo-decision seed 0", "grpo-decision seed 1"]
+    assert (kept["resumed"], kept["kept"], kept["continued"]) == (True, stages, [])
+    assert weights.stat().st_mtime_ns == mtime and not set(stages) & set(kept["times"]) and not kept["job_times"]
+    def numbers(rows: list[dict]) -> list[dict]:
+        return [{k: v for k, v in d.items() if k != "wall_seconds"} for d in rows]
+
+    for key in ("stage_validation", "grpo_validation", "decision"):
+        assert numbers(kept[key]) == numbers(res[key]), key
+    assert kept["choice"] == res["choice"]
+    assert "Resumed (`--resume`): kept from the interrupted run" in (out / "report.md").read_text()
+    # a run cut off in calibration, after its checkpoint at step 2: it goes on from there; the judge stage is kept
+    cal_dir = out / "decision" / "calibrated"
+    (cal_dir / "rxr_train.json").unlink()
+    shutil.rmtree(cal_dir / "checkpoints" / "checkpoint-4")
+    rxr("tiny-judge", *args, "--resume")
+    cut = json.loads((out / "results.json").read_text())
+    assert cut["kept"][0] == "sft decision (judge stage)" and cut["continued"] == ["sft decision (calibration)"]
+    assert json.loads((cal_dir / "rxr_train.json").read_text())["resumed_from"].endswith("checkpoint-2")
+    same_start = cut["choice"]["stage"] == "judge" and cut["choice"]["step"] == res["choice"]["step"]
+    # grpo-decision is kept only when it would start from the same, kept model; from calibration it trains again
+    assert ("grpo-decision seed 0" in cut["kept"]) == same_start and weights.stat().st_mtime_ns == mtime
 
 
 @LLM
@@ -482,6 +514,19 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     assert yaml.safe_load((out / "grpo_dec_s0" / "pipeline_config.yaml").read_text())["model"] == str(judge)
     assert "tiny SFT Q5_K_M [rxr, judge stage]" in text and res["decision"][1]["source"].endswith("sft-q5_k_m.gguf")
     assert {d["model"] for d in js["decision_validation"]} == {"sft", "sft-shared", "sft+grpo"}
+    # a run cut off in rxr's grpo-mpc job: --resume keeps every other stage and trains that one again
+    (out / "rxr" / "grpo_mpc_s0" / "rxr_train.json").unlink()
+    weights = out / "upstream" / "sft" / "model.safetensors"
+    mtime = weights.stat().st_mtime_ns
+    rxr("tiny-pipeline", "--out", out, "--budget", "smoke", "--decision-sft-windows", 3, "--resume")
+    again = json.loads((out / "results.json").read_text())
+    assert again["kept"] == ["init-tiny", "sft upstream (short prompts)", "sft upstream (real prompts)",
+                             "sft decision (judge stage)", "grpo-mpc paper seed 0", "grpo-decision seed 0"]
+    assert list(again["job_times"]) == ["grpo-mpc rxr seed 0"] and weights.stat().st_mtime_ns == mtime
+    paper_rows = [{k: v for k, v in x.items() if k != "wall_seconds"} for x in res["control"] if x.get("recipe") != "rxr"]
+    assert [{k: v for k, v in x.items() if k != "wall_seconds"} for x in again["control"]
+            if x.get("recipe") != "rxr"] == paper_rows  # the kept models drive B' as they did
+    assert "kept from the interrupted run in the same folder: init-tiny, " in (out / "report.md").read_text()
     # the trend sets this smoke run (2 grpo-mpc steps) beside the published hour (10), in budget order
     trend, png, csv = user / "trend" / "trend.md", user / "trend" / "trend.png", user / "trend" / "trend.csv"
     r = rxr("trend", REPO / "docs" / "results" / "tiny-pipeline.json", pub / "tiny-pipeline.json", "--out", trend,

@@ -323,3 +323,39 @@ def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
                       (dict(balance=True, calibrate_steps=10, calibrate_every=0), "--calibrate-every")):
         with pytest.raises(BadConfig, match=says):
             JudgeConfig(out=str(tmp_path / "j"), **bad).check()
+
+
+def test_resume_keeps_only_what_finished_with_the_same_request(tmp_path):
+    from robotxr1_cli.errors import BadConfig
+    from robotxr1_cli.recipes.resume import STATE, Resume
+
+    run = tmp_path / "run"
+    with pytest.raises(BadConfig, match="holds no tiny-judge run"):
+        Resume(run, "tiny-judge", {"steps": 8}, "abc", enabled=True)
+    first = Resume(run, "tiny-judge", {"steps": 8, "seeds": (0, 1)}, "abc", enabled=False)
+    a = {"model": str(tmp_path / "base"), "out": str(run / "a"), "max_steps": 4}
+    b = {"model": str(run / "a" / "checkpoints" / "checkpoint-2"), "out": str(run / "b"), "max_steps": 4}
+    c = {"model": str(tmp_path / "base"), "out": str(run / "c"), "max_steps": 4}
+    assert first.stage("a", a) == a and first.stage("b", b) == b and first.stage("c", c) == c
+    for stage in ("a", "b"):  # a and b finished; c was cut off after its checkpoint at step 2
+        (run / stage / "rxr_train.json").write_text("{}")
+    ck = run / "c" / "checkpoints" / "checkpoint-2"
+    ck.mkdir(parents=True)
+    (ck / "trainer_state.json").write_text('{"global_step": 2}')
+    for settings, commit, recipe, says in (({"steps": 9, "seeds": [0, 1]}, "abc", "tiny-judge", "other settings \\(steps\\)"),
+                                           ({"steps": 8, "seeds": [0, 1]}, "def", "tiny-judge", "commit abc and this is def"),
+                                           ({"steps": 8, "seeds": [0, 1]}, "abc", "tiny-pipeline", "not tiny-pipeline")):
+        with pytest.raises(BadConfig, match=says):
+            Resume(run, recipe, settings, commit, enabled=True)
+    assert json.loads((run / STATE).read_text())["commit"] == "abc"  # a refused resume writes nothing
+    again = Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=True)  # a tuple reads back a list
+    assert again.stage("a", a) is None and again.stage("b", b) is None  # finished, asked the same: kept
+    assert again.stage("c", c) == {**c, "resume": True} and ck.is_dir()  # goes on from its checkpoint
+    assert again.summary() == {"resumed": True, "kept": ["a", "b"], "continued": ["c"]}
+    # a stage asked something else trains again from the start, and so does what starts from it
+    third = Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=True)
+    assert third.stage("a", {**a, "max_steps": 5}) == {**a, "max_steps": 5}
+    assert not (run / "a" / "rxr_train.json").exists()  # its earlier folder was cleared
+    (run / "b" / "checkpoints" / "checkpoint-2").mkdir(parents=True)
+    assert third.stage("b", b) == b and not (run / "b" / "checkpoints").exists()
+    assert third.kept == [] and third.continued == []

@@ -39,12 +39,14 @@ from robotxr1_cli.recipes.pipeline import (
     grpo_decision_fields,
     judge_accuracy,
     run_parallel,
+    settings,
     sft_data,
     sft_stages,
     timed,
     write_run,
 )
-from robotxr1_cli.recipes.report import PAPER_3B, decision_table, pub_decision
+from robotxr1_cli.recipes.report import PAPER_3B, decision_table, pub_decision, resumed_fields, resumed_note
+from robotxr1_cli.recipes.resume import Resume
 from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
 from robotxr1_cli.train.sft import run_sft
 
@@ -85,8 +87,9 @@ class JudgeConfig:
                               grpo_decision_steps=self.grpo_decision_steps, validation_tracks=self.validation_track,
                               decision_validation_per_style=self.validation_per_style, eval_windows=self.eval_windows)
 
-    def check(self) -> None:
-        """Bad budgets, seeds, reasoning, tracks and a missing SFT model fail before anything trains."""
+    def check(self, resume: bool = False) -> None:
+        """Bad budgets, seeds, reasoning, tracks and a missing SFT model fail before anything trains; so does an
+        --out that holds an earlier run, unless ``resume`` goes on with it."""
         from robotxr1_cli.env.families import ensure
         from robotxr1_cli.env.tracks import find_track_file
 
@@ -110,8 +113,9 @@ class JudgeConfig:
             raise BadConfig(f"--validation-track '{self.validation_track}': name one held-out track, not the Grand Tour")
         ensure(val)
         find_track_file(val[0])
-        if (Path(self.out) / "decision" / "sft" / "checkpoints").is_dir():
-            raise BadConfig(f"--out {self.out} holds an earlier tiny-judge run; choose another --out or remove it")
+        if (Path(self.out) / "decision" / "sft" / "checkpoints").is_dir() and not resume:
+            raise BadConfig(f"--out {self.out} holds an earlier tiny-judge run; pass --resume to go on with it, choose "
+                            "another --out, or remove it")
         if self.sft and not (Path(self.sft) / "config.json").is_file():
             raise BadConfig(f"--sft {self.sft}: no model there (config.json); give a tiny-pipeline run's "
                             "upstream/sft folder, or leave --sft out to build one")
@@ -132,32 +136,36 @@ def _candidates(sft_out: Path, steps: int, every: int, before: int = 0, stage: s
     return found + [(before + steps, sft_out)]
 
 
-def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
+def run_tiny_judge(cfg: JudgeConfig, say=print, resume: bool = False) -> Path:
     """Train, choose on validation and test the judge into ``cfg.out``; writes results.json and report.md (and the
-    published pair); returns the report's path."""
-    cfg.check()
+    published pair); returns the report's path. ``resume``: keep what an interrupted run in ``cfg.out`` finished
+    (``recipes/resume.py``)."""
+    cfg.check(resume)
     t_start = time.perf_counter()
     commit = git_commit()
     pcfg = cfg.pipeline()
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
+    keep = Resume(out, "tiny-judge", settings(cfg), commit, resume)
     times: dict[str, float] = {}
     sft = cfg.sft
     if not sft:
         say("init-tiny, then SFT on the paper's own data (the shared SFT the judge starts from)")
-        with timed(times, "init-tiny"):
-            build_tiny(out / "tiny", force=True)
+        if not keep.built("init-tiny", out / "tiny", "rxr_tiny.json"):
+            with timed(times, "init-tiny"):
+                build_tiny(out / "tiny", force=True)
         (out / "upstream").mkdir(exist_ok=True)
         with timed(times, "data upstream"):
             sft_data(pcfg, "upstream", out / "upstream")
-        sft = sft_stages(pcfg, out / "tiny", out / "upstream", times, "upstream")
+        sft = sft_stages(pcfg, out / "tiny", out / "upstream", times, "upstream", keep)
     dec = out / "decision"
     with timed(times, "data decision (judge stage)"):
         write_jsonl(dec / "sft_decision.jsonl", decision_stage_rows(pcfg))
     fields = {**decision_sft_fields(pcfg, sft, dec), "save_steps": cfg.save_every, "keep_checkpoints": 0}
     say(f"sft: the judge stage, {cfg.steps} steps on {cfg.windows} windows, a checkpoint every {cfg.save_every}")
-    with timed(times, "sft decision (judge stage)"):
-        run_sft(build_config(SFTRunConfig, **fields))
+    train = keep.stage("sft decision (judge stage)", fields)
+    if train is not None:
+        with timed(times, "sft decision (judge stage)"):
+            run_sft(build_config(SFTRunConfig, **train))
     stages = [("judge", cand) for cand in _candidates(Path(fields["out"]), cfg.steps, cfg.save_every)]
     if cfg.calibrate_steps:
         # the balanced stage learns to read the state; this one, on the rows as they come, relearns the labels' prior
@@ -167,18 +175,22 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
                "save_steps": cfg.calibrate_every}
         say(f"sft: calibration, {cfg.calibrate_steps} steps on the natural rows at lr {cfg.calibrate_lr:g}, "
             f"a checkpoint every {cfg.calibrate_every}")
-        with timed(times, "sft decision (calibration)"):
-            run_sft(build_config(SFTRunConfig, **cal))
+        train = keep.stage("sft decision (calibration)", cal)
+        if train is not None:
+            with timed(times, "sft decision (calibration)"):
+                run_sft(build_config(SFTRunConfig, **train))
         stages += [("calibration", cand) for cand in _candidates(Path(cal["out"]), cfg.calibrate_steps,
                                                                    cfg.calibrate_every, cfg.steps, "calibration")]
     opts = LLMOptions(rag_k=pcfg.rag_k, max_new_tokens=pcfg.decision_budget())
     with timed(times, "decision validation windows"):
         val = decision_validation_windows(pcfg, out)
     label = cfg.quant.upper()
+    made: set[Path] = set()  # the GGUFs of this run (a resumed run makes each one again, once)
 
     def judged(model: Path, gguf: Path, name: str, tags: dict, windows: list[dict], set_name: str) -> dict:
-        if not gguf.is_file():
+        if gguf not in made:
             run_quantize(str(model), gguf, cfg.quant, check=False, force=True)
+            made.add(gguf)
         return {"name": name, **judge_accuracy(str(gguf), opts, windows), **tags, "quant": cfg.quant, "set": set_name}
 
     say(f"validation: every checkpoint on {len(val)} windows")
@@ -197,7 +209,7 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
     job_times: dict[str, float] = {}
     with timed(times, "grpo-decision, 2 jobs at a time"):
         parallel = 2 if default_workers() >= 2 else 1
-        run_parallel(jobs, parallel, max(1, default_workers() // parallel), job_times, say)
+        run_parallel(jobs, parallel, max(1, default_workers() // parallel), job_times, say, resume=keep)
     grpo_val = []
     with timed(times, "validation of the seeds"):
         for s in cfg.seeds:
@@ -217,7 +229,8 @@ def run_tiny_judge(cfg: JudgeConfig, say=print) -> Path:
                "config": cfg.__dict__ | {"seeds": list(cfg.seeds)}, "sft": sft, "times": times, "job_times": job_times,
                "validation_windows": len(val), "validation_track": track_list(cfg.validation_track)[0],
                "stage_validation": stage_val, "grpo_validation": grpo_val,
-               "choice": {"step": best["step"], "stage": best["stage"], "seed": chosen["seed"]}, "decision": decision}
+               "choice": {"step": best["step"], "stage": best["stage"], "seed": chosen["seed"]}, "decision": decision,
+               **keep.summary()}
     return write_run(out, results, render_judge(results), cfg.publish, "tiny-judge", published_judge(results))
 
 
@@ -227,7 +240,7 @@ PRIVATE = ("out", "publish", "command", "sft")  # the run's own paths; the comma
 
 def published_judge(res: dict) -> dict:
     """The numbers: commit, command, seconds, the choices and every validation and test row."""
-    return {"commit": res["commit"], "command": res["command"], "seconds": res["seconds"],
+    return {"commit": res["commit"], "command": res["command"], "seconds": res["seconds"], **resumed_fields(res),
             "config": {k: v for k, v in res["config"].items() if k not in PRIVATE}, "choice": res["choice"],
             "validation_windows": res["validation_windows"], "validation_track": res["validation_track"],
             "stage_validation": [pub_decision(r) | {"stage": r.get("stage", "judge"), "step": r["step"]}
@@ -247,7 +260,7 @@ def render_judge(res: dict) -> str:
     grpo = res["decision"][-1]
     L = ["# The tiny judge", "",
          f"Commit `{res['commit']}`, command `{res['command'] or 'rxr tiny-judge'}`, {res['seconds']:.0f} s on this "
-         f"machine. Run folder: `{res['run']}`.", "",
+         f"machine. Run folder: `{res['run']}`.", "", *resumed_note(res),
          f"The judge stage ({c['steps']} steps on {c['windows']} decision windows x 8 instructions, answers "
          f"reasoning in the '{c['reasoning']}' style"
          + (", each instruction's labels balanced" if c.get("balance") else "")

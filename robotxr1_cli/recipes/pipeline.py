@@ -46,6 +46,7 @@ from robotxr1_cli.params import param_key
 from robotxr1_cli.paths import TEST_WINDOWS, TRAIN_WINDOWS
 from robotxr1_cli.recipes.config import PipelineConfig
 from robotxr1_cli.recipes.report import published_json, render_report
+from robotxr1_cli.recipes.resume import Resume
 from robotxr1_cli.sources import MemoriesTeacher, OracleParams, resolve_source
 from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
 from robotxr1_cli.train.plots import plot_training
@@ -136,17 +137,19 @@ def decision_stage_rows(cfg: PipelineConfig) -> list[dict]:
     return balance_labels(rows) if cfg.decision_balance else rows
 
 
-def sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str) -> str:
-    """Full fine-tuning in two stages in ``out``; returns the SFT model's folder."""
+def sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: str, resume: Resume) -> str:
+    """Full fine-tuning in two stages in ``out`` (each kept with ``--resume`` when it can be); returns the SFT
+    model's folder."""
     stages = ((f"sft {label} (short prompts)", tiny, "sft_short.jsonl", "sft_short", cfg.sft_short_steps,
                cfg.sft_short_learning_rate),
               (f"sft {label} (real prompts)", out / "sft_short", "sft_real.jsonl", "sft", cfg.sft_steps,
                cfg.sft_learning_rate))
     for name, model, data, folder, steps, lr in stages:
-        run = build_config(SFTRunConfig, model=str(model), datasets=(str(out / data),), out=str(out / folder), full=True,
-                           max_steps=steps, learning_rate=lr, save_steps=10_000)
-        with timed(times, name):
-            run_sft(run)
+        fields = resume.stage(name, {"model": str(model), "datasets": [str(out / data)], "out": str(out / folder),
+                                     "full": True, "max_steps": steps, "learning_rate": lr, "save_steps": 10_000})
+        if fields is not None:
+            with timed(times, name):
+                run_sft(build_config(SFTRunConfig, **fields))
     return str(out / "sft")
 
 
@@ -174,12 +177,13 @@ def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) ->
 
 
 def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say,
-                 after: dict[str, str] | None = None) -> None:
+                 after: dict[str, str] | None = None, resume: Resume | None = None) -> None:
     """Run ``(label, command, config)`` training jobs as ``rxr COMMAND --config FILE`` processes, ``parallel`` at a
     time with ``threads`` CPU threads each, in order except that a job named in ``after`` (label -> label) waits
     for that job to finish; each job's log is ``log.txt`` in its out folder and its wall time goes to
-    ``times[label]``. A failed job raises RxrError with the end of its log once the running ones have finished;
-    on any other exit (an error here, Ctrl-C) the running trainers are stopped."""
+    ``times[label]``. With ``resume``, a job it keeps counts as finished at once. A failed job raises RxrError with
+    the end of its log once the running ones have finished; on any other exit (an error here, Ctrl-C) the running
+    trainers are stopped."""
     import os
     import sys
 
@@ -203,7 +207,12 @@ def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int,
                 if not ready:
                     break
                 waiting.remove(ready[0])
-                label, command, fields = ready[0]
+                label, command, asked = ready[0]
+                fields = resume.stage(label, asked) if resume else asked
+                if fields is None:
+                    say(f"{command}: {label} (kept: it finished in the run this one goes on with)")
+                    finished.add(label)
+                    continue
                 out = Path(fields["out"])
                 out.mkdir(parents=True, exist_ok=True)
                 conf = out / "pipeline_config.yaml"
@@ -381,6 +390,12 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
             "decision_validation": dec_val, "decision_choice": choice, "train_tracks": list(train_tracks)}
 
 
+def settings(cfg) -> dict:
+    """A recipe config's settings, for ``--resume`` to compare: every field but where the run goes and how it was
+    typed."""
+    return {k: v for k, v in cfg.__dict__.items() if k not in ("out", "publish", "command")}
+
+
 def git_commit() -> str:
     """The checkout's commit (``-dirty`` with uncommitted changes to tracked files), or ``unknown``."""
     root = Path(__file__).resolve().parents[2]
@@ -394,19 +409,20 @@ def git_commit() -> str:
     return head + ("-dirty" if dirty else "")
 
 
-def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
+def run_tiny_pipeline(cfg: PipelineConfig, say=print, resume: bool = False) -> Path:
     """Run every stage into ``cfg.out``, write ``results.json`` and ``report.md`` (and the published pair); returns
-    the report's path."""
+    the report's path. ``resume``: keep what an interrupted run in ``cfg.out`` finished (``recipes/resume.py``)."""
     cfg.check()  # a bad recipe, teacher or track fails now, not after SFT
     t_start = time.perf_counter()
     commit = git_commit()  # the code that runs (read now: a commit made while it runs is not it)
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
+    keep = Resume(out, "tiny-pipeline", settings(cfg), commit, resume)
     times: dict[str, float] = {}
     tiny = out / "tiny"
-    say("init-tiny")
-    with timed(times, "init-tiny"):
-        build_tiny(tiny, force=True)
+    if not keep.built("init-tiny", tiny, "rxr_tiny.json"):
+        say("init-tiny")
+        with timed(times, "init-tiny"):
+            build_tiny(tiny, force=True)
     recipes = {name: cfg.recipe(name) for name in cfg.recipes}
     teachers = {teacher_key(r.teacher, cfg.oracle_track): r.teacher for r in recipes.values()}
     sft: dict[str, str] = {}
@@ -416,7 +432,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         (out / key).mkdir(exist_ok=True)
         with timed(times, f"data {key}"):
             cards[key] = sft_data(cfg, teacher, out / key)
-        sft[key] = sft_stages(cfg, tiny, out / key, times, key)
+        sft[key] = sft_stages(cfg, tiny, out / key, times, key, keep)
     rows: list[dict] = []
     parallel = 2 if default_workers() >= 2 else 1  # two trainers side by side use 2 cores better than one
     per_job = max(1, default_workers() // parallel)
@@ -450,7 +466,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
         grpo_dec[seed] = str(run / "merged")
     job_times: dict[str, float] = {}
     with timed(times, f"training, {parallel} jobs at a time"):
-        run_parallel(jobs, parallel, per_job, job_times, say, after)
+        run_parallel(jobs, parallel, per_job, job_times, say, after, keep)
     for _, command, fields in jobs:
         if command != "sft":
             plot_training(fields["out"])
@@ -490,7 +506,7 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print) -> Path:
     with timed(times, "evaluate"):
         res = _evaluate(cfg, out, models, say)
     seconds = round(time.perf_counter() - t_start, 1)
-    results = {**res, "times": times, "job_times": job_times, "seconds": seconds, "commit": commit,
+    results = {**res, "times": times, "job_times": job_times, "seconds": seconds, "commit": commit, **keep.summary(),
                "command": cfg.command, "run": str(out),
                "config": cfg.__dict__ | {"seeds": list(cfg.seeds), "recipes": list(cfg.recipes)},
                "recipes": {n: {"teacher": r.teacher, "grpo_tracks": r.grpo_tracks, "about": r.about}

@@ -171,6 +171,23 @@ def _behaviour_cells(row: dict) -> str:
     return " | ".join(_pct(b[k]["improvement_pct"]) if k in b else "-" for k in BEHAVIOURS)
 
 
+def resumed_note(res: dict) -> list[str]:
+    """A paragraph for a run that went on with an interrupted one (``--resume``): what it kept, and that its seconds
+    are this run's alone; nothing for a run from the start."""
+    if not res.get("resumed"):
+        return []
+    kept = ", ".join(res.get("kept", [])) or "nothing"
+    cont = res.get("continued", [])
+    return [f"Resumed (`--resume`): kept from the interrupted run in the same folder: {kept}"
+            + (f"; went on from a checkpoint: {', '.join(cont)}" if cont else "")
+            + ". The seconds above are this run's alone, and the times below leave out what was kept.", ""]
+
+
+def resumed_fields(res: dict) -> dict:
+    """What the published numbers say of a resumed run (its seconds are not the whole run's); nothing otherwise."""
+    return {k: res[k] for k in ("resumed", "kept", "continued")} if res.get("resumed") else {}
+
+
 def render_report(res: dict, run: str | Path | None = None) -> str:
     """The report in Markdown from a run's results (``results.json``); ``run`` is the run folder (for the training
     logs; default: the one the config names)."""
@@ -182,6 +199,7 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
     L = ["# tiny-pipeline report", "",
          f"Commit `{res.get('commit', 'unknown')}`, command `{res.get('command') or 'rxr tiny-pipeline'}`, "
          f"{res.get('seconds', sum(stages.values())):.0f} s on this machine. Run folder: `{res.get('run', c['out'])}`.", "",
+         *resumed_note(res),
          "The project's tiny model (trained from scratch here) through SFT, GRPO with closed-loop driving rewards "
          "and Q5_K_M, by two recipes, with GRPO seeds " + ", ".join(map(str, c["seeds"])) + " (each teacher's SFT is "
          "one run, shared by the recipes that use it). Every choice was made on the validation set (held-out generated tracks "
@@ -330,7 +348,7 @@ PRIVATE_CONFIG = ("out", "publish", "command")
 def published_json(res: dict) -> dict:
     """The numbers in the issue's schema: commit, command, seconds, B' rows, decision rows (and validation rows)."""
     return {"commit": res.get("commit"), "command": res.get("command"), "seconds": res.get("seconds"),
-            "protocol": res["config"]["eval_protocol"], "recipes": res["recipes"],
+            **resumed_fields(res), "protocol": res["config"]["eval_protocol"], "recipes": res["recipes"],
             "config": {k: v for k, v in res["config"].items() if k not in PRIVATE_CONFIG},
             "rows": [_pub_row(r) for r in res["control"]],
             "validation": [_pub_row(r) for r in res["validation"]],
