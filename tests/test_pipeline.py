@@ -251,6 +251,7 @@ def test_the_trend_orders_runs_by_budget_and_tests_the_gain_against_the_spread(t
         res = _results(tmp_path, paper_grpo=grpo, rxr_grpo=[4.0, 6.0, 2.0], dec=(80.0, 86.0, 85.0))
         res["config"]["grpo_mpc_steps"] = steps
         res["config"].update(sft_short_steps=80, sft_steps=120, decision_sft_steps=150)
+        res.update(seconds=1234.0, **({"resumed": True, "kept": ["init-tiny"], "continued": []} if steps == 40 else {}))
         p = tmp_path / f"run{steps}.json"
         p.write_text(json.dumps(published_json(res)))
         files.append(p)
@@ -258,6 +259,7 @@ def test_the_trend_orders_runs_by_budget_and_tests_the_gain_against_the_spread(t
     assert [(r["recipe"], r["grpo_mpc_steps"]) for r in rows] == [("paper", 10), ("paper", 40), ("rxr", 10),
                                                                   ("rxr", 40)]
     short, long = rows[0], rows[1]
+    assert (short["seconds"], long["seconds"]) == (1234.0, None)  # a resumed run's seconds are no run's whole time
     assert short["gain"] == pytest.approx(50.0) and short["twice_spread"] == pytest.approx(20.0)
     assert short["closed_loop_helps"] and long["gain"] == pytest.approx(112.0) and long["closed_loop_helps"]
     assert rows[2]["closed_loop_helps"] is False and rows[2]["gain"] == pytest.approx(4.0 - 5.0)  # SFT +5
@@ -326,36 +328,65 @@ def test_tiny_judge_refuses_bad_settings_before_it_trains(tmp_path):
 
 
 def test_resume_keeps_only_what_finished_with_the_same_request(tmp_path):
+    from pathlib import Path
+
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.recipes.resume import STATE, Resume
 
-    run = tmp_path / "run"
+    run, base = tmp_path / "run", tmp_path / "base"
+    base.mkdir()
+    (base / "config.json").write_text("{}")
+    (base / "model.safetensors").write_bytes(b"\0" * 8)
     with pytest.raises(BadConfig, match="holds no tiny-judge run"):
         Resume(run, "tiny-judge", {"steps": 8}, "abc", enabled=True)
     first = Resume(run, "tiny-judge", {"steps": 8, "seeds": (0, 1)}, "abc", enabled=False)
-    a = {"model": str(tmp_path / "base"), "out": str(run / "a"), "max_steps": 4}
+    a = {"model": str(base), "out": str(run / "a"), "max_steps": 4}
     b = {"model": str(run / "a" / "checkpoints" / "checkpoint-2"), "out": str(run / "b"), "max_steps": 4}
-    c = {"model": str(tmp_path / "base"), "out": str(run / "c"), "max_steps": 4}
-    assert first.stage("a", a) == a and first.stage("b", b) == b and first.stage("c", c) == c
-    for stage in ("a", "b"):  # a and b finished; c was cut off after its checkpoint at step 2
-        (run / stage / "rxr_train.json").write_text("{}")
-    ck = run / "c" / "checkpoints" / "checkpoint-2"
-    ck.mkdir(parents=True)
-    (ck / "trainer_state.json").write_text('{"global_step": 2}')
-    for settings, commit, recipe, says in (({"steps": 9, "seeds": [0, 1]}, "abc", "tiny-judge", "other settings \\(steps\\)"),
-                                           ({"steps": 8, "seeds": [0, 1]}, "def", "tiny-judge", "commit abc and this is def"),
-                                           ({"steps": 8, "seeds": [0, 1]}, "abc", "tiny-pipeline", "not tiny-pipeline")):
+    c = {"model": str(base), "out": str(run / "c"), "max_steps": 4}
+    d = {"model": str(base), "out": str(run / "d"), "max_steps": 4}
+
+    def finish(fields: dict) -> None:  # what the trainer writes last
+        (Path(fields["out"]) / "rxr_train.json").write_text(json.dumps({"config": {**fields, "seed": 0}}))
+
+    def save(fields: dict, step: int) -> Path:
+        ck = Path(fields["out"]) / "checkpoints" / f"checkpoint-{step}"
+        ck.mkdir(parents=True)
+        (ck / "trainer_state.json").write_text(json.dumps({"global_step": step}))
+        return ck
+
+    assert [first.stage(k, f) for k, f in zip("abcd", (a, b, c, d))] == [a, b, c, d]
+    finish(a), finish(b)  # a and b finished; c was cut off after its checkpoint at step 2, d after its last one
+    ck = save(c, 2)
+    save(d, 4)
+    for settings, recipe, says in (({"steps": 9, "seeds": [0, 1]}, "tiny-judge", "other settings \\(steps\\)"),
+                                   ({"steps": 8, "seeds": [0, 1]}, "tiny-pipeline", "not tiny-pipeline")):
         with pytest.raises(BadConfig, match=says):
-            Resume(run, recipe, settings, commit, enabled=True)
-    assert json.loads((run / STATE).read_text())["commit"] == "abc"  # a refused resume writes nothing
+            Resume(run, recipe, settings, "abc", enabled=True)
+    state = json.loads((run / STATE).read_text())
+    (run / STATE).write_text(json.dumps({**state, "source": "0" * 16}))
+    with pytest.raises(BadConfig, match="started by other code \\(commit abc, this is def\\)"):
+        Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "def", enabled=True)
+    assert json.loads((run / STATE).read_text())["source"] == "0" * 16  # a refused resume writes nothing
+    (run / STATE).write_text(json.dumps(state))
     again = Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=True)  # a tuple reads back a list
     assert again.stage("a", a) is None and again.stage("b", b) is None  # finished, asked the same: kept
     assert again.stage("c", c) == {**c, "resume": True} and ck.is_dir()  # goes on from its checkpoint
+    assert again.stage("d", d) == d and not (run / "d" / "checkpoints").exists()  # at max_steps: from the start
     assert again.summary() == {"resumed": True, "kept": ["a", "b"], "continued": ["c"]}
     # a stage asked something else trains again from the start, and so does what starts from it
     third = Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=True)
     assert third.stage("a", {**a, "max_steps": 5}) == {**a, "max_steps": 5}
     assert not (run / "a" / "rxr_train.json").exists()  # its earlier folder was cleared
-    (run / "b" / "checkpoints" / "checkpoint-2").mkdir(parents=True)
+    save(b, 2)
     assert third.stage("b", b) == b and not (run / "b" / "checkpoints").exists()
     assert third.kept == [] and third.continued == []
+    # a run without --resume over a finished stage leaves nothing that a later --resume could keep
+    finish(c)
+    assert Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=False).stage("c", c) == c
+    assert not (run / "c" / "rxr_train.json").exists()
+    # the model a stage starts from trained again in place (an --sft folder, a run killed before this stage was
+    # cleared): not kept
+    finish(c)
+    assert Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=True).stage("c", c) is None
+    (base / "model.safetensors").write_bytes(b"\1" * 16)
+    assert Resume(run, "tiny-judge", {"steps": 8, "seeds": [0, 1]}, "abc", enabled=True).stage("c", c) == c

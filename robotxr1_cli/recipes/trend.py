@@ -71,7 +71,8 @@ def trend_rows(runs: list[dict]) -> list[dict]:
             gain = None if grpo is None or sft is None else grpo - sft
             out.append({"recipe": recipe, "commit": run.get("commit"), "file": run["file"],
                         **{k: cfg[k] for k in BUDGET}, "seeds": len(cfg.get("seeds") or []),
-                        "seconds": run.get("seconds"), "b_sft": sft, "b_grpo": grpo, "b_grpo_sd": sd,
+                        # a resumed run's seconds are its last invocation's alone: no measure of the budget
+                        "seconds": None if run.get("resumed") else run.get("seconds"), "b_sft": sft, "b_grpo": grpo, "b_grpo_sd": sd,
                         "gain": gain, "twice_spread": None if sd is None else 2 * sd,
                         # one seed has no spread to beat: no verdict
                         "closed_loop_helps": None if grpo is None or sft is None or sd is None
