@@ -43,7 +43,7 @@ def tiny_pipeline(
     decision_reasoning: str = typer.Option(None, "--decision-reasoning", help="How the judge stage's SFT answers reason: rules (the numbers each rule computes), columns (the table values each rule reads, then the numbers) or rule-only (no number). On validation none beat each instruction's majority label, so rules, the only one that reads the state, stays (docs/training.md). [rules]"),
     verify: bool = typer.Option(None, "--verify/--no-verify", help="Drive B' again with the digital twin for the Q5_K_M drivers. [on]"),
     publish: Path = typer.Option(None, "--publish", help="Also write tiny-pipeline.md and tiny-pipeline.json into this folder (make tiny-pipeline: docs/results)."),
-    resume: bool = typer.Option(False, "--resume", help="Go on with an interrupted run in --out, started by the same commit with the same settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the rest; GGUFs and evaluations are made again. The report says what was kept."),
+    resume: bool = typer.Option(False, "--resume", help="Go on with an interrupted run in --out, started by the same rxr code with the same settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the rest; GGUFs and evaluations are made again. The report says what was kept."),
 ):
     """From an untrained tiny model to trained, quantized drivers on this CPU by two recipes, with the paper's tables."""
     from robotxr1_cli.recipes.config import PipelineConfig
@@ -80,7 +80,7 @@ def tiny_judge(
     validation_per_style: int = typer.Option(6, "--validation-per-style", help="Validation windows per driving style (8 styles)."),
     eval_windows: int = typer.Option(None, "--eval-windows", help="Use N of the 200 test windows (a quick check; the paper's comparison needs all 200)."),
     publish: Path = typer.Option(None, "--publish", help="Also write tiny-judge.md and tiny-judge.json into this folder (docs/results/tiny-judge)."),
-    resume: bool = typer.Option(False, "--resume", help="Go on with an interrupted run in --out, started by the same commit with the same settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the rest; GGUFs and evaluations are made again. The report says what was kept."),
+    resume: bool = typer.Option(False, "--resume", help="Go on with an interrupted run in --out, started by the same rxr code with the same settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the rest; GGUFs and evaluations are made again. The report says what was kept."),
 ):
     """The decision judge alone at a longer budget: judge-stage SFT on balanced rows, then calibration on the natural rows, every checkpoint judged; the checkpoint and the grpo-decision seed chosen on validation windows, then the test windows once (about an hour on 2 cores)."""
     from robotxr1_cli.recipes.judge import JudgeConfig, run_tiny_judge
