@@ -17,7 +17,15 @@ from pathlib import Path
 import typer
 
 from robotxr1_cli.cli.console import console, err_console
-from robotxr1_cli.train.config import TINY_DEFAULTS, GRPODecisionConfig, GRPOMPCConfig, SFTRunConfig, TrainCommon, field_help
+from robotxr1_cli.train.config import (
+    SMOLLM2_DEFAULTS,
+    TINY_DEFAULTS,
+    GRPODecisionConfig,
+    GRPOMPCConfig,
+    SFTRunConfig,
+    TrainCommon,
+    field_help,
+)
 
 CONFIG_HELP = "YAML file of config fields (flags override it; unknown keys are an error)."
 WANDB_HELP = "Also log to Weights & Biases (offline unless WANDB_API_KEY is set; never asks)."
@@ -57,8 +65,10 @@ def _option(cls: type, f: dataclasses.Field, hint) -> inspect.Parameter:
     text, flag = field_help(cls, f.name)
     default = f.default
     tiny = TINY_DEFAULTS.get(cls, {}).get(f.name)
+    smol = SMOLLM2_DEFAULTS.get(cls, {}).get(f.name)
     if "default:" not in text and default not in (None, False):
-        text += f" (default: {default}" + (f"; tiny model: {tiny}" if tiny is not None else "") + ")"
+        text += (f" (default: {default}" + (f"; tiny model: {tiny}" if tiny is not None else "")
+                 + (f"; smollm2-135m: {smol}" if smol is not None else "") + ")")
     info = typer.Option(None, flag or "--" + f.name.replace("_", "-"), help=text, show_default=False)
     return inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=info, annotation=_cli_type(hint))
 

@@ -41,7 +41,6 @@ START = {  # the hand-found sets (datasets/params/hand_tuned.json) as starting p
     "smooth": {"v_max": 1.5},
 }
 SPEED_GRID = (1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0)
-DEFAULT_SPEED = {"reverse": -1.0}
 
 
 def _bounds(name: str) -> tuple[float, float]:

@@ -1,9 +1,10 @@
-"""`rxr quantize`: Hugging Face Qwen2 model (+ LoRA) -> GGUF -> llama.cpp quantization, self-checked.
+"""`rxr quantize`: Hugging Face Qwen2 or llama model (+ LoRA) -> GGUF -> llama.cpp quantization, self-checked.
 
-Conversion writes the qwen2 architecture with the ``gguf`` package: the
+Conversion writes the qwen2 or the llama architecture (SmolLM2; Q and K rows permuted for llama.cpp's rope)
+with the ``gguf`` package: the
 hyperparameters llama.cpp reads, every tensor under its GGUF name (biases,
 tied or untied output), and the tokenizer (byte-level BPE 'gpt2' model with
-the 'qwen2' pre-tokenizer, merges, token types with the special tokens as
+the 'qwen2' or 'smollm' pre-tokenizer, merges, token types with the special tokens as
 CONTROL, eos/pad/bos ids, chat template). K-quants and Q8_0 are then made by
 llama.cpp's own quantizer. Afterwards the GGUF is loaded with llama.cpp and
 its tokenization and greedy tokens are compared with the HF model's.
@@ -31,10 +32,20 @@ def load_merged(model_dir: str, adapter: str | None):
     model, tok, _ = load_hf(model_dir, adapter=adapter, device="cpu", dtype="fp32")
     if adapter:
         model = model.merge_and_unload()
-    if getattr(model.config, "model_type", "") != "qwen2":
-        raise BadConfig(f"rxr quantize converts the qwen2 architecture (Qwen2/Qwen2.5); {model_dir} is "
-                        f"'{getattr(model.config, 'model_type', '?')}'")
+    if getattr(model.config, "model_type", "") not in ARCHS:
+        raise BadConfig(f"rxr quantize converts the qwen2 (Qwen2/Qwen2.5) and llama (SmolLM2) architectures; "
+                        f"{model_dir} is '{getattr(model.config, 'model_type', '?')}'")
     return model, tok
+
+
+# model_type -> (llama.cpp pre-tokenizer, whether Q and K are stored permuted for llama.cpp's rope)
+ARCHS = {"qwen2": ("qwen2", False), "llama": ("smollm", True)}
+
+
+def permute_rope(w, n_head: int):
+    """A llama Q or K projection in the row order llama.cpp's rope expects (pairs interleaved per head), as
+    llama.cpp's own converter writes it; ``n_head`` is the KV head count for K."""
+    return w.reshape(n_head, 2, w.shape[0] // n_head // 2, *w.shape[1:]).swapaxes(1, 2).reshape(w.shape)
 
 
 def _token_table(tok, n_vocab: int):
@@ -67,7 +78,9 @@ def write_gguf(model, tok, model_dir: str, out: Path, outtype: str = "f16", name
 
     cfg = model.config
     n_layers = cfg.num_hidden_layers
-    w = gguf.GGUFWriter(str(out), "qwen2")
+    arch = cfg.model_type
+    pre, permuted = ARCHS[arch]
+    w = gguf.GGUFWriter(str(out), arch)
     w.add_name(name)
     w.add_context_length(cfg.max_position_embeddings)
     w.add_embedding_length(cfg.hidden_size)
@@ -78,12 +91,15 @@ def write_gguf(model, tok, model_dir: str, out: Path, outtype: str = "f16", name
     w.add_layer_norm_rms_eps(cfg.rms_norm_eps)
     rope = getattr(cfg, "rope_theta", None) or (getattr(cfg, "rope_parameters", None) or {}).get("rope_theta", 10000.0)
     w.add_rope_freq_base(float(rope))
+    if arch == "llama":
+        w.add_rope_dimension_count(getattr(cfg, "head_dim", None) or cfg.hidden_size // cfg.num_attention_heads)
+        w.add_vocab_size(cfg.vocab_size)
     w.add_file_type(gguf.LlamaFileType.MOSTLY_F16 if outtype == "f16" else gguf.LlamaFileType.ALL_F32)
     # tokenizer
     n_vocab = cfg.vocab_size
     tokens, types = _token_table(tok, n_vocab)
     w.add_tokenizer_model("gpt2")
-    w.add_tokenizer_pre("qwen2")
+    w.add_tokenizer_pre(pre)
     w.add_token_list(tokens)
     w.add_token_types(types)
     sv = gguf.SpecialVocab(model_dir, load_merges=True, n_vocab=n_vocab)
@@ -100,7 +116,7 @@ def write_gguf(model, tok, model_dir: str, out: Path, outtype: str = "f16", name
     if tok.chat_template:
         w.add_chat_template(tok.chat_template)
     # tensors
-    tmap = gguf.get_tensor_name_map(gguf.MODEL_ARCH.QWEN2, n_layers)
+    tmap = gguf.get_tensor_name_map(gguf.MODEL_ARCH.LLAMA if arch == "llama" else gguf.MODEL_ARCH.QWEN2, n_layers)
     sd = model.state_dict()
     tied = bool(getattr(cfg, "tie_word_embeddings", False))
     n_tensors = 0
@@ -111,8 +127,12 @@ def write_gguf(model, tok, model_dir: str, out: Path, outtype: str = "f16", name
             continue
         gname = tmap.get_name(hf_name, try_suffixes=(".weight", ".bias"))
         if gname is None:
-            raise BadConfig(f"no GGUF name for tensor '{hf_name}'; is this a plain Qwen2 checkpoint?")
+            raise BadConfig(f"no GGUF name for tensor '{hf_name}'; is this a plain {arch} checkpoint?")
         a = t.detach().to("cpu").float().numpy()
+        if permuted and hf_name.endswith("q_proj.weight"):
+            a = permute_rope(a, cfg.num_attention_heads)
+        elif permuted and hf_name.endswith("k_proj.weight"):
+            a = permute_rope(a, cfg.num_key_value_heads)
         if outtype == "f16" and a.ndim == 2:
             a = a.astype(np.float16)
         w.add_tensor(gname, np.ascontiguousarray(a))
@@ -203,6 +223,9 @@ def run_quantize(model_dir: str, out: str | Path, qtype: str = "q5_k_m", adapter
     if out.exists() and not force:
         raise BadConfig(f"{out} exists; pass --force to overwrite")
     t0 = time.perf_counter()
+    from robotxr1_cli.llm.pretrained import resolve
+
+    model_dir = resolve(model_dir)  # a packaged model's alias: its converted folder (its tokenizer.json is read)
     model, tok = load_merged(model_dir, adapter)
     info = {"model": model_dir, "adapter": adapter, "type": qtype, "out": str(out),
             "parameters": sum(p.numel() for p in model.parameters())}

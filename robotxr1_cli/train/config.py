@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
@@ -67,7 +68,7 @@ class TrainCommon:
 
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = ()  # the fields a command exposes, in --help order
 
-    model: str = opt("qwen2.5-3b", "Alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b), hub id, or a model folder (e.g. one "
+    model: str = opt("qwen2.5-3b", "Alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b; smollm2-135m, offline from its package), hub id, or a model folder (e.g. one "
                      "`rxr init-tiny` or `rxr sft --full` wrote).")
     out: str = opt("runs/train", "Run folder: metrics.jsonl, checkpoints/, tb/, and the trained adapter or model.")
     adapter: str | None = opt(None, "LoRA adapter to start from (e.g. rxr sft's); training continues it.")
@@ -89,6 +90,8 @@ class TrainCommon:
     seed: int = opt(0, "Seed of data order, sampling and initialisation.")
     device: str | None = opt(None, "cpu or cuda (default: CUDA when available; bf16 there, fp32 on a CPU).")
     load_in_4bit: bool = opt(False, "QLoRA: 4-bit weights through bitsandbytes (CUDA only).", "--load-in-4bit")
+    bf16: bool | None = opt(None, "bf16 mixed precision (default: on CUDA where supported, off on a CPU; --bf16 on a "
+                            "CPU runs autocast, --no-bf16 keeps fp32 everywhere).", "--bf16/--no-bf16")
     report_to: tuple[str, ...] = ("tensorboard",)  # add "wandb" to log there too (never interactive)
     resume: bool = opt(False, "Continue from the last checkpoint in --out (weights, optimizer, scheduler, RNG, step).",
                        "--resume")
@@ -124,7 +127,7 @@ class SFTRunConfig(TrainCommon):
 
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "max_steps", "save_steps", "resume", "learning_rate", "batch_size",
-        "grad_accum", "lora_r", "seed", "device", "load_in_4bit", "merge")
+        "grad_accum", "lora_r", "seed", "device", "load_in_4bit", "bf16", "merge")
 
     out: str = "runs/sft"
     datasets: tuple[str, ...] = ()
@@ -190,7 +193,7 @@ class GRPOMPCConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "track", "eval_track", "eval_steps", "num_generations",
         "max_completion_length", "workers", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device",
-        "load_in_4bit", "merge", "rag_k", "vllm", "rollouts", "smooth_metric")
+        "load_in_4bit", "bf16", "merge", "rag_k", "vllm", "rollouts", "smooth_metric")
 
     out: str = "runs/grpo_mpc"
     max_steps: int = 750
@@ -242,7 +245,7 @@ class GRPODecisionConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "dataset", "test_dataset", "eval_steps", "num_generations",
         "max_completion_length", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device", "load_in_4bit",
-        "merge", "rag_k", "vllm")
+        "bf16", "merge", "rag_k", "vllm")
 
     out: str = "runs/grpo_decision"
     max_steps: int = 800
@@ -268,9 +271,34 @@ TINY_DEFAULTS: dict[type, dict] = {
 }
 
 
+# SmolLM2-135M (``--model smollm2-135m``) is pretrained: LoRA at a higher rate than the paper's 3B, answers and
+# groups sized for a CPU (a GRPO step of 4 answers of 160 tokens is about a minute on 2 cores).
+SMOLLM2_DEFAULTS: dict[type, dict] = {
+    SFTRunConfig: {"learning_rate": 1e-3, "max_steps": 150, "batch_size": 4, "grad_accum": 2, "warmup_steps": 5,
+                   "max_length": 1536, "lora_r": 16, "lora_alpha": 32},
+    GRPOMPCConfig: {"learning_rate": 2e-5, "beta": 0.04, "max_steps": 40, "max_completion_length": 160,
+                    "phrasings": 20, "eval_steps": 0, "save_steps": 10, "lora_r": 16, "lora_alpha": 32,
+                    "warmup_ratio": 0.05},
+    GRPODecisionConfig: {"learning_rate": 2e-5, "max_steps": 40, "max_completion_length": 96, "num_generations": 4,
+                         "eval_steps": 0, "save_steps": 10, "windows": 200, "eval_windows": 10, "lora_r": 16,
+                         "lora_alpha": 32, "warmup_ratio": 0.05},
+}
+PROFILE_DEFAULTS: dict[str, dict[type, dict]] = {"tiny": TINY_DEFAULTS, "smollm2": SMOLLM2_DEFAULTS}
+
+
 def is_tiny(model: str) -> bool:
     """A folder written by ``rxr init-tiny`` (or trained from one)."""
     return (Path(model) / "rxr_tiny.json").is_file()
+
+
+def profile(model: str, adapter: str | None = None) -> str | None:
+    """The defaults profile of a model folder (or of the adapter trained on it): tiny, smollm2, or None (the
+    paper's settings)."""
+    from robotxr1_cli.llm.pretrained import base_profile
+
+    if is_tiny(model):
+        return "tiny"
+    return base_profile(model) or (base_profile(adapter) if adapter else None)
 
 
 def build_config(cls: type, file: str | Path | None = None, **flags):
@@ -289,9 +317,13 @@ def build_config(cls: type, file: str | Path | None = None, **flags):
     if unknown:
         raise BadConfig(f"unknown options {unknown}")
     given.update({k: v for k, v in flags.items() if v is not None})
-    model = given.get("model", getattr(cls, "model", None))
-    if is_tiny(str(model)):
-        for k, v in TINY_DEFAULTS.get(cls, {}).items():
+    from robotxr1_cli.llm.pretrained import resolve
+
+    model = given["model"] = resolve(str(given.get("model", getattr(cls, "model", None))),
+                                     say=lambda m: print(m, file=sys.stderr))
+    prof = profile(model, given.get("adapter"))
+    if prof is not None:
+        for k, v in PROFILE_DEFAULTS[prof].get(cls, {}).items():
             given.setdefault(k, v)
     for k, v in list(given.items()):
         if isinstance(v, list):

@@ -76,7 +76,10 @@ def common_args(cfg, device: str) -> dict:
     import torch
 
     out = Path(cfg.out)
-    bf16 = device == "cuda" and torch.cuda.is_bf16_supported()
+    auto = device == "cuda" and torch.cuda.is_bf16_supported()
+    bf16 = auto if getattr(cfg, "bf16", None) is None else bool(cfg.bf16)
+    if bf16 and device == "cuda" and not torch.cuda.is_bf16_supported():
+        raise BadConfig("--bf16: this GPU has no bf16 support; drop --bf16 (fp16 is used)")
     os.environ["TENSORBOARD_LOGGING_DIR"] = str(out / "tb")  # transformers 5 reads it when the trainer is built
     return dict(
         output_dir=str(out / "checkpoints"), max_steps=cfg.max_steps, learning_rate=cfg.learning_rate,
@@ -85,7 +88,7 @@ def common_args(cfg, device: str) -> dict:
         warmup_steps=cfg.warmup_ratio if cfg.warmup_ratio > 0 else cfg.warmup_steps,
         max_grad_norm=cfg.max_grad_norm, logging_steps=cfg.logging_steps,
         save_steps=cfg.save_steps, save_strategy="steps", seed=cfg.seed, data_seed=cfg.seed,
-        bf16=bf16, fp16=device == "cuda" and not bf16, use_cpu=device == "cpu",
+        bf16=bf16, fp16=device == "cuda" and not bf16 and getattr(cfg, "bf16", None) is None, use_cpu=device == "cpu",
         report_to=list(cfg.report_to), disable_tqdm=True,
         dataloader_num_workers=0, save_total_limit=cfg.keep_checkpoints or None,
     )
@@ -257,6 +260,26 @@ class StepLog:
                                                  "eta_s": per * (self.max_steps - step)})
 
 
+MARKERS = ("rxr_tiny.json", "rxr_base.json")  # what a model is (tiny, a converted pretrained base): its defaults
+
+
+def model_markers(model: str, adapter: str | None = None) -> list[Path]:
+    """The marker files a trained model inherits: the base folder's, else the starting adapter's."""
+    out = []
+    for name in MARKERS:
+        for folder in (model, adapter):
+            if folder and (Path(folder) / name).is_file():
+                out.append(Path(folder) / name)
+                break
+    return out
+
+
+def copy_markers(markers: list[Path], dest: Path) -> None:
+    for m in markers:
+        if m.parent.resolve() != dest.resolve():
+            shutil.copyfile(m, dest / m.name)
+
+
 def save_final(trainer, tok, cfg, summary: dict) -> dict:
     """The trained adapter (or model) and tokenizer in ``out``; ``out/merged`` with ``--merge``. Rank 0 writes."""
     from peft import PeftModel
@@ -269,16 +292,14 @@ def save_final(trainer, tok, cfg, summary: dict) -> dict:
         return saved | {"rank": rank, "world_size": world}
     model.save_pretrained(str(out))
     tok.save_pretrained(str(out))
-    src_marker = Path(cfg.model) / "rxr_tiny.json"
-    if src_marker.is_file():
-        shutil.copyfile(src_marker, out / "rxr_tiny.json")
+    markers = model_markers(cfg.model, cfg.adapter)
+    copy_markers(markers, out)
     if cfg.merge:
         merged_dir = out / "merged"
         merged = model.merge_and_unload() if saved["kind"] == "adapter" else model
         merged.save_pretrained(str(merged_dir))
         tok.save_pretrained(str(merged_dir))
-        if src_marker.is_file():
-            shutil.copyfile(src_marker, merged_dir / "rxr_tiny.json")
+        copy_markers(markers, merged_dir)
         saved["merged"] = str(merged_dir)
     write_json(out / "rxr_train.json", {"config": config_dict(cfg), **summary, **saved})
     return saved

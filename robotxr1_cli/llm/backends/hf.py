@@ -8,6 +8,7 @@ template; batches are left-padded.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -85,13 +86,15 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from transformers.utils import logging as hf_logging
 
+    from robotxr1_cli.llm.pretrained import PACKAGED, resolve
+
     hf_logging.disable_progress_bar()
     hf_logging.set_verbosity_error()
-    model_id = hub_id(model_id)
+    model_id = resolve(hub_id(model_id), say=lambda m: print(m, file=sys.stderr))
     is_local = Path(model_id).exists()
     if not is_local and (model_id.startswith((".", "/", "~")) or model_id.count("/") != 1):
         raise BackendError(f"--model '{model_id}' is not a folder, a hub id (owner/name) or an alias "
-                           f"({', '.join(HUB_ALIASES)}); other choices: default, params:FILE.json, FILE.gguf, "
+                           f"({', '.join([*HUB_ALIASES, *PACKAGED])}); other choices: default, params:FILE.json, FILE.gguf, "
                            "openai:MODEL[@URL]")
     dev = pick_device(device)
     dt = pick_dtype(dev, dtype)
