@@ -33,7 +33,7 @@ demo:
 
 # The paper's baseline on the Grand Tour (the race stack's track ships in tracks/grand_tour).
 baseline:
-	$(BIN)/rxr eval-control --model default --track grand_tour --show-prompts --json runs/baseline_grand_tour.json
+	$(BIN)/rxr eval-control --model default --track grand_tour --per-prompt --json runs/baseline_grand_tour.json
 	$(BIN)/rxr eval-control --model params:datasets/params/hand_tuned.json --track grand_tour --json runs/hand_tuned_grand_tour.json --plot runs/plots_grand_tour
 
 # The project's own tiny model (HF folder) and its GGUF conversions: every LLM code path runs on it offline.
@@ -41,9 +41,9 @@ tiny: models/tiny-q5_k_m.gguf
 models/tiny/config.json:
 	$(BIN)/rxr init-tiny --out models/tiny --force
 models/tiny-f16.gguf: models/tiny/config.json
-	$(BIN)/rxr quantize --model models/tiny --type f16 --out $@ --force
+	$(BIN)/rxr quantize --model models/tiny --type f16 --output $@ --force
 models/tiny-q5_k_m.gguf: models/tiny-f16.gguf
-	$(BIN)/rxr quantize --model models/tiny --type q5_k_m --out $@ --force
+	$(BIN)/rxr quantize --model models/tiny --type q5_k_m --output $@ --force
 
 # A language model in the loop, offline: the (untrained) tiny model, grammar-constrained, on the oval.
 demo-llm: tiny
@@ -53,7 +53,7 @@ demo-llm: tiny
 # with closed-loop driving rewards on Circle, then the curves.
 tiny-train: models/tiny/config.json
 	$(BIN)/rxr generate-sft-dataset --role mpc --teacher oracle --track circle --per-behaviour 50 --rag-k 0 \
-		--answers-only --out runs/sft/short.jsonl
+		--answers-only --output runs/sft/short.jsonl
 	$(BIN)/rxr sft --model models/tiny --dataset runs/sft/short.jsonl --out runs/sft_tiny --full --max-steps 120 \
 		--learning-rate 2e-3
 	$(BIN)/rxr grpo-mpc --model runs/sft_tiny --out runs/grpo_tiny --max-steps 30 --eval-steps 0 --rag-k 0 \
@@ -74,7 +74,7 @@ tiny-judge:
 
 # Every published tiny-pipeline run side by side, by training budget (the hour, and the longer runs beside it).
 trend:
-	$(BIN)/rxr trend docs/results/tiny-pipeline.json docs/results/*/tiny-pipeline.json --out docs/results/trend.md \
+	$(BIN)/rxr trend docs/results/tiny-pipeline.json docs/results/*/tiny-pipeline.json --output docs/results/trend.md \
 		--plot docs/results/trend.png --csv docs/results/trend.csv
 
 # The paper's appendix chat with the oracle, scripted, as fast as the machine allows.
@@ -90,14 +90,14 @@ bench-llm: tiny
 # The MPC set reads the oracle's results (yours from `make oracle`, else the shipped datasets/oracle).
 data:
 	$(BIN)/rxr generate-decision-dataset --out datasets/decision --seed 0
-	$(BIN)/rxr generate-sft-dataset --role decision --out runs/sft/decision_rules.jsonl
-	$(BIN)/rxr generate-sft-dataset --role mpc --teacher oracle --track grand_tour --out runs/sft/mpc_oracle.jsonl
+	$(BIN)/rxr generate-sft-dataset --role decision --output runs/sft/decision_rules.jsonl
+	$(BIN)/rxr generate-sft-dataset --role mpc --teacher oracle --track grand_tour --output runs/sft/mpc_oracle.jsonl
 
 # The simulation-grounded teacher and ceiling, remade (about 9-12 minutes per track on 2 cores);
 # datasets/oracle holds the shipped results of these same commands.
 oracle:
-	$(BIN)/rxr oracle --track grand_tour --budget 1200 --seed 0
-	$(BIN)/rxr oracle --track circle --budget 1600 --seed 0
+	$(BIN)/rxr oracle --track grand_tour --max-rollouts 1200 --seed 0
+	$(BIN)/rxr oracle --track circle --max-rollouts 1600 --seed 0
 	$(BIN)/rxr eval-control --model oracle --track grand_tour --json runs/oracle_grand_tour_eval.json
 
 clean:

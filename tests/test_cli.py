@@ -107,7 +107,7 @@ def test_bench_sim_json(tmp_path, grand_tour):
     b = json.loads(out.read_text())
     for k in ("mpc_solve_ms_median", "mpc_solve_ms_p95", "solver_failures", "realtime_factor", "rollout_wall_s", "rollouts_per_s", "workers"):
         assert k in b
-    assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], rel=0.01)
+    assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], abs=0.051)  # printed to 0.1
     assert b["twin_check_sim_s"] > 10 and b["twin_check_m"] > 76  # past the end of the next lap, or 30 s
     assert 0 < b["twin_check_s_per_lap"] <= b["twin_check_s"]
     assert 0 < b["twin_reject_ahead_s"] < b["twin_check_sim_s"] and b["twin_reject_check_s"] < b["twin_check_s"]
@@ -178,3 +178,71 @@ def test_eval_control_verify_reports_the_shielded_row_beside_the_models_own(tmp_
     assert ver["improvement_pct"] > rep["improvement_pct"] and ver["check_s_median"] > 0
     assert all("would hit the" in p["reason"] for p in ver["prompts"] if not p["ok"])
     assert "With the digital twin" in r.output and "rejected: 5 (contact 5)" in r.output
+
+
+# ------------------------------------------------------------------ one meaning per flag name
+
+
+def _options():
+    """(command path, flag name, option type name, help) of every visible option of the app."""
+    import types as pytypes
+    import typing
+    from pathlib import Path
+
+    import typer.core
+
+    def kind(t) -> str:
+        if isinstance(t, pytypes.UnionType) or typing.get_origin(t) is typing.Union:
+            t = next(a for a in typing.get_args(t) if a is not type(None))
+        if typing.get_origin(t) in (list, tuple):
+            t = typing.get_args(t)[0]
+        return {Path: "path", str: "str", int: "int", float: "float", bool: "bool"}.get(t, str(t))
+
+    def walk(c, prefix=()):
+        if isinstance(c, typer.core.TyperGroup):
+            for n, s in c.commands.items():
+                yield from walk(s, prefix + (n,))
+        else:
+            yield " ".join(prefix), c
+
+    for path, c in walk(typer.main.get_command(app)):
+        for p in c.params:
+            if isinstance(p, typer.core.TyperOption) and not p.hidden:
+                for name in p.opts:
+                    yield path, name, kind(p.type_descriptor.annotation), p.help or ""
+
+
+def test_no_flag_name_has_two_meanings():
+    from robotxr1_cli.cli.flags import FLAG_MEANINGS, RENAMED
+
+    # a path may be typed str (the trainers' dataclass fields) or Path: one kind
+    opts = [(p, n, "path" if k == "str" and FLAG_MEANINGS.get(n, ("", ""))[1] == "path" else k, h)
+            for p, n, k, h in _options()]
+    assert len({o[0] for o in opts}) > 20 and any(o[1] == "--out" for o in opts)  # the walk sees every command
+    bad = []
+    for path, name, kind, help_ in opts:
+        if name in FLAG_MEANINGS:
+            _, want, word = FLAG_MEANINGS[name]
+            if kind != want or word.lower() not in help_.lower():
+                bad.append(f"{path} {name}: {kind}, help {help_[:60]!r} (table: {want}, '{word}')")
+    assert not bad, "options that do not mean what docs/architecture.md's flag table says:\n" + "\n".join(bad)
+    kinds: dict[str, set] = {}
+    for path, name, kind, _ in opts:
+        kinds.setdefault(name, set()).add(kind)
+    assert not {n: k for n, k in kinds.items() if len(k) > 1}, "flag names with two types across commands"
+    for path, table in RENAMED.items():  # an old spelling is no visible option of its command any more
+        assert not [o for o in opts if o[0] == path and o[1] in table], path
+
+
+def test_old_spellings_are_rewritten_for_one_release_with_a_line():
+    from robotxr1_cli.cli.flags import rewrite
+
+    said = []
+    assert rewrite(["quantize", "--model", "m", "--out", "x.gguf"], said.append) == ["quantize", "--model", "m", "--output",
+                                                                                     "x.gguf"]
+    assert rewrite(["bench", "inference", "--prompts=2"], said.append) == ["bench", "inference", "--limit=2"]
+    assert rewrite(["sft", "--out", "runs/sft"], said.append) == ["sft", "--out", "runs/sft"]  # --out is a folder there
+    assert rewrite(["eval-control", "--prompts", "B'"], said.append) == ["eval-control", "--prompts", "B'"]
+    assert len(said) == 2 and "--out is now --output" in said[0]
+    p = _rxr("trend", "--out", "/nonexistent/x.md", "docs/results/tiny-pipeline.json")
+    assert "--out is now --output" in p.stderr

@@ -26,7 +26,7 @@ def test_init_tiny_then_quantize(tmp_path):
     assert r.returncode == 1 and "--force" in r.stderr  # nothing overwritten without asking
     r = _rxr("init-tiny", "--out", str(tmp_path / "bad"), "--hidden-size", "300")
     assert r.returncode == 1 and "multiple of 256" in r.stderr
-    r = _rxr("quantize", "--model", str(out), "--type", "q5_k_m", "--out", str(tmp_path / "t.gguf"))
+    r = _rxr("quantize", "--model", str(out), "--type", "q5_k_m", "--output", str(tmp_path / "t.gguf"))
     assert r.returncode == 0, r.stderr
     assert "tokenized identically" in r.stdout and (tmp_path / "t.gguf").is_file()
 
@@ -58,7 +58,7 @@ def test_eval_control_with_gguf_has_no_extraction_failures(tmp_path, tiny_f16, g
 
 def test_bench_inference_side_by_side(tmp_path, tiny_dir, tiny_f16):
     js = tmp_path / "b.json"
-    r = _rxr("bench", "inference", "--model", str(tiny_dir), "--model", str(tiny_f16), "--prompts", "1",
+    r = _rxr("bench", "inference", "--model", str(tiny_dir), "--model", str(tiny_f16), "--limit", "1",
              "--new-tokens", "8", "--json", str(js))
     assert r.returncode == 0, r.stderr
     rows = json.loads(js.read_text())["models"]

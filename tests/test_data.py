@@ -72,7 +72,7 @@ def test_mpc_sft_set_from_oracle(oracle_file, tmp_path, rxr_home):
     from robotxr1_cli.cli import app
 
     r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"oracle:{oracle_file[0]}",
-                                 "--out", str(out), "--per-behaviour", "40"])
+                                 "--output", str(out), "--per-behaviour", "40"])
     assert r.exit_code == 0, r.output
     rows = [json.loads(x) for x in out.read_text().splitlines()]
     assert len(rows) == 160
@@ -116,7 +116,7 @@ def test_decision_sft_set_from_rules(tmp_path, rxr_home):
     from robotxr1_cli.cli import app
 
     out = tmp_path / "dec.jsonl"
-    r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "decision", "--out", str(out), "--limit", "20"])
+    r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "decision", "--output", str(out), "--limit", "20"])
     assert r.exit_code == 0, r.output
     rows = [json.loads(x) for x in out.read_text().splitlines()]
     assert len(rows) == 160
@@ -143,7 +143,7 @@ def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
         out = tmp_path / "distil.jsonl"
         url = f"http://127.0.0.1:{srv.server_address[1]}/v1"
         r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"openai:tiny@{url}",
-                                     "--out", str(out), "--per-behaviour", "2"])
+                                     "--output", str(out), "--per-behaviour", "2"])
         assert r.exit_code == 0, r.output
         rows = [json.loads(x) for x in out.read_text().splitlines()]
         assert len(rows) == 8 and all(parse_mpc(x["messages"][-1]["content"]).ok for x in rows)
@@ -152,7 +152,7 @@ def test_openai_teacher_against_local_server(tiny_f16, tmp_path, rxr_home):
         # --verify rolls every answer out and keeps only those that beat the default parameters
         out2 = tmp_path / "verified.jsonl"
         r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"openai:tiny@{url}",
-                                     "--out", str(out2), "--per-behaviour", "2", "--verify", "--track", "oval"])
+                                     "--output", str(out2), "--per-behaviour", "2", "--keep-verified", "--track", "oval"])
         assert r.exit_code == 0, r.output
         card2 = json.loads(out2.with_suffix(".card.json").read_text())
         kept = [json.loads(x) for x in out2.read_text().splitlines()] if out2.read_text() else []
@@ -219,7 +219,7 @@ def test_shipped_oracle_reproduces_from_its_recorded_command():
     from robotxr1_cli.sources import shipped_oracle
 
     shipped = json.loads(shipped_oracle("oval").read_text())
-    assert shipped["command"] == f"rxr oracle --track oval --budget {shipped['budget']} --seed {shipped['seed']}"
+    assert shipped["command"] == f"rxr oracle --track oval --max-rollouts {shipped['budget']} --seed {shipped['seed']}"
     res = optimise(OracleConfig(track="oval", budget=shipped["budget"], seed=shipped["seed"],
                                 speeds=tuple(shipped["speeds"]), workers=2))
     pairs = []
@@ -311,7 +311,7 @@ def test_memories_teacher_is_a_model_spec_and_a_teacher(rxr_home, tmp_path):
     assert not is_llm_spec("memories") and isinstance(resolve_source("memories"), MemoriesTeacher)
     out = tmp_path / "m.jsonl"
     r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", "memories", "--per-behaviour", "3",
-                                 "--out", str(out)])
+                                 "--output", str(out)])
     assert r.exit_code == 0, r.output
     rows = [json.loads(x) for x in out.read_text().splitlines()]
     rev = [x for x in rows if x["behaviour"] == "reverse"]

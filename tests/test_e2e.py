@@ -179,7 +179,7 @@ def test_eval_control_default_and_params_on_an_imported_track(rxr, user):
 @covers("oracle")
 def test_oracle_with_a_tiny_budget_feeds_the_oracle_model(rxr, user):
     cache = user / "oracle_oval.json"
-    r = rxr("oracle", "--track", "oval", "--behaviour", "reverse", "--budget", "8", "--workers", "1", "--out", cache)
+    r = rxr("oracle", "--track", "oval", "--behaviour", "reverse", "--max-rollouts", "8", "--workers", "1", "--output", cache)
     res = json.loads(cache.read_text())
     rev = res["behaviours"]["reverse"]
     assert rev["error"] <= rev["baseline"] and "reverse" in r.stdout
@@ -248,9 +248,9 @@ def test_generate_decision_dataset(rxr, work):
 @covers("generate-sft-dataset")
 def test_generate_sft_dataset_both_roles(rxr, work):
     rxr("generate-sft-dataset", "--role", "mpc", "--teacher", "memories", "--per-behaviour", "3", "--rag-k", "0",
-        "--out", work / "sft_mpc.jsonl")
-    rxr("generate-sft-dataset", "--role", "decision", "--windows", work / "decision" / "train.jsonl", "--limit", "2",
-        "--rag-k", "0", "--out", work / "sft_dec.jsonl")
+        "--output", work / "sft_mpc.jsonl")
+    rxr("generate-sft-dataset", "--role", "decision", "--windows-file", work / "decision" / "train.jsonl", "--limit", "2",
+        "--rag-k", "0", "--output", work / "sft_dec.jsonl")
     mpc, dec = jsonl(work / "sft_mpc.jsonl"), jsonl(work / "sft_dec.jsonl")
     assert len(mpc) == 12 and len(dec) == 16
     assert all("<answer>" in row["messages"][-1]["content"] for row in mpc + dec)
@@ -294,7 +294,7 @@ def test_grpo_decision(rxr, work):
 @LLM
 @covers("quantize")
 def test_quantize_the_trained_driver(rxr, work):
-    r = rxr("quantize", "--model", work / "grpo_mpc" / "merged", "--type", "q5_k_m", "--out", work / "driver.gguf")
+    r = rxr("quantize", "--model", work / "grpo_mpc" / "merged", "--type", "q5_k_m", "--output", work / "driver.gguf")
     assert "tokenized identically" in r.stdout and (work / "driver.gguf").read_bytes()[:4] == b"GGUF"
 
 
@@ -330,7 +330,7 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     out, pub = work / "tiny_judge", work / "published_judge"
     bad = rxr("tiny-judge", "--sft", work / "nothing", "--out", out, ok=False)
     assert bad.returncode == 1 and "no model there" in bad.stderr and not out.exists()
-    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 3,
+    r = rxr("tiny-judge", "--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--decision-sft-windows", 3,
             "--seeds", "0,1", "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2,
             "--calibrate-steps", 4, "--calibrate-every", 2, "--publish", pub)  # balanced rows: the default
     assert f"wrote {out / 'report.md'}" in r.stdout.replace("\n", "")
@@ -378,7 +378,7 @@ def test_tiny_judge_chooses_checkpoint_and_seed_on_validation_then_tests_once(rx
     again = rxr("tiny-judge", "--sft", work / "sft", "--out", out, ok=False)  # nothing of the first run is touched
     assert again.returncode == 1 and "holds an earlier tiny-judge run" in again.stderr and "--resume" in again.stderr
     assert json.loads((out / "results.json").read_text()) == res
-    args = ["--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--windows", 3, "--seeds", "0,1",
+    args = ["--sft", work / "sft", "--out", out, "--steps", 8, "--save-every", 2, "--decision-sft-windows", 3, "--seeds", "0,1",
             "--grpo-decision-steps", 1, "--validation-per-style", 1, "--eval-windows", 2, "--calibrate-steps", 4,
             "--calibrate-every", 2]
     other = rxr("tiny-judge", *args[:-1], 3, "--resume", ok=False)  # other settings: nothing is kept, nothing runs
@@ -438,7 +438,7 @@ def test_deploy_chat_scripted_with_driver_and_judge(rxr, work):
 def test_serve_answers_an_openai_request(rxr, work):
     # started as a background job is (SIGINT ignored): Ctrl-C / SIGINT must still stop it
     p = rxr.popen("serve", "--model", work / "driver.gguf", "--port", "0", "--role", "mpc", "--name", "driver",
-                  "--verify", "oval", sigint_ignored=True)
+                  "--twin-track", "oval", sigint_ignored=True)
     try:
         line, deadline = "", time.time() + 300
         while "serving" not in line and time.time() < deadline:
@@ -462,7 +462,7 @@ def test_serve_answers_an_openai_request(rxr, work):
 @covers("bench inference")
 def test_bench_inference(rxr, work):
     js = work / "bench_inference.json"
-    rxr("bench", "inference", "--model", work / "driver.gguf", "--prompts", "1", "--new-tokens", "8", "--rag-k", "0",
+    rxr("bench", "inference", "--model", work / "driver.gguf", "--limit", "1", "--new-tokens", "8", "--rag-k", "0",
         "--json", js)
     assert json.loads(js.read_text())
 
@@ -529,7 +529,7 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     assert "kept from the interrupted run in the same folder: init-tiny, " in (out / "report.md").read_text()
     # the trend sets this smoke run (2 grpo-mpc steps) beside the published hour (10), in budget order
     trend, png, csv = user / "trend" / "trend.md", user / "trend" / "trend.png", user / "trend" / "trend.csv"
-    r = rxr("trend", REPO / "docs" / "results" / "tiny-pipeline.json", pub / "tiny-pipeline.json", "--out", trend,
+    r = rxr("trend", REPO / "docs" / "results" / "tiny-pipeline.json", pub / "tiny-pipeline.json", "--output", trend,
             "--plot", png, "--csv", csv)
     assert f"wrote {trend}" in r.stdout.replace("\n", "") and png.stat().st_size > 10_000
     paper = trend.read_text().split("## paper")[1].split("## rxr")[0]
@@ -538,5 +538,5 @@ def test_tiny_pipeline_smoke_budget_writes_every_table(rxr, user):
     assert len(csv.read_text().splitlines()) == 1 + 4  # the header, two runs x two recipes
     bad = user / "old.json"
     bad.write_text(json.dumps({"summary": {}}))
-    r = rxr("trend", bad, "--out", user / "trend" / "x.md", ok=False)
+    r = rxr("trend", bad, "--output", user / "trend" / "x.md", ok=False)
     assert r.returncode == 1 and "its config lacks" in r.stderr and not (user / "trend" / "x.md").exists()

@@ -73,7 +73,7 @@ def test_ask_converts_once_and_answers(smol, w):
 @needs_package
 def test_generate_sft_dataset_then_lora_sft(smol, w):
     smol("generate-sft-dataset", "--role", "mpc", "--teacher", "memories", "--per-behaviour", "2", "--rag-k", "0",
-         "--out", w / "sft_mpc.jsonl")
+         "--output", w / "sft_mpc.jsonl")
     rows = jsonl(w / "sft_mpc.jsonl")
     assert len(rows) == 8
     r = smol("sft", "--model", SMOL, "--dataset", w / "sft_mpc.jsonl", "--max-steps", "2", "--out", w / "sft")
@@ -106,7 +106,7 @@ def test_grpo_decision(smol, w):
 
 @needs_package
 def test_quantize_llama_with_parity_check(smol, w):
-    r = smol("quantize", "--model", w / "grpo_mpc" / "merged", "--type", "q5_k_m", "--out", w / "smol.gguf")
+    r = smol("quantize", "--model", w / "grpo_mpc" / "merged", "--type", "q5_k_m", "--output", w / "smol.gguf")
     assert "tokenized identically" in r.stdout and (w / "smol.gguf").read_bytes()[:4] == b"GGUF"
     import gguf
 

@@ -111,7 +111,7 @@ def test_decision_judge_and_eval_decision_tables(tmp_path):
 def test_distilled_sft_set_drops_what_does_not_parse(script, tmp_path):
     out = tmp_path / "distil.jsonl"
     r = CliRunner().invoke(app, ["generate-sft-dataset", "--role", "mpc", "--teacher", f"fake:{script}",
-                                 "--per-behaviour", "3", "--rag-k", "0", "--out", str(out)])
+                                 "--per-behaviour", "3", "--rag-k", "0", "--output", str(out)])
     assert r.exit_code == 0, r.output
     rows = [json.loads(x) for x in out.read_text().splitlines()]
     card = json.loads(out.with_suffix(".card.json").read_text())

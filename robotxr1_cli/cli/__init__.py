@@ -35,6 +35,7 @@ app.command("plot-training")(train_cmd.plot_training)
 app.command("tiny-pipeline")(recipes_cmd.tiny_pipeline)
 app.command("tiny-judge")(recipes_cmd.tiny_judge)
 app.command("trend")(recipes_cmd.trend)
+app.command("results-index")(recipes_cmd.results_index)
 app.command("eval-control")(eval_cmd.eval_control)
 app.command("eval-decision")(eval_cmd.eval_decision)
 app.command("quantize")(llm_cmd.quantize)
@@ -55,8 +56,10 @@ def main() -> None:
     """Run the rxr app: an RxrError becomes a one-line message and exit status 1 (raised as is with RXR_DEBUG)."""
     from robotxr1_cli.errors import RxrError
 
+    from robotxr1_cli.cli.flags import rewrite
+
     try:
-        app(standalone_mode=False)
+        app(args=rewrite(sys.argv[1:], warn=lambda m: err_console.print(f"[yellow]{m}[/]")), standalone_mode=False)
     except RxrError as e:
         if os.environ.get("RXR_DEBUG"):
             raise

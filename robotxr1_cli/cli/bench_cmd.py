@@ -46,7 +46,7 @@ def rollouts(
     workers: int = typer.Option(None, "--workers", help="Worker processes / Ray actors (default: all cores)."),
     engine: list[str] = typer.Option(["local", "ray"], "--engine", help="local and/or ray; Ray is skipped, and said so, when not installed."),
     run: Path = typer.Option(None, "--run", help="A grpo-mpc run folder: also print its mean per-step split (generation, rollouts, update)."),
-    json_out: Path = typer.Option(None, "--json"),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
 ):
     """Rollouts per second on the local process pool and on Ray actors, in one run, with their ratio."""
     from robotxr1_cli.errors import BadConfig
@@ -66,7 +66,7 @@ def random(
     track: str = typer.Option("grand_tour", "--track"),
     workers: int = typer.Option(None, "--workers"),
     seed: int = typer.Option(0, "--seed"),
-    json_out: Path = typer.Option(None, "--json"),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
 ):
     """Robustness: rollouts with parameters drawn over the full ranges; counts crashes, solver failures, non-finite metrics."""
     from robotxr1_cli.cli.console import progress_bar
@@ -80,7 +80,7 @@ def random(
 @app.command()
 def inference(
     model: list[str] = typer.Option(..., "--model", help="Model to measure; repeat for a side-by-side table (the first is the reference)."),
-    prompts: int = typer.Option(5, "--prompts", help="B' prompts per model."),
+    prompts: int = typer.Option(5, "--limit", help="B' prompts per model."),
     new_tokens: int = typer.Option(64, "--new-tokens", help="Tokens generated per prompt (EOS suppressed)."),
     rag_k: int = typer.Option(5, "--rag-k", help="Memories in each prompt."),
     threads: int = typer.Option(None, "--threads", help="CPU threads (default: all cores)."),
@@ -115,7 +115,7 @@ def smooth_reward(
                                     help="Tracks to drive on (repeat it; family:NAME:K adds generated ones)."),
     workers: int = typer.Option(None, "--workers"),
     protocol: str = typer.Option("train", "--protocol", help="train (what grpo-mpc scores) or paper."),
-    json_out: Path = typer.Option(None, "--json"),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
 ):
     """Which E_S convention ranks "drive smoothly" answers as a driver would, as a training reward, per track."""
     from rich.table import Table

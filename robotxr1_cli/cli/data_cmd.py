@@ -73,11 +73,11 @@ def generate_decision_dataset(
 def oracle(
     track: str = typer.Option("circle", "--track", help="Track to optimise on."),
     behaviour: list[str] = typer.Option(None, "--behaviour", help="Behaviours to solve (repeat; default: all four)."),
-    budget: int = typer.Option(1600, "--budget", help="Rollouts in all (about 15 minutes on 2 cores on Circle)."),
+    budget: int = typer.Option(1600, "--max-rollouts", help="Rollouts in all (about 15 minutes on 2 cores on Circle)."),
     speeds: str = typer.Option("1,1.5,2,2.5,3,3.5,4,4.5,5", "--speeds", help="Grid of requested speeds for the speed behaviour [m/s]."),
     workers: int = typer.Option(None, "--workers", help="Rollout worker processes (default: all cores)."),
     seed: int = typer.Option(0, "--seed"),
-    out: Path = typer.Option(None, "--out", help="Cache file (default: $RXR_HOME/oracle/TRACK.json, which --model oracle reads)."),
+    out: Path = typer.Option(None, "--output", help="Cache file (default: $RXR_HOME/oracle/TRACK.json, which --model oracle reads)."),
 ):
     """Find the best MPC parameters per behaviour (and per requested speed) by CMA-ES on the rollout metric.
 
@@ -118,13 +118,13 @@ def oracle(
 def generate_sft_dataset(
     role: str = typer.Option("mpc", "--role", help="mpc (instruction -> parameters) or decision (state window -> True/False)."),
     teacher: str = typer.Option(None, "--teacher", help="mpc: oracle[:FILE], memories[:varied] or openai:MODEL[@URL]; decision: rules or openai:MODEL[@URL]; either: upstream[:FILE] (the paper's own GPT-4o answers, shipped in datasets/upstream_sft) or fake:SCRIPT.json (default: oracle / rules)."),
-    out: Path = typer.Option(..., "--out", help="Output chat JSONL; a dataset card (.card.json, .card.md) is written beside it."),
+    out: Path = typer.Option(..., "--output", help="Output chat JSONL file; a dataset card (.card.json, .card.md) is written beside it."),
     per_behaviour: int = typer.Option(100, "--per-behaviour", help="mpc: distinct instructions per behaviour."),
     answers_only: bool = typer.Option(False, "--answers-only", help="mpc, oracle teacher: the <answer> alone, no reasoning (the first stage for a model trained from scratch)."),
     track: str = typer.Option("grand_tour", "--track", help="mpc: whose oracle cache to use, and the track for --verify."),
-    windows: Path = typer.Option(TRAIN_WINDOWS, "--windows", help="decision: labelled windows (generate-decision-dataset; default: the shipped datasets/decision/train.jsonl).", show_default=False),
+    windows: Path = typer.Option(TRAIN_WINDOWS, "--windows-file", help="decision: labelled windows (generate-decision-dataset; default: the shipped datasets/decision/train.jsonl).", show_default=False),
     limit: int = typer.Option(None, "--limit", help="decision: use N windows spread over the file."),
-    verify: bool = typer.Option(False, "--verify", help="openai teacher: keep MPC answers whose rollout beats the default / decision answers that match the rule label."),
+    verify: bool = typer.Option(False, "--keep-verified", help="openai teacher: keep MPC answers whose rollout beats the default / decision answers that match the rule label."),
     rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, timeout: float = lo.TIMEOUT,
     seed: int = typer.Option(0, "--seed"),
 ):

@@ -17,7 +17,7 @@ def eval_control(
     json_out: Path = typer.Option(None, "--json", help="Write the full report as JSON."),
     csv_out: Path = typer.Option(None, "--csv", help="Write one row per prompt as CSV."),
     plot: Path = typer.Option(None, "--plot", help="Folder for one PNG per behaviour."),
-    show_prompts: bool = typer.Option(False, "--show-prompts", help="Also print one row per prompt."),
+    show_prompts: bool = typer.Option(False, "--per-prompt", help="Also print one row per prompt."),
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
     protocol: str = typer.Option("paper", "--protocol", help="paper: upstream's test (standstill at the raceline's first point, the second lap scored, reverse over 50 s, a wall contact halts the car and the drive goes on; 120 s timeout). train: the training reward's rollouts (settle 5 s, 1000 samples, a crash scores 69)."),
     verify: bool = typer.Option(False, "--verify", help="Also check every answer on the digital twin (one lap from the protocol's start) and report, beside the model's own row, the result when rejected answers keep the default parameters (with --answers: wall hits with the twin, per instruction)."),

@@ -38,13 +38,13 @@ def init_tiny(
 
 def quantize(
     model: str = typer.Option(..., "--model", help="Hugging Face Qwen2/Qwen2.5 folder or hub id."),
-    out: Path = typer.Option(..., "--out", help="Output FILE.gguf."),
+    out: Path = typer.Option(..., "--output", help="Output FILE.gguf."),
     qtype: str = typer.Option("q5_k_m", "--type", help="f32, f16, q8_0, q6_k, q5_k_m or q4_k_m."),
     adapter: str = lo.ADAPTER,
     check: bool = typer.Option(True, "--check/--no-check", help="Compare the GGUF's tokenizer and greedy tokens with the HF model."),
     force: bool = typer.Option(False, "--force", help="Overwrite --out."),
 ):
-    """Merge a LoRA adapter, convert to GGUF (qwen2) and quantize with llama.cpp; then check the result."""
+    """Merge a LoRA adapter, convert to GGUF (qwen2 or llama) and quantize with llama.cpp; then check the result."""
     from robotxr1_cli.deploy.quantize import run_quantize
 
     with console.status(f"converting {model} to {qtype}"):
@@ -132,7 +132,7 @@ def serve(
     api_key: str = typer.Option(None, "--api-key", envvar="RXR_SERVE_API_KEY", show_envvar=True,
                                 help="Require 'Authorization: Bearer KEY' (never logged)."),
     max_queue: int = typer.Option(16, "--max-queue", help="Requests admitted at once (running and waiting); beyond it 503 with Retry-After."),
-    verify: str = typer.Option(None, "--verify", help="TRACK: check each answer's MPC parameters on the digital twin of this track (one lap from the training start) and return the verdict as 'rxr_verdict'."),
+    verify: str = typer.Option(None, "--twin-track", help="TRACK: check each answer's MPC parameters on the digital twin of this track (one lap from the training start) and return the verdict as 'rxr_verdict'."),
     adapter: str = lo.ADAPTER, device: str = lo.DEVICE, dtype: str = lo.DTYPE,
 ):
     """Serve a model on an OpenAI-compatible API (POST /v1/chat/completions), e.g. for openai:NAME@http://HOST:PORT/v1."""

@@ -67,7 +67,7 @@ def tiny_judge(
     out: str = typer.Option("runs/tiny-judge", "--out", help="Run folder; results.json and report.md are written there."),
     sft: Path = typer.Option(None, "--sft", help="The shared SFT model the judge stage starts from: a tiny-pipeline run's upstream/sft folder. Left out: the tiny model and that SFT are built here first (about 7 minutes on 2 cores)."),
     steps: int = typer.Option(800, "--steps", help="Steps of the judge's own SFT stage (decision rows only); 800 x 8 rows is one pass over 800 windows x 8 instructions."),
-    windows: int = typer.Option(800, "--windows", help="Decision windows of that stage, spread over the shipped train set (it holds 800)."),
+    windows: int = typer.Option(800, "--decision-sft-windows", help="Decision windows of that stage, spread over the shipped train set (it holds 800)."),
     save_every: int = typer.Option(200, "--save-every", help="A checkpoint every N steps; each is judged on the validation windows and the best one goes on."),
     seeds: str = typer.Option("0,1,2", "--seeds", help="grpo-decision seeds, comma-separated; the best on validation is tested."),
     grpo_decision_steps: int = typer.Option(8, "--grpo-decision-steps", help="grpo-decision steps per seed."),
@@ -99,7 +99,7 @@ def tiny_judge(
 
 def trend(
     runs: list[Path] = typer.Argument(..., help="Published tiny-pipeline.json files (rxr tiny-pipeline --publish), e.g. docs/results/tiny-pipeline.json docs/results/paper-grpo40/tiny-pipeline.json."),
-    out: Path = typer.Option(Path("trend.md"), "--out", help="The Markdown trend (the project's: docs/results/trend.md)."),
+    out: Path = typer.Option(Path("trend.md"), "--output", help="The Markdown file of the trend (the project's: docs/results/trend.md)."),
     plot: Path = typer.Option(None, "--plot", help="Also plot SFT+GRPO (mean ± sd) against grpo-mpc steps, B' and validation, as a PNG."),
     csv: Path = typer.Option(None, "--csv", help="Also write the rows as CSV."),
 ):
@@ -121,3 +121,20 @@ def trend(
                       VERDICT[r["closed_loop_helps"]], f"{r['decision']:.2f}" if r["decision"] is not None else "-")
     console.print(table)
     console.print(f"wrote {out}" + (f", {plot}" if plot else "") + (f", {csv}" if csv else ""))
+
+
+def results_index(
+    root: Path = typer.Argument(Path("docs/results"), help="Folder of published runs (each a JSON with commit and command)."),
+    out: Path = typer.Option(None, "--output", help="The Markdown file of the index (default: ROOT/README.md)."),
+):
+    """Index every published run under ROOT (date, commit, command, headline figures) from the runs' own JSON."""
+    from robotxr1_cli.files import atomic_path
+    from robotxr1_cli.recipes.index import render_index
+
+    if not root.is_dir():
+        raise typer.BadParameter(f"{root} is not a folder; give the results folder, e.g. docs/results")
+    text, n = render_index(root)
+    out = out or root / "README.md"
+    with atomic_path(out) as tmp:
+        Path(tmp).write_text(text)
+    console.print(f"wrote {out}: {n} published runs")

@@ -96,11 +96,11 @@ class OracleConfig:
         if bad:
             raise BadConfig(f"unknown --behaviour {sorted(bad)}; use {', '.join(BEHAVIOURS)}")
         if self.budget < 8 * len(self.tasks()):
-            raise BadConfig(f"--budget {self.budget} is too small: at least 8 rollouts per task ({len(self.tasks())} tasks)")
+            raise BadConfig(f"--max-rollouts {self.budget} is too small: at least 8 rollouts per task ({len(self.tasks())} tasks)")
 
     def command(self) -> str:
         """The ``rxr oracle`` command line that reproduces these results."""
-        cmd = f"rxr oracle --track {self.track} --budget {self.budget} --seed {self.seed}"
+        cmd = f"rxr oracle --track {self.track} --max-rollouts {self.budget} --seed {self.seed}"
         if tuple(self.speeds) != SPEED_GRID:
             cmd += " --speeds " + ",".join(f"{v:g}" for v in self.speeds)
         if tuple(self.behaviours) != BEHAVIOURS:

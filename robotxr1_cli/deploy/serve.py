@@ -80,7 +80,7 @@ def _config(req: dict, role: str | None) -> tuple[GenConfig | None, str | None]:
 
 
 class TwinVerifier:
-    """``serve --verify TRACK``: each answer's MPC parameters checked on the digital twin of that track.
+    """``serve --twin-track TRACK``: each answer's MPC parameters checked on the digital twin of that track.
 
     The server does not know the client's car, so the check starts where the training rollouts start (on the
     raceline at the straightest stretch, at the default parameters' speed) and drives one lap ahead.

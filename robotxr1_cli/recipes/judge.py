@@ -94,7 +94,7 @@ class JudgeConfig:
         from robotxr1_cli.env.tracks import find_track_file
 
         if self.steps < 1 or self.windows < 1 or self.save_every < 1 or self.grpo_decision_steps < 1:
-            raise BadConfig("--steps, --windows, --save-every and --grpo-decision-steps must each be at least 1")
+            raise BadConfig("--steps, --decision-sft-windows, --save-every and --grpo-decision-steps must each be at least 1")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise BadConfig("--seeds needs at least one seed, each once")
         if self.reasoning not in REASONING:

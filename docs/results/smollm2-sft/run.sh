@@ -11,7 +11,7 @@ mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
 t() { local s=$SECONDS; "$@"; log "  $(( SECONDS - s )) s: ${*:1:3}"; }
 log "data: the paper's 150 GPT-4o answers (upstream), memories in the prompt (rag-k 5)"
-t $RXR generate-sft-dataset --role mpc --teacher upstream --out "$OUT/sft_upstream.jsonl" > /dev/null
+t $RXR generate-sft-dataset --role mpc --teacher upstream --output "$OUT/sft_upstream.jsonl" > /dev/null
 log "untrained SmolLM2 on B'"
 t $RXR eval-control --model smollm2-135m --track grand_tour --max-new-tokens 256 \
   --json "$OUT/untrained.json" --completions "$OUT/untrained.completions.jsonl" > "$OUT/untrained.txt"
@@ -21,7 +21,7 @@ for seed in $SEEDS; do
     --grad-accum 1 --bf16 --seed "$seed" --save-steps 1000 --merge --out "$OUT/sft-s$seed" > "$OUT/sft-s$seed.txt"
   t $RXR eval-control --model smollm2-135m --adapter "$OUT/sft-s$seed" --track grand_tour --max-new-tokens 256 \
     --json "$OUT/sft-s$seed.json" --completions "$OUT/sft-s$seed.completions.jsonl" > "$OUT/sft-s$seed.eval.txt"
-  t $RXR quantize --model "$OUT/sft-s$seed/merged" --type q5_k_m --out "$OUT/sft-s$seed.q5_k_m.gguf" --force \
+  t $RXR quantize --model "$OUT/sft-s$seed/merged" --type q5_k_m --output "$OUT/sft-s$seed.q5_k_m.gguf" --force \
     > "$OUT/sft-s$seed.quantize.txt"
   t $RXR eval-control --model "$OUT/sft-s$seed.q5_k_m.gguf" --track grand_tour --max-new-tokens 256 \
     --json "$OUT/sft-s$seed.q5.json" --completions "$OUT/sft-s$seed.q5.completions.jsonl" > "$OUT/sft-s$seed.q5.eval.txt"
