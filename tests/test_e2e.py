@@ -122,6 +122,20 @@ def rxr(rxr_session, request):
         assert not not_run, f"{request.node.name} claims to cover {not_run} but never ran them successfully"
 
 
+def ask_server(p: subprocess.Popen, name: str, max_tokens: int) -> dict:
+    """Wait for `rxr serve` (started with --port 0) to print its address, then ask it for one chat completion."""
+    line, deadline = "", time.time() + 300
+    while "serving" not in line and time.time() < deadline:
+        line = p.stdout.readline()
+        assert line or p.poll() is None, p.stderr.read()
+    url = line.split("http://", 1)[1].split()[0].rstrip(",")
+    body = json.dumps({"model": name, "max_tokens": max_tokens,
+                       "messages": [{"role": "user", "content": "Drive at 2 m/s"}]}).encode()
+    req = urllib.request.Request(f"http://{url}/chat/completions", body, {"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=120) as resp:
+        return json.loads(resp.read())
+
+
 def jsonl(path: Path) -> list[dict]:
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
 
@@ -440,16 +454,7 @@ def test_serve_answers_an_openai_request(rxr, work):
     p = rxr.popen("serve", "--model", work / "driver.gguf", "--port", "0", "--role", "mpc", "--name", "driver",
                   "--twin-track", "oval", sigint_ignored=True)
     try:
-        line, deadline = "", time.time() + 300
-        while "serving" not in line and time.time() < deadline:
-            line = p.stdout.readline()
-            assert line or p.poll() is None, p.stderr.read()
-        url = line.split("http://", 1)[1].split()[0].rstrip(",")
-        body = json.dumps({"model": "driver", "max_tokens": 48,
-                           "messages": [{"role": "user", "content": "Drive at 2 m/s"}]}).encode()
-        req = urllib.request.Request(f"http://{url}/chat/completions", body, {"Content-Type": "application/json"})
-        with urllib.request.urlopen(req, timeout=120) as resp:
-            out = json.loads(resp.read())
+        out = ask_server(p, "driver", 48)
         assert out["model"] == "driver" and out["choices"][0]["message"]["content"]
         assert out["rxr_verdict"]["track"] == "oval" and out["rxr_verdict"]["ok"] in (True, False, None)
     finally:

@@ -11,12 +11,10 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import time
-import urllib.request
 from pathlib import Path
 
 import pytest
-from test_e2e import RXR, Rxr, jsonl
+from test_e2e import RXR, Rxr, ask_server, jsonl
 
 pytestmark = [pytest.mark.skipif(not RXR.is_file(), reason="no rxr console script"), pytest.mark.slow,
               pytest.mark.xdist_group("e2e-smollm2")]
@@ -76,7 +74,8 @@ def test_generate_sft_dataset_then_lora_sft(smol, w):
          "--output", w / "sft_mpc.jsonl")
     rows = jsonl(w / "sft_mpc.jsonl")
     assert len(rows) == 8
-    r = smol("sft", "--model", SMOL, "--dataset", w / "sft_mpc.jsonl", "--max-steps", "2", "--out", w / "sft")
+    r = smol("sft", "--model", SMOL, "--dataset", w / "sft_mpc.jsonl", "--max-steps", "2", "--batch-size", "2",
+             "--grad-accum", "1", "--bf16", "--out", w / "sft")
     assert "trained 2 steps" in r.stdout
     assert (w / "sft" / "adapter_config.json").is_file() and (w / "sft" / "rxr_base.json").is_file()  # LoRA by default
     cfg = json.loads((w / "sft" / "rxr_train.json").read_text())["config"]
@@ -118,7 +117,7 @@ def test_quantize_llama_with_parity_check(smol, w):
 def test_eval_control_hf_and_gguf(smol, w):
     js = w / "eval_hf.json"
     smol("eval-control", "--model", SMOL, "--adapter", w / "sft", "--track", "oval", "--json", js,
-         "--max-new-tokens", "48", "--rag-k", "0")
+         "--max-new-tokens", "16", "--rag-k", "0")
     rep = json.loads(js.read_text())
     assert set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"} and rep["prompts"] == 20
     js = w / "eval_gguf.json"
@@ -151,16 +150,7 @@ def test_deploy_chat_scripted(smol, w):
 def test_serve_the_smollm2_gguf(smol, w):
     p = smol.popen("serve", "--model", w / "smol.gguf", "--port", "0", "--role", "mpc", "--name", "smol")
     try:
-        line, deadline = "", time.time() + 300
-        while "serving" not in line and time.time() < deadline:
-            line = p.stdout.readline()
-            assert line or p.poll() is None, p.stderr.read()
-        url = line.split("http://", 1)[1].split()[0].rstrip(",")
-        body = json.dumps({"model": "smol", "max_tokens": 64,
-                           "messages": [{"role": "user", "content": "Drive at 2 m/s"}]}).encode()
-        req = urllib.request.Request(f"http://{url}/chat/completions", body, {"Content-Type": "application/json"})
-        with urllib.request.urlopen(req, timeout=120) as resp:
-            out = json.loads(resp.read())
+        out = ask_server(p, "smol", 64)
         assert out["model"] == "smol" and "new_mpc_params" in out["choices"][0]["message"]["content"]
     finally:
         p.send_signal(signal.SIGINT)

@@ -167,7 +167,7 @@ def test_report_and_published_numbers_agree(tmp_path):
 
 def test_a_failed_trainer_stops_the_pipeline_with_its_log(tmp_path):
     from robotxr1_cli.errors import RxrError
-    from robotxr1_cli.recipes.pipeline import run_parallel
+    from robotxr1_cli.recipes.common import run_parallel
 
     times: dict = {}
     bad = {"model": str(tmp_path / "no-such-model"), "out": str(tmp_path / "run"), "max_steps": 1}
@@ -181,7 +181,7 @@ def test_a_job_that_waits_on_another_starts_only_after_it_finished(tmp_path):
     """The judge stage's SFT runs before the grpo-decision jobs that start from its model: here the job it waits on
     fails, so the waiting job never starts, though a second slot is free."""
     from robotxr1_cli.errors import RxrError
-    from robotxr1_cli.recipes.pipeline import run_parallel
+    from robotxr1_cli.recipes.common import run_parallel
 
     def bad(name):
         return {"model": str(tmp_path / "no-such-model"), "out": str(tmp_path / name), "max_steps": 1}

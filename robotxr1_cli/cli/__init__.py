@@ -54,9 +54,8 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 def main() -> None:
     """Run the rxr app: an RxrError becomes a one-line message and exit status 1 (raised as is with RXR_DEBUG)."""
-    from robotxr1_cli.errors import RxrError
-
     from robotxr1_cli.cli.flags import rewrite
+    from robotxr1_cli.errors import RxrError
 
     try:
         app(args=rewrite(sys.argv[1:], warn=lambda m: err_console.print(f"[yellow]{m}[/]")), standalone_mode=False)

@@ -34,10 +34,10 @@ def headline(run: dict) -> str:
         judge = f"; judge {_acc(dec[-1]['accuracy'])} on {dec[-1]['windows']} test windows" if dec else ""
         return "B' %: " + "; ".join(parts) + judge
     if isinstance(run.get("choice"), dict):  # tiny-judge
-        dec = {d.get("model"): d for d in run.get("decision", [])}
-        if "sft+grpo" in dec:
-            d = dec["sft+grpo"]
-            sft = f" (SFT {_acc(dec['sft']['accuracy'])})" if "sft" in dec else ""
+        by_model = {d.get("model"): d for d in run.get("decision", [])}
+        if "sft+grpo" in by_model:
+            d = by_model["sft+grpo"]
+            sft = f" (SFT {_acc(by_model['sft']['accuracy'])})" if "sft" in by_model else ""
             return f"judge {_acc(d['accuracy'])} on {d['windows']} test windows{sft}"
     return "-"
 

@@ -30,20 +30,16 @@ from robotxr1_cli.files import write_jsonl
 from robotxr1_cli.llm.roles import LLMOptions
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.paths import TEST_WINDOWS
+from robotxr1_cli.recipes.common import best_seed, git_commit, run_parallel, settings, timed, write_run
 from robotxr1_cli.recipes.config import PipelineConfig
 from robotxr1_cli.recipes.pipeline import (
     decision_sft_fields,
     decision_stage_rows,
     decision_validation_windows,
-    git_commit,
     grpo_decision_fields,
     judge_accuracy,
-    run_parallel,
-    settings,
     sft_data,
     sft_stages,
-    timed,
-    write_run,
 )
 from robotxr1_cli.recipes.report import PAPER_3B, decision_table, pub_decision, resumed_fields, resumed_note
 from robotxr1_cli.recipes.resume import Resume
@@ -147,80 +143,28 @@ def run_tiny_judge(cfg: JudgeConfig, say=print, resume: bool = False) -> Path:
     out = Path(cfg.out)
     keep = Resume(out, "tiny-judge", settings(cfg), commit, resume)
     times: dict[str, float] = {}
-    sft = cfg.sft
-    if not sft:
-        say("init-tiny, then SFT on the paper's own data (the shared SFT the judge starts from)")
-        if not keep.built("init-tiny", out / "tiny", "rxr_tiny.json"):
-            with timed(times, "init-tiny"):
-                build_tiny(out / "tiny", force=True)
-        (out / "upstream").mkdir(exist_ok=True)
-        with timed(times, "data upstream"):
-            sft_data(pcfg, "upstream", out / "upstream")
-        sft = sft_stages(pcfg, out / "tiny", out / "upstream", times, "upstream", keep)
-    dec = out / "decision"
-    with timed(times, "data decision (judge stage)"):
-        write_jsonl(dec / "sft_decision.jsonl", decision_stage_rows(pcfg))
-    fields = {**decision_sft_fields(pcfg, sft, dec), "save_steps": cfg.save_every, "keep_checkpoints": 0}
-    say(f"sft: the judge stage, {cfg.steps} steps on {cfg.windows} windows, a checkpoint every {cfg.save_every}")
-    train = keep.stage("sft decision (judge stage)", fields)
-    if train is not None:
-        with timed(times, "sft decision (judge stage)"):
-            run_sft(build_config(SFTRunConfig, **train))
-    stages = [("judge", cand) for cand in _candidates(Path(fields["out"]), cfg.steps, cfg.save_every)]
-    if cfg.calibrate_steps:
-        # the balanced stage learns to read the state; this one, on the rows as they come, relearns the labels' prior
-        write_jsonl(dec / "sft_decision_natural.jsonl", decision_stage_rows(replace(pcfg, decision_balance=False)))
-        cal = {**fields, "model": fields["out"], "datasets": [str(dec / "sft_decision_natural.jsonl")],
-               "out": str(dec / "calibrated"), "max_steps": cfg.calibrate_steps, "learning_rate": cfg.calibrate_lr,
-               "save_steps": cfg.calibrate_every}
-        say(f"sft: calibration, {cfg.calibrate_steps} steps on the natural rows at lr {cfg.calibrate_lr:g}, "
-            f"a checkpoint every {cfg.calibrate_every}")
-        train = keep.stage("sft decision (calibration)", cal)
-        if train is not None:
-            with timed(times, "sft decision (calibration)"):
-                run_sft(build_config(SFTRunConfig, **train))
-        stages += [("calibration", cand) for cand in _candidates(Path(cal["out"]), cfg.calibrate_steps,
-                                                                   cfg.calibrate_every, cfg.steps, "calibration")]
-    opts = LLMOptions(rag_k=pcfg.rag_k, max_new_tokens=pcfg.decision_budget())
+    sft = cfg.sft or _shared_sft(pcfg, out, keep, times, say)
+    stages = _judge_stages(cfg, pcfg, sft, out / "decision", keep, times, say)
     with timed(times, "decision validation windows"):
         val = decision_validation_windows(pcfg, out)
+    judged = _Judged(cfg, LLMOptions(rag_k=pcfg.rag_k, max_new_tokens=pcfg.decision_budget()))
     label = cfg.quant.upper()
-    made: set[Path] = set()  # the GGUFs of this run (a resumed run makes each one again, once)
-
-    def judged(model: Path, gguf: Path, name: str, tags: dict, windows: list[dict], set_name: str) -> dict:
-        if gguf not in made:
-            run_quantize(str(model), gguf, cfg.quant, check=False, force=True)
-            made.add(gguf)
-        return {"name": name, **judge_accuracy(str(gguf), opts, windows), **tags, "quant": cfg.quant, "set": set_name}
-
     say(f"validation: every checkpoint on {len(val)} windows")
     stage_val = []
     with timed(times, "validation of the checkpoints"):
         for stage, (step, model) in stages:
-            stage_val.append({**judged(model, dec / f"judge-{step}-{cfg.quant}.gguf",
+            stage_val.append({**judged(model, out / "decision" / f"judge-{step}-{cfg.quant}.gguf",
                                        f"tiny SFT {label} [{STAGE_NAMES[stage]}, step {step}]",
                                        {"model": "sft", "stage": stage, "step": step, "path": str(model)},
                                        val, "validation"), "step": step})
     best = max(stage_val, key=lambda d: (d["accuracy_pct"], -d["step"]))  # a tie goes to the earlier step
-    say(f"grpo-decision from step {best['step']} ({best['accuracy_pct']:.2f} % on validation), seeds "
-        + ", ".join(map(str, cfg.seeds)))
-    jobs = [(f"grpo-decision seed {s}", "grpo-decision", grpo_decision_fields(pcfg, best["path"], out / f"grpo_dec_s{s}", s))
-            for s in cfg.seeds]
     job_times: dict[str, float] = {}
-    with timed(times, "grpo-decision, 2 jobs at a time"):
-        parallel = 2 if default_workers() >= 2 else 1
-        run_parallel(jobs, parallel, max(1, default_workers() // parallel), job_times, say, resume=keep)
-    grpo_val = []
-    with timed(times, "validation of the seeds"):
-        for s in cfg.seeds:
-            grpo_val.append(judged(out / f"grpo_dec_s{s}" / "merged", out / f"grpo_dec_s{s}-{cfg.quant}.gguf",
-                                   f"tiny SFT+GRPO {label} seed {s} (from step {best['step']})",
-                                   {"model": "sft+grpo", "seed": s, "step": best["step"]}, val, "validation"))
-    chosen = max(grpo_val, key=lambda d: (d["accuracy_pct"], -d["seed"]))  # a tie goes to the lower seed
+    grpo_val = _grpo_seeds(cfg, pcfg, best, out, keep, times, job_times, judged, val, say)
+    chosen = best_seed(grpo_val, "accuracy_pct")
     say(f"test windows, once: step {best['step']} and seed {chosen['seed']}")
     test = read_windows(TEST_WINDOWS, cfg.eval_windows)
     with timed(times, "test windows"):
-        decision = [judged(Path(best["path"]), dec / f"judge-{best['step']}-{cfg.quant}.gguf", best["name"],
+        decision = [judged(Path(best["path"]), out / "decision" / f"judge-{best['step']}-{cfg.quant}.gguf", best["name"],
                            {"model": "sft", "stage": best["stage"], "step": best["step"]}, test, "test"),
                     judged(out / f"grpo_dec_s{chosen['seed']}" / "merged",
                            out / f"grpo_dec_s{chosen['seed']}-{cfg.quant}.gguf", chosen["name"],
@@ -232,6 +176,82 @@ def run_tiny_judge(cfg: JudgeConfig, say=print, resume: bool = False) -> Path:
                "choice": {"step": best["step"], "stage": best["stage"], "seed": chosen["seed"]}, "decision": decision,
                **keep.summary()}
     return write_run(out, results, render_judge(results), cfg.publish, "tiny-judge", published_judge(results))
+
+
+def _shared_sft(pcfg: PipelineConfig, out: Path, keep: Resume, times: dict, say) -> str:
+    """Without --sft: the tiny model, then the pipeline's SFT on the paper's own data; returns its folder."""
+    say("init-tiny, then SFT on the paper's own data (the shared SFT the judge starts from)")
+    if not keep.built("init-tiny", out / "tiny", "rxr_tiny.json"):
+        with timed(times, "init-tiny"):
+            build_tiny(out / "tiny", force=True)
+    (out / "upstream").mkdir(exist_ok=True)
+    with timed(times, "data upstream"):
+        sft_data(pcfg, "upstream", out / "upstream")
+    return sft_stages(pcfg, out / "tiny", out / "upstream", times, "upstream", keep)
+
+
+def _judge_stages(cfg: JudgeConfig, pcfg: PipelineConfig, sft: str, dec: Path, keep: Resume, times: dict,
+                  say) -> list[tuple[str, tuple[int, Path]]]:
+    """The judge stage (and the calibration after it) with a checkpoint every few steps; returns every candidate
+    as (stage, (step, folder))."""
+    with timed(times, "data decision (judge stage)"):
+        write_jsonl(dec / "sft_decision.jsonl", decision_stage_rows(pcfg))
+    fields = {**decision_sft_fields(pcfg, sft, dec), "save_steps": cfg.save_every, "keep_checkpoints": 0}
+    say(f"sft: the judge stage, {cfg.steps} steps on {cfg.windows} windows, a checkpoint every {cfg.save_every}")
+    train = keep.stage("sft decision (judge stage)", fields)
+    if train is not None:
+        with timed(times, "sft decision (judge stage)"):
+            run_sft(build_config(SFTRunConfig, **train))
+    stages = [("judge", cand) for cand in _candidates(Path(fields["out"]), cfg.steps, cfg.save_every)]
+    if not cfg.calibrate_steps:
+        return stages
+    # the balanced stage learns to read the state; this one, on the rows as they come, relearns the labels' prior
+    write_jsonl(dec / "sft_decision_natural.jsonl", decision_stage_rows(replace(pcfg, decision_balance=False)))
+    cal = {**fields, "model": fields["out"], "datasets": [str(dec / "sft_decision_natural.jsonl")],
+           "out": str(dec / "calibrated"), "max_steps": cfg.calibrate_steps, "learning_rate": cfg.calibrate_lr,
+           "save_steps": cfg.calibrate_every}
+    say(f"sft: calibration, {cfg.calibrate_steps} steps on the natural rows at lr {cfg.calibrate_lr:g}, "
+        f"a checkpoint every {cfg.calibrate_every}")
+    train = keep.stage("sft decision (calibration)", cal)
+    if train is not None:
+        with timed(times, "sft decision (calibration)"):
+            run_sft(build_config(SFTRunConfig, **train))
+    return stages + [("calibration", cand) for cand in _candidates(Path(cal["out"]), cfg.calibrate_steps,
+                                                                     cfg.calibrate_every, cfg.steps, "calibration")]
+
+
+class _Judged:
+    """A judge's accuracy on windows through its GGUF, made once per run (a resumed run makes each one again)."""
+
+    def __init__(self, cfg: JudgeConfig, opts: LLMOptions):
+        self.cfg, self.opts = cfg, opts
+        self.made: set[Path] = set()
+
+    def __call__(self, model: Path, gguf: Path, name: str, tags: dict, windows: list[dict], set_name: str) -> dict:
+        if gguf not in self.made:
+            run_quantize(str(model), gguf, self.cfg.quant, check=False, force=True)
+            self.made.add(gguf)
+        return {"name": name, **judge_accuracy(str(gguf), self.opts, windows), **tags, "quant": self.cfg.quant,
+                "set": set_name}
+
+
+def _grpo_seeds(cfg: JudgeConfig, pcfg: PipelineConfig, best: dict, out: Path, keep: Resume, times: dict,
+                job_times: dict, judged: _Judged, val: list[dict], say) -> list[dict]:
+    """grpo-decision per seed from the chosen checkpoint, two at a time; returns each seed's validation row."""
+    say(f"grpo-decision from step {best['step']} ({best['accuracy_pct']:.2f} % on validation), seeds "
+        + ", ".join(map(str, cfg.seeds)))
+    jobs = [(f"grpo-decision seed {s}", "grpo-decision", grpo_decision_fields(pcfg, best["path"], out / f"grpo_dec_s{s}", s))
+            for s in cfg.seeds]
+    with timed(times, "grpo-decision, 2 jobs at a time"):
+        parallel = 2 if default_workers() >= 2 else 1
+        run_parallel(jobs, parallel, max(1, default_workers() // parallel), job_times, say, resume=keep)
+    rows = []
+    with timed(times, "validation of the seeds"):
+        for s in cfg.seeds:
+            rows.append(judged(out / f"grpo_dec_s{s}" / "merged", out / f"grpo_dec_s{s}-{cfg.quant}.gguf",
+                               f"tiny SFT+GRPO {cfg.quant.upper()} seed {s} (from step {best['step']})",
+                               {"model": "sft+grpo", "seed": s, "step": best["step"]}, val, "validation"))
+    return rows
 
 
 STAGE_NAMES = {"judge": "judge stage", "calibration": "calibration on the natural rows"}

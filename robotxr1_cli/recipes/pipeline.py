@@ -24,9 +24,7 @@ test windows (Q5_K_M GGUF judges with their answer grammar by default).
 from __future__ import annotations
 
 import random
-import subprocess
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 from robotxr1_cli.datagen.labels import read_windows
@@ -38,12 +36,13 @@ from robotxr1_cli.env.families import ensure
 from robotxr1_cli.env.pool import default_workers
 from robotxr1_cli.eval.control import EvalControlConfig, EvalMemo, run_eval_control
 from robotxr1_cli.eval.decision import ParallelJudge, run_eval_decision
-from robotxr1_cli.files import atomic_path, write_json, write_jsonl
+from robotxr1_cli.files import write_json, write_jsonl
 from robotxr1_cli.llm.backends import load_backend
 from robotxr1_cli.llm.roles import DecisionJudge, LLMOptions
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.params import param_key
 from robotxr1_cli.paths import TEST_WINDOWS, TRAIN_WINDOWS
+from robotxr1_cli.recipes.common import NO_CHECKPOINT, best_seed, git_commit, run_parallel, settings, timed, write_run
 from robotxr1_cli.recipes.config import PipelineConfig
 from robotxr1_cli.recipes.report import published_json, render_report
 from robotxr1_cli.recipes.resume import Resume
@@ -52,18 +51,12 @@ from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
 from robotxr1_cli.train.plots import plot_training
 from robotxr1_cli.train.sft import run_sft
 
-
-@contextmanager
-def timed(times: dict, name: str):
-    """Time a stage of the run into ``times[name]`` (wall seconds)."""
-    t = time.perf_counter()
-    try:
-        yield
-    finally:
-        times[name] = round(time.perf_counter() - t, 1)
+# seeds of the sets the recipes generate for checks and validation, apart from every training seed (0, 1, 2, ...)
+CHECK_SEED, VALIDATION_SEED, VALIDATION_WINDOWS_SEED = 1000, 2000, 3000
+DRIVER_QUANTS = ("f32", "q5_k_m")  # every driver's GGUFs: its own answers through llama.cpp, and the deployed one
 
 
-def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int = 1000) -> Path:
+def check_set(path: Path, per_behaviour: int, track: str = "circle", seed: int = CHECK_SEED) -> Path:
     """A behaviour set of generated phrasings on a track (never B'), to score answers greedily off B'."""
     rng = random.Random(seed)
     prompts = [{"behaviour": b, "metric": METRIC_OF[b], "prompt": text,
@@ -146,7 +139,7 @@ def sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: s
                cfg.sft_learning_rate))
     for name, model, data, folder, steps, lr in stages:
         fields = resume.stage(name, {"model": str(model), "datasets": [str(out / data)], "out": str(out / folder),
-                                     "full": True, "max_steps": steps, "learning_rate": lr, "save_steps": 10_000})
+                                     "full": True, "max_steps": steps, "learning_rate": lr, "save_steps": NO_CHECKPOINT})
         if fields is not None:
             with timed(times, name):
                 run_sft(build_config(SFTRunConfig, **fields))
@@ -154,7 +147,7 @@ def sft_stages(cfg: PipelineConfig, tiny: Path, out: Path, times: dict, label: s
 
 
 def _grpo_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
-    return {"model": sft, "out": str(out), "seed": seed, "rag_k": cfg.rag_k, "eval_steps": 0, "save_steps": 10_000,
+    return {"model": sft, "out": str(out), "seed": seed, "rag_k": cfg.rag_k, "eval_steps": 0, "save_steps": NO_CHECKPOINT,
             "merge": True, "max_completion_length": cfg.completion_tokens}
 
 
@@ -168,86 +161,12 @@ def grpo_mpc_fields(cfg: PipelineConfig, sft: str, tracks: str, out: Path, seed:
 def decision_sft_fields(cfg: PipelineConfig, sft: str, out: Path) -> dict:
     """The judge's own SFT stage (``rxr sft --config`` reads it): the shared SFT model, decision rows only."""
     return {"model": sft, "datasets": [str(out / "sft_decision.jsonl")], "out": str(out / "sft"), "full": True,
-            "max_steps": cfg.decision_sft_steps, "learning_rate": cfg.sft_learning_rate, "save_steps": 10_000}
+            "max_steps": cfg.decision_sft_steps, "learning_rate": cfg.sft_learning_rate, "save_steps": NO_CHECKPOINT}
 
 
 def grpo_decision_fields(cfg: PipelineConfig, sft: str, out: Path, seed: int) -> dict:
     return {**_grpo_fields(cfg, sft, out, seed), "max_steps": cfg.grpo_decision_steps,
             "max_completion_length": cfg.decision_budget()}
-
-
-def run_parallel(jobs: list[tuple[str, str, dict]], parallel: int, threads: int, times: dict, say,
-                 after: dict[str, str] | None = None, resume: Resume | None = None) -> None:
-    """Run ``(label, command, config)`` training jobs as ``rxr COMMAND --config FILE`` processes, ``parallel`` at a
-    time with ``threads`` CPU threads each, in order except that a job named in ``after`` (label -> label) waits
-    for that job to finish; each job's log is ``log.txt`` in its out folder and its wall time goes to
-    ``times[label]``. With ``resume``, a job it keeps counts as finished at once. A failed job raises RxrError with
-    the end of its log once the running ones have finished; on any other exit (an error here, Ctrl-C) the running
-    trainers are stopped."""
-    import os
-    import sys
-
-    import yaml
-
-    from robotxr1_cli.errors import RxrError
-
-    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
-    after = after or {}
-    labels = {label for label, _, _ in jobs}
-    if any(a not in labels or b not in labels for a, b in after.items()):
-        raise ValueError(f"run_parallel: 'after' names a job that is not in the list: {after}")
-    waiting = list(jobs)
-    running: list[tuple[str, subprocess.Popen, Path, float]] = []
-    finished: set[str] = set()
-    failed: list[str] = []
-    try:
-        while waiting or running:
-            while len(running) < parallel and not failed:
-                ready = [j for j in waiting if after.get(j[0]) in (None, *finished)]
-                if not ready:
-                    break
-                waiting.remove(ready[0])
-                label, command, asked = ready[0]
-                fields = resume.stage(label, asked) if resume else asked
-                if fields is None:
-                    say(f"{command}: {label} (kept: it finished in the run this one goes on with)")
-                    finished.add(label)
-                    continue
-                out = Path(fields["out"])
-                out.mkdir(parents=True, exist_ok=True)
-                conf = out / "pipeline_config.yaml"
-                conf.write_text(yaml.safe_dump(fields, sort_keys=True))
-                log = out / "log.txt"
-                say(f"{command}: {label}")
-                with open(log, "w") as fh:
-                    proc = subprocess.Popen([sys.executable, "-m", "robotxr1_cli", command, "--config", str(conf)],
-                                            stdout=fh, stderr=subprocess.STDOUT, env=env)
-                running.append((label, proc, log, time.perf_counter()))
-            if not running:
-                if failed or not waiting:
-                    break
-                raise ValueError(f"run_parallel: jobs that wait on each other: {[j[0] for j in waiting]}")
-            time.sleep(0.5)
-            for item in list(running):
-                label, proc, log, t0 = item
-                if proc.poll() is None:
-                    continue
-                running.remove(item)
-                finished.add(label)
-                times[label] = round(time.perf_counter() - t0, 1)
-                if proc.returncode != 0:
-                    tail = "\n".join(log.read_text(errors="replace").splitlines()[-15:])
-                    failed.append(f"{label} failed (exit {proc.returncode}; {log}):\n{tail}")
-    finally:
-        for _, proc, _, _ in running:  # only on an exception: the loop ends with none running
-            proc.terminate()
-        for _, proc, _, _ in running:
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-    if failed:
-        raise RxrError("tiny-pipeline: " + "\n".join(failed))
 
 
 class _Evaluator:
@@ -259,7 +178,7 @@ class _Evaluator:
         self.dec_opts = LLMOptions(rag_k=cfg.rag_k, max_new_tokens=cfg.decision_budget())
         self.val_tracks = track_list(cfg.validation_tracks)
         ensure(self.val_tracks)
-        self.val_sets = {t: str(check_set(out / f"validation_{t}.json", cfg.validation_per_behaviour, t, seed=2000))
+        self.val_sets = {t: str(check_set(out / f"validation_{t}.json", cfg.validation_per_behaviour, t, seed=VALIDATION_SEED))
                          for t in self.val_tracks}
         self.memo = EvalMemo()  # one drive per distinct answer and track over every model
         self.done: dict[tuple, dict] = {}  # a model evaluated under two names (one SFT for two recipes) runs once
@@ -318,7 +237,7 @@ def decision_validation_windows(cfg: PipelineConfig, out: Path) -> list[dict]:
 
     path = out / "decision_validation.jsonl"
     track = track_list(cfg.validation_tracks)[0]
-    windows = generate_decision_dataset([track], 0, cfg.decision_validation_per_style, seed=3000)["test"]
+    windows = generate_decision_dataset([track], 0, cfg.decision_validation_per_style, seed=VALIDATION_WINDOWS_SEED)["test"]
     write_jsonl(path, windows)
     return windows
 
@@ -326,40 +245,54 @@ def decision_validation_windows(cfg: PipelineConfig, out: Path) -> list[dict]:
 def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
     """Validation for every model, B' for every model (and with the twin for the Q5_K_M drivers), wall hits, decision."""
     ev = _Evaluator(cfg, out)
-    validation: list[dict] = []
-    control: list[dict] = []
     say("evaluate: validation (held-out generated tracks, generated phrasings)")
-    validation += ev.validation("default", "default MPC", {"model": "default"})
-    for key, teacher in models["teachers"].items():
-        if teacher != "upstream":  # upstream is a data set: it has no answer for a new phrasing
-            validation += ev.validation(teacher, f"{key} teacher", {"model": "teacher", "teacher": teacher},
-                                        table_track=cfg.oracle_track)  # the oracle answers from its own track
-    for r in models["recipes"]:
-        tags = {"recipe": r["recipe"], "teacher": r["teacher"], "quant": "f32"}
-        validation += ev.validation(r["sft_gguf"]["f32"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft"})
-        for seed, paths in r["grpo_gguf"].items():
-            validation += ev.validation(paths["f32"], f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
-                                        {**tags, "model": "sft+grpo", "seed": seed})
+    validation = _validation_rows(cfg, ev, models)
     say("evaluate: B' on the Grand Tour")
-    control += ev.control("default", "default MPC", {"model": "default"})
-    control += ev.control("oracle", "oracle (ceiling)", {"model": "oracle"})  # searched on the Grand Tour itself
-    for key, teacher in models["teachers"].items():
-        if teacher != "upstream":  # the oracle teacher answers B' from its own track's search
-            control += ev.control(teacher, f"{key} teacher", {"model": "teacher", "teacher": teacher},
-                                  table_track=cfg.oracle_track)
-    control += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "hf"})
-    for r in models["recipes"]:
-        tags = {"recipe": r["recipe"], "teacher": r["teacher"]}
-        for qt, label in (("f32", ""), ("q5_k_m", " Q5_K_M")):
-            control += ev.control(r["sft_gguf"][qt], f"tiny SFT{label} [{r['recipe']}]",
-                                  {**tags, "model": "sft", "quant": qt}, verify=cfg.verify and qt == "q5_k_m")
-            for seed, paths in r["grpo_gguf"].items():
-                control += ev.control(paths[qt], f"tiny SFT+GRPO{label} [{r['recipe']}] seed {seed}",
-                                      {**tags, "model": "sft+grpo", "seed": seed, "quant": qt},
-                                      verify=cfg.verify and qt == "q5_k_m")
+    control = _control_rows(cfg, ev, models)
     train_tracks = tuple(dict.fromkeys(t for r in models["recipes"] for t in track_list(r["tracks"])))
     hits = wall_hits_on(control, train_tracks)
     say("evaluate: decision accuracy (the seed chosen on validation windows, then the test windows)")
+    return {"validation": validation, "control": control, "wall_hits": hits, **_decision_rows(cfg, ev, models),
+            "train_tracks": list(train_tracks)}
+
+
+def _validation_rows(cfg: PipelineConfig, ev: _Evaluator, models: dict) -> list[dict]:
+    rows = ev.validation("default", "default MPC", {"model": "default"})
+    for key, teacher in models["teachers"].items():
+        if teacher != "upstream":  # upstream is a data set: it has no answer for a new phrasing
+            rows += ev.validation(teacher, f"{key} teacher", {"model": "teacher", "teacher": teacher},
+                                  table_track=cfg.oracle_track)  # the oracle answers from its own track
+    for r in models["recipes"]:
+        tags = {"recipe": r["recipe"], "teacher": r["teacher"], "quant": "f32"}
+        rows += ev.validation(r["sft_gguf"]["f32"], f"tiny SFT [{r['recipe']}]", {**tags, "model": "sft"})
+        for seed, paths in r["grpo_gguf"].items():
+            rows += ev.validation(paths["f32"], f"tiny SFT+GRPO [{r['recipe']}] seed {seed}",
+                                  {**tags, "model": "sft+grpo", "seed": seed})
+    return rows
+
+
+def _control_rows(cfg: PipelineConfig, ev: _Evaluator, models: dict) -> list[dict]:
+    rows = ev.control("default", "default MPC", {"model": "default"})
+    rows += ev.control("oracle", "oracle (ceiling)", {"model": "oracle"})  # searched on the Grand Tour itself
+    for key, teacher in models["teachers"].items():
+        if teacher != "upstream":  # the oracle teacher answers B' from its own track's search
+            rows += ev.control(teacher, f"{key} teacher", {"model": "teacher", "teacher": teacher},
+                               table_track=cfg.oracle_track)
+    rows += ev.control(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "hf"})
+    for r in models["recipes"]:
+        tags = {"recipe": r["recipe"], "teacher": r["teacher"]}
+        for qt, label in (("f32", ""), ("q5_k_m", " Q5_K_M")):
+            verify = cfg.verify and qt == "q5_k_m"
+            rows += ev.control(r["sft_gguf"][qt], f"tiny SFT{label} [{r['recipe']}]",
+                               {**tags, "model": "sft", "quant": qt}, verify=verify)
+            for seed, paths in r["grpo_gguf"].items():
+                rows += ev.control(paths[qt], f"tiny SFT+GRPO{label} [{r['recipe']}] seed {seed}",
+                                   {**tags, "model": "sft+grpo", "seed": seed, "quant": qt}, verify=verify)
+    return rows
+
+
+def _decision_rows(cfg: PipelineConfig, ev: _Evaluator, models: dict) -> dict:
+    """Every judge on the validation windows, the grpo-decision seed chosen there, then the test windows once."""
     qt = cfg.decision_quant
     label = "" if qt == "hf" else f" {qt.upper()}"
     dec_recipe = models["decision_recipe"]
@@ -377,7 +310,7 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
     val_windows = models["decision_validation"]
     dec_val = [ev.decision(spec, name, tags, val_windows, "validation") for spec, name, tags in judges]
     grpo_val = [d for d in dec_val if d["model"] == "sft+grpo"]
-    chosen = max(grpo_val, key=lambda d: (d["accuracy_pct"], -d["seed"]))  # a tie goes to the lower seed
+    chosen = best_seed(grpo_val, "accuracy_pct")
     test = read_windows(TEST_WINDOWS, cfg.eval_windows)
     decision = [ev.decision(str(models["tiny"]), "tiny untrained", {"model": "untrained", "quant": "hf"},
                             read_windows(TEST_WINDOWS, cfg.untrained_windows), "test")]
@@ -386,27 +319,7 @@ def _evaluate(cfg: PipelineConfig, out: Path, models: dict, say) -> dict:
     choice = {"seed": chosen["seed"], "name": chosen["name"],
               "validation": {d["name"]: d["accuracy_pct"] for d in grpo_val}, "windows": len(val_windows),
               "track": track_list(cfg.validation_tracks)[0]}
-    return {"validation": validation, "control": control, "wall_hits": hits, "decision": decision,
-            "decision_validation": dec_val, "decision_choice": choice, "train_tracks": list(train_tracks)}
-
-
-def settings(cfg) -> dict:
-    """A recipe config's settings, for ``--resume`` to compare: every field but where the run goes and how it was
-    typed."""
-    return {k: v for k, v in cfg.__dict__.items() if k not in ("out", "publish", "command")}
-
-
-def git_commit() -> str:
-    """The checkout's commit (``-dirty`` with uncommitted changes to tracked files), or ``unknown``."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("-dirty" if dirty else "")
+    return {"decision": decision, "decision_validation": dec_val, "decision_choice": choice}
 
 
 def run_tiny_pipeline(cfg: PipelineConfig, say=print, resume: bool = False) -> Path:
@@ -425,6 +338,37 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print, resume: bool = False) -> P
             build_tiny(tiny, force=True)
     recipes = {name: cfg.recipe(name) for name in cfg.recipes}
     teachers = {teacher_key(r.teacher, cfg.oracle_track): r.teacher for r in recipes.values()}
+    sft, cards = _sft_per_teacher(cfg, teachers, tiny, out, times, keep, say)
+    plan = _training_plan(cfg, recipes, sft, out, times)
+    job_times: dict[str, float] = {}
+    with timed(times, f"training, {plan['parallel']} jobs at a time"):
+        run_parallel(plan["jobs"], plan["parallel"], plan["per_job"], job_times, say, plan["after"], keep)
+    for _, command, fields in plan["jobs"]:
+        if command != "sft":
+            plot_training(fields["out"])
+    say("GGUF: f32 (the model's own answers, through llama.cpp) and Q5_K_M")
+    with timed(times, "quantize"):
+        gguf = _quantize_drivers(cfg, sft, plan["rows"], out)
+        dec_judge = _quantize_judges(cfg, plan, gguf, recipes)
+    with timed(times, "decision validation windows"):
+        dec_val = decision_validation_windows(cfg, out)
+    models = {"tiny": tiny, "teachers": teachers, "recipes": plan["rows"], "grpo_dec": plan["grpo_dec"],
+              "decision_sft": dec_judge, "decision_recipe": plan["decision_recipe"], "decision_validation": dec_val}
+    with timed(times, "evaluate"):
+        res = _evaluate(cfg, out, models, say)
+    seconds = round(time.perf_counter() - t_start, 1)
+    results = {**res, "times": times, "job_times": job_times, "seconds": seconds, "commit": commit, **keep.summary(),
+               "command": cfg.command, "run": str(out),
+               "config": cfg.__dict__ | {"seeds": list(cfg.seeds), "recipes": list(cfg.recipes)},
+               "recipes": {n: {"teacher": r.teacher, "grpo_tracks": r.grpo_tracks, "about": r.about}
+                           for n, r in recipes.items()},
+               "teacher_cards": cards}
+    return write_run(out, results, render_report(results, out), cfg.publish, "tiny-pipeline", published_json(results))
+
+
+def _sft_per_teacher(cfg: PipelineConfig, teachers: dict, tiny: Path, out: Path, times: dict, keep: Resume,
+                     say) -> tuple[dict[str, str], dict[str, dict]]:
+    """Each teacher's SFT data and its two SFT stages: ({teacher key: SFT model}, {teacher key: data card})."""
     sft: dict[str, str] = {}
     cards: dict[str, dict] = {}
     for key, teacher in teachers.items():
@@ -433,10 +377,16 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print, resume: bool = False) -> P
         with timed(times, f"data {key}"):
             cards[key] = sft_data(cfg, teacher, out / key)
         sft[key] = sft_stages(cfg, tiny, out / key, times, key, keep)
-    rows: list[dict] = []
+    return sft, cards
+
+
+def _training_plan(cfg: PipelineConfig, recipes: dict, sft: dict[str, str], out: Path, times: dict) -> dict:
+    """The training jobs (grpo-mpc per recipe and seed, the judge stage, grpo-decision per seed), what each waits
+    for, and where each writes its model."""
     parallel = 2 if default_workers() >= 2 else 1  # two trainers side by side use 2 cores better than one
     per_job = max(1, default_workers() // parallel)
     jobs: list[tuple[str, str, dict]] = []
+    rows: list[dict] = []
     for name, r in recipes.items():
         key = teacher_key(r.teacher, cfg.oracle_track)
         grpo = {}
@@ -464,69 +414,44 @@ def run_tiny_pipeline(cfg: PipelineConfig, say=print, resume: bool = False) -> P
         if judge_stage:
             after[label] = judge_stage
         grpo_dec[seed] = str(run / "merged")
-    job_times: dict[str, float] = {}
-    with timed(times, f"training, {parallel} jobs at a time"):
-        run_parallel(jobs, parallel, per_job, job_times, say, after, keep)
-    for _, command, fields in jobs:
-        if command != "sft":
-            plot_training(fields["out"])
-    say("GGUF: f32 (the model's own answers, through llama.cpp) and Q5_K_M")
-    with timed(times, "quantize"):
-        gguf: dict[str, dict[str, str]] = {}
-        for key, path in sft.items():
-            gguf[key] = {}
-            for qt in ("f32", "q5_k_m"):
-                gguf[key][qt] = str(out / key / f"sft-{qt}.gguf")
-                run_quantize(path, Path(gguf[key][qt]), qt, check=False, force=True)
-        for row in rows:
-            row["sft_gguf"] = gguf[teacher_key(row["teacher"], cfg.oracle_track)]
-            row["grpo_gguf"] = {}
-            for seed, path in row["grpo"].items():
-                row["grpo_gguf"][seed] = {}
-                for qt in ("f32", "q5_k_m"):
-                    q = out / row["recipe"] / f"grpo_mpc_s{seed}-{qt}.gguf"
-                    run_quantize(path, q, qt, check=False, force=True)
-                    row["grpo_gguf"][seed][qt] = str(q)
-        dec_judge = dec_sft  # the judges' SFT: the judge stage's model, or the shared SFT without that stage
-        if cfg.decision_quant != "hf":  # the decision judges as deploy-chat runs them
-            for seed, path in list(grpo_dec.items()):
-                q = Path(path).parent.with_name(Path(path).parent.name + f"-{cfg.decision_quant}.gguf")
-                run_quantize(path, q, cfg.decision_quant, check=False, force=True)
-                grpo_dec[seed] = str(q)
-            if judge_stage:
-                q = Path(dec_sft).with_name(Path(dec_sft).name + f"-{cfg.decision_quant}.gguf")
-                run_quantize(dec_sft, q, cfg.decision_quant, check=False, force=True)
-                dec_judge = str(q)
-            else:  # the shared SFT's GGUF, written above
-                dec_judge = gguf[teacher_key(recipes[decision_recipe].teacher, cfg.oracle_track)][cfg.decision_quant]
-    with timed(times, "decision validation windows"):
-        dec_val = decision_validation_windows(cfg, out)
-    models = {"tiny": tiny, "teachers": teachers, "recipes": rows, "grpo_dec": grpo_dec, "decision_sft": dec_judge,
-              "decision_recipe": decision_recipe, "decision_validation": dec_val}
-    with timed(times, "evaluate"):
-        res = _evaluate(cfg, out, models, say)
-    seconds = round(time.perf_counter() - t_start, 1)
-    results = {**res, "times": times, "job_times": job_times, "seconds": seconds, "commit": commit, **keep.summary(),
-               "command": cfg.command, "run": str(out),
-               "config": cfg.__dict__ | {"seeds": list(cfg.seeds), "recipes": list(cfg.recipes)},
-               "recipes": {n: {"teacher": r.teacher, "grpo_tracks": r.grpo_tracks, "about": r.about}
-                           for n, r in recipes.items()},
-               "teacher_cards": cards}
-    return write_run(out, results, render_report(results, out), cfg.publish, "tiny-pipeline", published_json(results))
+    return {"parallel": parallel, "per_job": per_job, "jobs": jobs, "rows": rows, "after": after,
+            "grpo_dec": grpo_dec, "dec_sft": dec_sft, "judge_stage": judge_stage, "decision_recipe": decision_recipe}
 
 
-def write_run(out: Path, results: dict, text: str, publish: str | None, name: str, published: dict) -> Path:
-    """A recipe's results.json and report.md in ``out`` and, with ``publish``, NAME.md and NAME.json (the published
-    numbers) there, each written atomically; returns the report's path."""
-    write_json(out / "results.json", results)
-    report = out / "report.md"
-    with atomic_path(report) as tmp:
-        tmp.write_text(text)
-    if publish:
-        pub = Path(publish)
-        pub.mkdir(parents=True, exist_ok=True)
-        with atomic_path(pub / f"{name}.md") as tmp:
-            tmp.write_text(text)
-        write_json(pub / f"{name}.json", published)
-    return report
+def _quantize_drivers(cfg: PipelineConfig, sft: dict[str, str], rows: list[dict], out: Path) -> dict[str, dict[str, str]]:
+    """f32 and Q5_K_M GGUFs of every SFT and SFT+GRPO driver (the rows get their paths); returns the SFT GGUFs."""
+    gguf: dict[str, dict[str, str]] = {}
+    for key, path in sft.items():
+        gguf[key] = {}
+        for qt in DRIVER_QUANTS:
+            gguf[key][qt] = str(out / key / f"sft-{qt}.gguf")
+            run_quantize(path, Path(gguf[key][qt]), qt, check=False, force=True)
+    for row in rows:
+        row["sft_gguf"] = gguf[teacher_key(row["teacher"], cfg.oracle_track)]
+        row["grpo_gguf"] = {}
+        for seed, path in row["grpo"].items():
+            row["grpo_gguf"][seed] = {}
+            for qt in DRIVER_QUANTS:
+                q = out / row["recipe"] / f"grpo_mpc_s{seed}-{qt}.gguf"
+                run_quantize(path, q, qt, check=False, force=True)
+                row["grpo_gguf"][seed][qt] = str(q)
+    return gguf
+
+
+def _quantize_judges(cfg: PipelineConfig, plan: dict, gguf: dict, recipes: dict) -> str:
+    """The judges as deploy-chat runs them (``decision_quant``; ``plan['grpo_dec']`` gets their paths); returns the
+    judges' SFT: the judge stage's model, or the shared SFT without that stage."""
+    dec_sft = plan["dec_sft"]
+    if cfg.decision_quant == "hf":
+        return dec_sft
+    for seed, path in list(plan["grpo_dec"].items()):
+        q = Path(path).parent.with_name(Path(path).parent.name + f"-{cfg.decision_quant}.gguf")
+        run_quantize(path, q, cfg.decision_quant, check=False, force=True)
+        plan["grpo_dec"][seed] = str(q)
+    if plan["judge_stage"]:
+        q = Path(dec_sft).with_name(Path(dec_sft).name + f"-{cfg.decision_quant}.gguf")
+        run_quantize(dec_sft, q, cfg.decision_quant, check=False, force=True)
+        return str(q)
+    return gguf[teacher_key(recipes[plan["decision_recipe"]].teacher, cfg.oracle_track)][cfg.decision_quant]
+
 

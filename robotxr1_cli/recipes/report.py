@@ -191,10 +191,16 @@ def resumed_fields(res: dict) -> dict:
 def render_report(res: dict, run: str | Path | None = None) -> str:
     """The report in Markdown from a run's results (``results.json``); ``run`` is the run folder (for the training
     logs; default: the one the config names)."""
+    out = Path(run or res["config"]["out"])
+    L = _report_header(res) + ["## Done when", ""] + done_when(res) + _summary_section(res)
+    L += _validation_section(res) + _control_section(res) + _twin_section(res) + _wall_hits_section(res)
+    L += _decision_section(res) + _training_section(res, out) + _times_section(res)
+    return "\n".join(L) + "\n"
+
+
+def _report_header(res: dict) -> list[str]:
     c = res["config"]
-    out = Path(run or c["out"])
-    stages, jobs = split_times(res)
-    recipes = res["recipes"]
+    stages, _ = split_times(res)
     val_tracks = sorted({r["track"] for r in res["validation"]})
     L = ["# tiny-pipeline report", "",
          f"Commit `{res.get('commit', 'unknown')}`, command `{res.get('command') or 'rxr tiny-pipeline'}`, "
@@ -206,46 +212,53 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
          f"{', '.join(val_tracks)}, generated phrasings); B' on the Grand Tour, which no stage trains on, was run once "
          f"per model at the end (eval-control's {c['eval_protocol']} protocol).", "",
          "| recipe | MPC SFT teacher | grpo-mpc tracks | what it is |", "|---|---|---|---|"]
-    for name, r in recipes.items():
+    for name, r in res["recipes"].items():
         L.append(f"| {name} | {r['teacher']} | {r['grpo_tracks']} | {r['about']} |")
     L += ["", f"Training reward's smoothness: {c['smooth_metric']}; SFT {c['sft_short_steps']} + {c['sft_steps']} steps; "
           f"grpo-mpc {c['grpo_mpc_steps']} steps ({c['grpo_prompts_per_step']} prompts x 4 answers, lr "
           f"{c['grpo_learning_rate']:g}, KL {c['grpo_beta']:g}); " + _judge_stage(c)
-          + f"grpo-decision {c['grpo_decision_steps']} steps.", "",
-          "## Done when", ""]
-    L += done_when(res)
-    s = summary(res)
-    L += ["", "`make tiny-pipeline` runs both recipes (`rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results`); "
-          "`--recipes paper` or `--recipes rxr` runs one, `--teacher` and `--grpo-tracks` change every recipe's (how "
-          "the validation runs tried others), `--budget long` runs the same recipes longer and `--grpo-mpc-steps` or "
-          "`--decision-sft-steps` one stage; `make trend` sets the published runs side by side by budget "
-          "(docs/results/trend.md).", "",
-          "## Summary (improvement % over the default MPC)", "",
-          "SFT+GRPO cells: mean ± sd over the GRPO seeds (validation: each seed's mean over the validation tracks). "
-          "SFT is one run per teacher: its B' cells have no spread, its validation cell's spread is over the validation "
-          "tracks (0 with one).", "",
-          "| recipe | validation SFT | validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT Q5_K_M | B' SFT+GRPO Q5_K_M | "
-          "B' SFT+GRPO Q5_K_M + twin |", "|---|---|---|---|---|---|---|---|"]
-    for name, x in s.items():
+          + f"grpo-decision {c['grpo_decision_steps']} steps.", ""]
+    return L
+
+
+def _summary_section(res: dict) -> list[str]:
+    L = ["", "`make tiny-pipeline` runs both recipes (`rxr tiny-pipeline --out runs/tiny-pipeline --publish docs/results`); "
+         "`--recipes paper` or `--recipes rxr` runs one, `--teacher` and `--grpo-tracks` change every recipe's (how "
+         "the validation runs tried others), `--budget long` runs the same recipes longer and `--grpo-mpc-steps` or "
+         "`--decision-sft-steps` one stage; `make trend` sets the published runs side by side by budget "
+         "(docs/results/trend.md).", "",
+         "## Summary (improvement % over the default MPC)", "",
+         "SFT+GRPO cells: mean ± sd over the GRPO seeds (validation: each seed's mean over the validation tracks). "
+         "SFT is one run per teacher: its B' cells have no spread, its validation cell's spread is over the validation "
+         "tracks (0 with one).", "",
+         "| recipe | validation SFT | validation SFT+GRPO | B' SFT | B' SFT+GRPO | B' SFT Q5_K_M | B' SFT+GRPO Q5_K_M | "
+         "B' SFT+GRPO Q5_K_M + twin |", "|---|---|---|---|---|---|---|---|"]
+    for name, x in summary(res).items():
         L.append(f"| {name} | {_fmt_ms(x['val_sft'])} | {_fmt_ms(x['val_grpo'])} | {_fmt_ms(x['sft_f32'])} | "
                  f"{_fmt_ms(x['grpo_f32'])} | {_fmt_ms(x['sft_q5_k_m'])} | {_fmt_ms(x['grpo_q5_k_m'])} | "
                  f"{_fmt_ms(x['grpo_twin'])} |")
-    L += [f"| the paper's 3B | | | {PAPER_3B['sft']:+.1f} † | {PAPER_3B['sft+grpo']:+.1f} | | | |", "",
-          "† the paper's SFT row is its distilled SFT model.", "",
-          "## Validation (held-out generated tracks, generated phrasings): where the choices were made", "",
-          "| model | " + " | ".join(f"{t} %" for t in val_tracks) + " | wall hits |",
-          "|---|" + "---|" * len(val_tracks) + "---|"]
-    names = list(dict.fromkeys(r["name"] for r in res["validation"]))
-    for n in names:
+    return L + [f"| the paper's 3B | | | {PAPER_3B['sft']:+.1f} † | {PAPER_3B['sft+grpo']:+.1f} | | | |", "",
+                "† the paper's SFT row is its distilled SFT model.", ""]
+
+
+def _validation_section(res: dict) -> list[str]:
+    val_tracks = sorted({r["track"] for r in res["validation"]})
+    L = ["## Validation (held-out generated tracks, generated phrasings): where the choices were made", "",
+         "| model | " + " | ".join(f"{t} %" for t in val_tracks) + " | wall hits |",
+         "|---|" + "---|" * len(val_tracks) + "---|"]
+    for n in dict.fromkeys(r["name"] for r in res["validation"]):
         rows = {r["track"]: r for r in res["validation"] if r["name"] == n}
         L.append(f"| {n} | " + " | ".join(_pct(rows[t]["improvement_pct"]) if t in rows else "-" for t in val_tracks)
                  + f" | {sum(wall_hits(r) for r in rows.values())} |")
-    L += ["", "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
-          "| model | E_C | E_V | E_R | E_S | failures | wall hits (contacts) | improvement % |",
-          "|---|---|---|---|---|---|---|---|"]
-    for r in res["control"]:
-        if r.get("twin"):
-            continue
+    return L
+
+
+def _control_section(res: dict) -> list[str]:
+    L = ["", "## Control adaptability (B', Grand Tour; layout of the paper's Table 2)", "",
+         "| model | E_C | E_V | E_R | E_S | failures | wall hits (contacts) | improvement % |",
+         "|---|---|---|---|---|---|---|---|"]
+    own = [r for r in res["control"] if not r.get("twin")]
+    for r in own:
         b = r["behaviours"]
         cells = [f"{b[k]['error']:.3f}" if b.get(k, {}).get("error") is not None else "-" for k in BEHAVIOURS]
         fails = f"{r['extraction_failures']}" + (" ‡" if r["extraction_failures"] else "")
@@ -253,51 +266,72 @@ def render_report(res: dict, run: str | Path | None = None) -> str:
                  f"{_pct(r['improvement_pct'])} |")
     L += ["", "‡ extraction failures are left out of a behaviour's mean.", "", "Per behaviour, improvement %:", "",
           "| model | " + " | ".join(BEHAVIOURS) + " |", "|---|" + "---|" * len(BEHAVIOURS)]
-    L += [f"| {r['name']} | {_behaviour_cells(r)} |" for r in res["control"] if not r.get("twin")]
+    return L + [f"| {r['name']} | {_behaviour_cells(r)} |" for r in own]
+
+
+def _twin_section(res: dict) -> list[str]:
     twins = [r for r in res["control"] if r.get("twin")]
-    if twins:
-        L += ["", "## B' with the digital twin (Q5_K_M drivers; a rejected answer keeps the defaults)", "",
-              "The model's own row is in the table above, unchanged; this is the shield's.", "",
-              "| model | improvement % | rejected | reasons | wall hits | median check of its answers [s] |", "|---|---|---|---|---|---|"]
-        for r in twins:
-            own = next(x for x in res["control"] if x["name"] == r["name"][: -len(" + twin")] and not x.get("twin"))
-            reasons = ", ".join(f"{k} {v}" for k, v in r["reasons"].items()) or "-"
-            cs = "-" if r["check_s_median"] is None else f"{r['check_s_median']:.2f}"
-            L.append(f"| {r['name']} | {_pct(own['improvement_pct'])} -> {_pct(r['improvement_pct'])} | {r['rejected']} | "
-                     f"{reasons} | {wall_hits(own)} -> {wall_hits(r)} | {cs} |")
-    if res.get("wall_hits"):
-        tracks = res["train_tracks"]
-        L += ["", "## B' wall hits, driven again on the training tracks", "",
-              "Each answer a tiny model gave that touched a wall on the Grand Tour, driven on each training track under "
-              "the training protocol: where it drives there, no training reward saw that crash.", "",
-              "| answer | B' prompts | models | " + " | ".join(tracks) + " |", "|---|---|---|" + "---|" * len(tracks)]
-        for h in res["wall_hits"]:
-            params = ", ".join(f"{k} {v:g}" for k, v in h["params"].items())
-            L.append(f"| {params} | {'; '.join(h['prompts'])} | {h['models']} | "
-                     + " | ".join("hit" if h["crashes_on"].get(t) else "drives" for t in tracks) + " |")
-    L += ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", ""] + decision_table(res["decision"])
+    if not twins:
+        return []
+    L = ["", "## B' with the digital twin (Q5_K_M drivers; a rejected answer keeps the defaults)", "",
+         "The model's own row is in the table above, unchanged; this is the shield's.", "",
+         "| model | improvement % | rejected | reasons | wall hits | median check of its answers [s] |", "|---|---|---|---|---|---|"]
+    for r in twins:
+        own = next(x for x in res["control"] if x["name"] == r["name"][: -len(" + twin")] and not x.get("twin"))
+        reasons = ", ".join(f"{k} {v}" for k, v in r["reasons"].items()) or "-"
+        cs = "-" if r["check_s_median"] is None else f"{r['check_s_median']:.2f}"
+        L.append(f"| {r['name']} | {_pct(own['improvement_pct'])} -> {_pct(r['improvement_pct'])} | {r['rejected']} | "
+                 f"{reasons} | {wall_hits(own)} -> {wall_hits(r)} | {cs} |")
+    return L
+
+
+def _wall_hits_section(res: dict) -> list[str]:
+    if not res.get("wall_hits"):
+        return []
+    tracks = res["train_tracks"]
+    L = ["", "## B' wall hits, driven again on the training tracks", "",
+         "Each answer a tiny model gave that touched a wall on the Grand Tour, driven on each training track under "
+         "the training protocol: where it drives there, no training reward saw that crash.", "",
+         "| answer | B' prompts | models | " + " | ".join(tracks) + " |", "|---|---|---|" + "---|" * len(tracks)]
+    for h in res["wall_hits"]:
+        params = ", ".join(f"{k} {v:g}" for k, v in h["params"].items())
+        L.append(f"| {params} | {'; '.join(h['prompts'])} | {h['models']} | "
+                 + " | ".join("hit" if h["crashes_on"].get(t) else "drives" for t in tracks) + " |")
+    return L
+
+
+def _decision_section(res: dict) -> list[str]:
+    L = ["", "## Decision accuracy (test windows; layout of the paper's Table 3)", ""] + decision_table(res["decision"])
     choice, dval = res.get("decision_choice"), res.get("decision_validation") or []
     if choice and dval:
         L += ["", f"The grpo-decision seed on the test windows was chosen on {choice['windows']} validation windows "
               f"driven on {choice['track']} (never trained on): {choice['name']}. The test windows decide nothing. "
               "Validation accuracy:", "", "| judge | validation % | extraction failures |", "|---|---|---|"]
         L += [f"| {d['name']} | {d['accuracy_pct']:.2f} | {d['extraction_failures']} |" for d in dval]
-    L += ["",
-          "## Training", "", "Mean driving reward of the sampled answers, first against last k steps of each grpo-mpc run "
-          "(curves in the run folder):", ""]
-    for name in recipes:
-        for seed in c["seeds"]:
+    return L
+
+
+def _training_section(res: dict, out: Path) -> list[str]:
+    L = ["", "## Training", "", "Mean driving reward of the sampled answers, first against last k steps of each grpo-mpc "
+         "run (curves in the run folder):", ""]
+    for name in res["recipes"]:
+        for seed in res["config"]["seeds"]:
             tr = _reward_trend(out / name / f"grpo_mpc_s{seed}")
             L.append(f"- {name}, seed {seed}: " + (f"{tr[0]:+.3f} -> {tr[1]:+.3f} (k = {tr[2]})" if tr else "too few steps")
                      + f"; `{name}/grpo_mpc_s{seed}/plots/training.png`")
-    L += ["", "## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
+    return L
+
+
+def _times_section(res: dict) -> list[str]:
+    stages, jobs = split_times(res)
+    L = ["", "## Wall time per stage", "", "| stage | seconds |", "|---|---|"]
     L += [f"| {k} | {v:.0f} |" for k, v in stages.items()]
     L += [f"| **total** | **{sum(stages.values()):.0f}** |", ""]
     if jobs:
         L += ["Each trainer's own wall time, inside the training stage (two ran side by side):", "",
               "| trainer | seconds |", "|---|---|"]
         L += [f"| {k} | {v:.0f} |" for k, v in jobs.items()] + [""]
-    return "\n".join(L) + "\n"
+    return L
 
 
 def decision_table(dec: list[dict]) -> list[str]:
