@@ -203,7 +203,7 @@ def test_decision_without_a_language_model_says_what_to_pass():
     assert r.returncode == 1 and "--judge-model" in r.stderr
 
 
-BAD_ANSWER = "<answer>new_mpc_params = {'qn': 0, 'qalpha': 0, 'v_min': 5}</answer>"  # the wall-hitter
+BAD_ANSWER = "<answer>new_mpc_params = {'qn': 0, 'qalpha': 0, 'v_min': 5}</answer>"  # an answer that drives into a wall
 GOOD_ANSWER = "<answer>new_mpc_params = {'v_min': 1.5, 'v_max': 2.5}</answer>"
 
 

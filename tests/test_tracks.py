@@ -9,7 +9,7 @@ from robotxr1_cli.errors import BadTrack, TrackNotFound
 
 
 def test_loader_on_race_stack_tracks(grand_tour, circle):
-    # lengths measured from the files (SPEC section 2)
+    # lengths measured from the files (the paper's track lengths)
     assert grand_tour.length == pytest.approx(76.5, abs=0.1)
     assert grand_tour.centerline_length == pytest.approx(86.3, abs=0.2)
     w = grand_tour.d_left + grand_tour.d_right
@@ -20,7 +20,7 @@ def test_loader_on_race_stack_tracks(grand_tour, circle):
 
 
 def test_perfect_raceline_tracking_gives_the_geometric_E_C(grand_tour):
-    # SPEC: geometry alone gives E_C = 0.713 on the Grand Tour
+    # geometry alone gives E_C = 0.713 on the Grand Tour
     e = grand_tour.centerline_distance(grand_tour.s, 0.0)
     assert np.sqrt(np.mean(e**2)) == pytest.approx(0.713, abs=0.002)
 

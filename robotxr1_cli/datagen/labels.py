@@ -1,7 +1,7 @@
 """The decision role's rules: eight instructions and the labels a window gets for each.
 
 Labels are computed from the window's numbers with the upstream thresholds
-(SPEC section 7); they are what a judge model is scored against. Only numpy:
+(the paper's decision labels); they are what a judge model is scored against. Only numpy:
 reading or scoring decision data loads no driving stack.
 """
 

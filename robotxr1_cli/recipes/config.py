@@ -21,12 +21,8 @@ TEACHERS = ("upstream", "memories", "memories:varied", "oracle")  # and oracle:F
 RECIPES: dict[str, Recipe] = {
     # the paper's: its own SFT data (GPT-4o's 150 MPC answers) and GRPO on Circle
     "paper": Recipe("upstream", "circle", "the paper's own SFT data (GPT-4o's answers), GRPO on Circle"),
-    # rxr's best: the paper's SFT data too, GRPO on Circle and 4 generated tracks. The teacher was chosen on
-    # validation twice. The teachers' own answers preferred the oval's oracle (+87.7 / +60.4 % on the two validation
-    # tracks, against memories -277.9 / +25.8 and GPT-4o's 5 wall hits), but the students preferred GPT-4o's data:
-    # after SFT+GRPO, +3.2 ± 8.1 against the oracle-taught student's -607.0 ± 795.3 on the same validation tracks
-    # (run of 5b8470c). The tiny student garbles the oracle's long, many-parameter answers (a_min 0, never in a
-    # teacher answer). docs/training.md, "Choices made on validation".
+    # rxr's best: the paper's SFT data too, GRPO on Circle and 4 generated tracks; the teacher and the tracks were
+    # chosen on validation tracks (docs/results/notes-tiny-pipeline.md)
     "rxr": Recipe("upstream", "circle,family:mixed:4",
                   "the paper's SFT data, GRPO on Circle and 4 generated tracks (hairpins, chicanes, sweepers)"),
 }
@@ -52,22 +48,19 @@ class PipelineConfig:
     grpo_mpc_steps: int = 10  # what fits the hour on 2 cores (about 25 s a step, two trainers side by side)
     grpo_decision_steps: int = 8
     # The judge's own SFT stage: the shared SFT model trained further on decision rows only, for the decision role
-    # (the drivers keep the shared SFT). Without it the judge answered like always-False (72.25 % on the test
-    # windows, 143998e). 150 steps, chosen on the validation windows: a 100-step run judged them at 78.91 %, the
-    # 150-step run at 80.47 % (docs/training.md).
+    # (the drivers keep the shared SFT); its step count was chosen on the validation windows
+    # (docs/results/notes-tiny-pipeline.md)
     decision_sft_steps: int = 150
     decision_sft_windows: int = 200  # decision windows of that stage (x 8 instructions), spread over the train set
     # How that stage's answers reason (labels.explain): rules (the numbers each rule computes), columns (the values
-    # it reads, copied from the table, first) or rule-only (no number). Chosen on the validation windows at 150
-    # steps: rules 80.47 %, rule-only 82.81 % (each instruction's majority label, whatever the window: it ignores
-    # the state), columns 70.31 % (always False; it miscopies the columns). rules stays (docs/training.md).
+    # it reads, copied from the table, first) or rule-only (no number); chosen on the validation windows
+    # (docs/results/notes-tiny-pipeline.md)
     decision_reasoning: str = "rules"
     # Each instruction's True and False rows equally often in that stage (the minority repeated; datagen.sft
-    # balance_labels): off in the hour. On the train windows six instructions are True in one window of eight, and
-    # the judges answer those six with the majority label (docs/training.md, "The judge alone").
+    # balance_labels): off in the hour (docs/results/tiny-judge-calibrated/notes.md)
     decision_balance: bool = False
     grpo_prompts_per_step: int = 4  # grpo-mpc: prompts (x 4 answers) per step, so each step sees most behaviours
-    grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check (earlier report)
+    grpo_learning_rate: float = 2e-4  # grpo-mpc, chosen on the greedy training-track check
     grpo_beta: float = 0.04  # grpo-mpc: KL weight towards the SFT model (without it lr 2e-4 broke the answers)
     smooth_metric: str = "E_S_imu"  # the training reward's E_S (rxr bench smooth-reward); evaluation keeps E_S
     oracle_track: str = "oval"  # the oracle teacher's track (never the Grand Tour)

@@ -60,7 +60,7 @@ class JudgeConfig:
     grpo_decision_steps: int = 8
     reasoning: str = "rules"
     # The judge stage sees each instruction's True and False rows equally often, then calibration relearns the labels'
-    # prior on the rows as they come (chosen on validation: 88.80 % against 85.68 % unbalanced, docs/training.md)
+    # prior on the rows as they come (chosen on validation: docs/results/tiny-judge-calibrated/notes.md)
     balance: bool = True
     calibrate_steps: int = 200  # after the balanced stage: this many steps more on the natural (unbalanced) rows
     calibrate_lr: float = 2e-4  # that stage's peak learning rate (the tiny model's 10 warm-up steps, linear decay)

@@ -17,7 +17,7 @@ driven on the first validation track, then the SFT and that seed on the
 test windows (Q5_K_M GGUF judges with their answer grammar by default).
 
 ``results.json`` holds every number; ``report.md`` the tables; with
-``publish`` the same report and the numbers in the issue's schema go to
+``publish`` the same report and the numbers in the published schema go to
 ``tiny-pipeline.md`` / ``tiny-pipeline.json`` there.
 """
 

@@ -31,7 +31,7 @@ def _pct(x) -> str:
 
 
 def closed_loop_helps(grpo: float, sd: float, sft: float) -> bool:
-    """The issue's test of the paper's claim: SFT+GRPO beats SFT by more than twice the seed spread."""
+    """The test of the paper's claim: SFT+GRPO beats SFT by more than twice the seed spread."""
     return grpo - sft > 2 * sd
 
 
@@ -98,7 +98,7 @@ def best_recipe(res: dict) -> tuple[str | None, str]:
 
 
 def done_when(res: dict) -> list[str]:
-    """The issue's three checks, measured: each a sentence with its numbers (and "not measured" without them)."""
+    """The three checks of the recipe (the paper's claim, rxr's driver, the judge), measured: each a sentence with its numbers (and "not measured" without them)."""
     s = summary(res)
     lines = []
     p = s.get("paper", {})
@@ -380,7 +380,7 @@ PRIVATE_CONFIG = ("out", "publish", "command")
 
 
 def published_json(res: dict) -> dict:
-    """The numbers in the issue's schema: commit, command, seconds, B' rows, decision rows (and validation rows)."""
+    """The numbers in the published schema: commit, command, seconds, B' rows, decision rows (and validation rows)."""
     return {"commit": res.get("commit"), "command": res.get("command"), "seconds": res.get("seconds"),
             **resumed_fields(res), "protocol": res["config"]["eval_protocol"], "recipes": res["recipes"],
             "config": {k: v for k, v in res["config"].items() if k not in PRIVATE_CONFIG},

@@ -1,4 +1,4 @@
-"""One config dataclass per trainer, with the paper's settings as defaults (SPEC section 8).
+"""One config dataclass per trainer, with the paper's training settings as defaults.
 
 A YAML file (``--config``) sets fields, command-line flags override it, and
 an unknown key is an error that lists the valid ones. The tiny model

@@ -1,6 +1,6 @@
 """Reward functions with TRL's contract: ``(prompts, completions, **columns) -> list[float | None]``.
 
-MPC role (SPEC section 5): R = R_drive + R_fmt + R_param, three functions so
+MPC role (the paper's reward): R = R_drive + R_fmt + R_param, three functions so
 that each is logged on its own.
 
 - ``R_fmt``: the mean over the tags ``reasoning`` and ``answer`` of [exactly
