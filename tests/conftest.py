@@ -1,6 +1,10 @@
 import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # tests never reach a hub; loaders must say so clearly
+# the compiled MPC and plant (env/codegen.py): one cache for every test and every fresh $RXR_HOME of a run, in the
+# checkout (a fresh clone builds it from nothing, once)
+os.environ.setdefault("RXR_CODEGEN_DIR", os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                                      ".cache", "codegen"))
 if os.environ.get("PYTEST_XDIST_WORKER"):
     # two workers on two cores: one thread each, or torch's and llama.cpp's spinning pools thrash each other
     os.environ.setdefault("OMP_NUM_THREADS", "1")

@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 import casadi as ca
 import numpy as np
 
+from robotxr1_cli.env.codegen import compiled
 from robotxr1_cli.params import DEFAULTS, NAMES
 
 NX, NU = 5, 4
@@ -158,7 +159,7 @@ class MPC:
     def __init__(self, track, cfg: MPCConfig | None = None):
         self.track = track
         self.cfg = c = cfg or MPCConfig()
-        self.qp_data = build_qp_function(c)
+        self.qp_data = compiled(build_qp_function(c))  # generated C, cached per configuration (env/codegen.py)
         self.nw = self.qp_data.size1_in(0)
         H_sp = self.qp_data.sparsity_out(0)
         A_sp = self.qp_data.sparsity_out(2)

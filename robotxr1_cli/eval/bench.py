@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from robotxr1_cli.env import codegen
 from robotxr1_cli.env.pool import default_workers, rollout_many
 from robotxr1_cli.env.rollout import Roller, RolloutConfig, drive
 from robotxr1_cli.env.twin import DigitalTwin
@@ -17,8 +18,12 @@ def random_params(rng: np.random.Generator) -> dict[str, float]:
     return {p.name: float(rng.uniform(p.low, p.high)) for p in SCHEMA}
 
 
-def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollouts: int | None = None, seed: int = 0) -> dict:
+def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollouts: int | None = None, seed: int = 0,
+              compare: bool = True) -> dict:
     """MPC solve times (ms) and failures, one default rollout's real-time factor, and pool rollouts per second.
+
+    With ``compare`` (and the compiled path running), the same rollout and twin check on CasADi's virtual machine
+    too (``vm_*``) and their ratios: the real-time factor's (compiled over VM) and the twin check's (compiled / VM).
 
     Solve times and failures include six stress parameter sets (three behaviour-like, three random from ``seed``).
     """
@@ -46,8 +51,16 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     rollout_many(cfg, [({}, None)] * n_pool, workers)
     pool_wall = time.perf_counter() - t0
     twin = bench_twin(roller)
+    paths = codegen.path_used()
+    vm = bench_vm_path(cfg) if compare and paths.get("qp_data") == "codegen" else None
+    side = {}
+    if vm is not None:  # today's path (CasADi's virtual machine) beside the compiled one, in the same run
+        side = {"vm_" + k: v for k, v in vm.items()} | {
+            "realtime_factor_ratio": round(vm["rollout_wall_s"] / res.wall_s, 2),
+            "twin_check_per_lap_ratio": round(twin["twin_check_s_per_lap"] / vm["twin_check_s_per_lap"], 2)}
     return {
         "track": track,
+        "qp_data_path": paths.get("qp_data", "-"), "plant_path": paths.get("plant", "-"),
         "mpc_solve_ms_median": round(float(np.median(all_ms)), 3),
         "mpc_solve_ms_p95": round(float(np.percentile(all_ms, 95)), 3),
         "mpc_solve_ms_max": round(float(np.max(all_ms)), 3),
@@ -62,7 +75,22 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
         "upstream_rollout_wall_s": 25.0,
         "speedup_vs_upstream": round(25.0 / res.wall_s, 1),
         **twin,
+        **side,
     }
+
+
+def bench_vm_path(cfg: RolloutConfig) -> dict:
+    """One default rollout and the twin's check with the QP data and the plant on CasADi's virtual machine."""
+    with codegen.switched_off():
+        roller = Roller(cfg)
+        roller.run({})
+        res = roller.run({})
+        ms = np.array(roller.mpc.stats.solve_ms)
+        twin = bench_twin(roller)
+    sim_s = cfg.settle_s + cfg.record_samples / 50.0
+    return {"mpc_solve_ms_median": round(float(np.median(ms)), 3), "mpc_solve_ms_p95": round(float(np.percentile(ms, 95)), 3),
+            "rollout_wall_s": round(res.wall_s, 3), "realtime_factor": round(sim_s / res.wall_s, 1),
+            "twin_check_s_per_lap": twin["twin_check_s_per_lap"]}
 
 
 def bench_twin(roller: Roller, repeats: int = 3) -> dict:

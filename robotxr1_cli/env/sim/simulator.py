@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from robotxr1_cli.env import codegen
 from robotxr1_cli.env.sim.dynamics import build_chunk
 from robotxr1_cli.env.sim.vehicle import VehicleParams, load_vehicle
 
@@ -47,9 +48,14 @@ class SimConfig:
             raise ValueError(f"contact must be 'stop' or 'halt', got {self.contact!r}")
 
 
-@lru_cache(maxsize=8)
 def _plant(vp: VehicleParams, chunks: int):
-    return build_chunk(vp, h=RK4_STEP_S, substeps=int(round(CHUNK_S / RK4_STEP_S)), chunks=chunks)
+    return codegen.mark(_plant_on(vp, chunks, codegen.enabled()))
+
+
+@lru_cache(maxsize=8)
+def _plant_on(vp: VehicleParams, chunks: int, generated: bool):
+    """The plant chunk, compiled to C (``env/codegen.py``; ``generated`` keys the cache: RXR_CODEGEN as it was)."""
+    return codegen.compiled(build_chunk(vp, h=RK4_STEP_S, substeps=int(round(CHUNK_S / RK4_STEP_S)), chunks=chunks))
 
 
 class Simulator:
