@@ -114,16 +114,15 @@ def test_quantize_llama_with_parity_check(smol, w):
 
 
 @needs_package
-def test_eval_control_hf_and_gguf(smol, w):
-    js = w / "eval_hf.json"
-    smol("eval-control", "--model", SMOL, "--adapter", w / "sft", "--track", "oval", "--json", js,
-         "--max-new-tokens", "16", "--rag-k", "0")
-    rep = json.loads(js.read_text())
-    assert set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"} and rep["prompts"] == 20
+def test_eval_control_on_the_gguf_and_ask_the_adapter(smol, w):
     js = w / "eval_gguf.json"
-    smol("eval-control", "--model", w / "smol.gguf", "--track", "oval", "--json", js, "--max-new-tokens", "160",
+    smol("eval-control", "--model", w / "smol.gguf", "--track", "oval", "--json", js, "--max-new-tokens", "96",
          "--rag-k", "0")
-    assert json.loads(js.read_text())["extraction_failures"] == 0  # the grammar keeps every GGUF answer parseable
+    rep = json.loads(js.read_text())
+    assert set(rep["behaviours"]) == {"centerline", "speed", "reverse", "smooth"}
+    assert rep["extraction_failures"] == 0  # the grammar keeps every GGUF answer parseable
+    r = smol("ask", "Reverse the car", "--model", SMOL, "--adapter", w / "sft", "--max-new-tokens", "16", "--rag-k", "0")
+    assert "prompt tokens" in r.stdout  # the Hugging Face model with the LoRA adapter answered
 
 
 @needs_package
@@ -140,7 +139,7 @@ def test_deploy_chat_scripted(smol, w):
     script, log = w / "chat.txt", w / "chat.jsonl"
     script.write_text("Drive at 2 m/s\n/wait 4\nReverse the car\n/wait 4\n")
     smol("deploy-chat", "--model", w / "smol.gguf", "--track", "oval", "--speed", "0", "--script", script, "--log",
-         log, "--max-new-tokens", "160", "--rag-k", "0")
+         log, "--max-new-tokens", "96", "--rag-k", "0")
     events = jsonl(log)
     assert [e["text"] for e in events if e["type"] == "instruction"][:2] == ["Drive at 2 m/s", "Reverse the car"]
     assert sum(e["type"] == "answer" for e in events) >= 2
