@@ -224,6 +224,28 @@ def test_benches_print_their_figures(rxr, user):
     assert b["tracks_ranked_like_a_driver"] == {"E_S_lat": 1, "E_S_imu": 2, "E_S_ax": 1} and "E_S_imu 2/2" in r.stdout
 
 
+@ENV
+@covers("results-index")
+def test_results_index_lists_every_published_run(rxr, user):
+    import shutil
+
+    res = user / "results"
+    shutil.copytree(REPO / "docs" / "results", res)
+    (res / "junk.json").write_text('{"not": "a run"}')  # a JSON without commit and command is no run
+    r = rxr("results-index", res, "--output", user / "index.md")
+    text = (user / "index.md").read_text()
+    runs = [p for p in (REPO / "docs" / "results").rglob("*.json") if "commit" in json.loads(p.read_text())]
+    assert len(runs) >= 6 and f"{len(runs)} published runs" in r.stdout
+    for p in runs:  # each run's row links its report and names its commit
+        run = json.loads(p.read_text())
+        rel = p.relative_to(REPO / "docs" / "results")
+        assert rel.parent.as_posix() in text or rel.stem in text
+        assert f"| {run['commit']} |" in text
+    assert "junk" not in text and "89.00 %" in text  # the calibrated judge's headline
+    bad = rxr("results-index", user / "nothing-here", ok=False)
+    assert bad.returncode != 0 and "not a folder" in bad.stdout + bad.stderr
+
+
 # ------------------------------------------------ the paper's pipeline on the tiny model, chained
 
 def LLM(fn):
