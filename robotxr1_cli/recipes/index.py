@@ -79,7 +79,7 @@ def render_index(root: Path) -> tuple[str, int]:
     for p in runs:
         run = json.loads(p.read_text())
         rel = p.relative_to(root)
-        report = rel.with_suffix(".md") if (root / rel.with_suffix(".md")).is_file() else rel
+        report = next((r for r in (rel.with_suffix(".md"), rel.parent / "report.md") if (root / r).is_file()), rel)
         secs = run.get("seconds")
         wall = f"{secs / 60:.0f} min" if isinstance(secs, (int, float)) else "-"
         name = str(rel.parent) if str(rel.parent) != "." else rel.stem
