@@ -217,7 +217,3 @@ def base_profile(model: str) -> str | None:
         return json.loads((Path(model) / MARKER).read_text()).get("profile")
     except (OSError, ValueError, TypeError):
         return None
-
-
-def is_alias(name: str) -> bool:
-    return packaged(name) is not None and not os.path.exists(name)

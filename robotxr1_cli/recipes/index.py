@@ -13,14 +13,11 @@ import subprocess
 from pathlib import Path
 
 from robotxr1_cli.errors import BadData
+from robotxr1_cli.recipes.report import _fmt_ms
 
 
 def _acc(x) -> str:
     return f"{x:.2f} %" if isinstance(x, (int, float)) else "-"
-
-
-def _ms(pair) -> str:
-    return f"{pair[0]:+.1f} ± {pair[1]:.1f}" if isinstance(pair, list) and len(pair) == 2 else "-"
 
 
 def headline(run: dict) -> str:
@@ -28,7 +25,7 @@ def headline(run: dict) -> str:
     if isinstance(run.get("headline"), str):
         return run["headline"]
     if isinstance(run.get("summary"), dict):  # tiny-pipeline
-        parts = [f"{r}: SFT {s['sft_f32'][0]:+.1f} → SFT+GRPO {_ms(s.get('grpo_f32'))}"
+        parts = [f"{r}: SFT {s['sft_f32'][0]:+.1f} → SFT+GRPO {_fmt_ms(s.get('grpo_f32'))}"
                  for r, s in run["summary"].items() if isinstance(s, dict) and isinstance(s.get("sft_f32"), list)]
         dec = [d for d in run.get("decision", []) if d.get("model") == "sft+grpo"]
         judge = f"; judge {_acc(dec[-1]['accuracy'])} on {dec[-1]['windows']} test windows" if dec else ""
