@@ -246,3 +246,28 @@ def test_old_spellings_are_rewritten_for_one_release_with_a_line():
     assert len(said) == 2 and "--out is now --output" in said[0]
     p = _rxr("trend", "--out", "/nonexistent/x.md", "docs/results/tiny-pipeline.json")
     assert "--out is now --output" in p.stderr
+
+
+@pytest.mark.parametrize("command,cls_name", [("tiny-pipeline", "PipelineConfig"), ("tiny-judge", "JudgeConfig")])
+def test_recipe_commands_take_their_options_from_the_config_dataclass(command, cls_name):
+    """Each option of tiny-pipeline and tiny-judge is a field of its dataclass, with the field's help; a flag given on
+    the command line reaches the config (tuples split, integers checked), one that is left out keeps the default."""
+    import typer.main
+
+    from robotxr1_cli.recipes import config
+    from robotxr1_cli.train.config import field_help
+
+    cls = getattr(config, cls_name)
+    cmd = typer.main.get_command(app).commands[command]
+    by_name = {p.name: p for p in cmd.params}
+    assert set(cls.CLI_OPTIONS) <= set(by_name) and set(by_name) - set(cls.CLI_OPTIONS) <= {"budget", "resume"}
+    for name in cls.CLI_OPTIONS:
+        text, flag = field_help(cls, name)
+        assert by_name[name].help.startswith(text), name
+        assert (flag or "--" + name.replace("_", "-")).split("/")[0] in by_name[name].opts, name
+    from robotxr1_cli.cli.recipes_cmd import _config_fields
+
+    got = _config_fields(cls, {"seeds": "3, 4", "out": "x", "publish": None})
+    assert got == {"seeds": (3, 4), "out": "x"}
+    with pytest.raises(Exception, match="comma-separated integers"):
+        _config_fields(cls, {"seeds": "3,x"})

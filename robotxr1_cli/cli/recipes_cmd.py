@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import shlex
 import sys
 import time
+import types
+import typing
 from pathlib import Path
 
 import typer
@@ -26,75 +30,112 @@ def _ints(flag: str, value: str | None) -> tuple[int, ...] | None:
     return out
 
 
-def tiny_pipeline(
-    out: str = typer.Option("runs/tiny-pipeline", "--out", help="Run folder; results.json and report.md are written there."),
-    budget: str = typer.Option("hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same recipes with 4-5x the SFT and 15-20x the GRPO steps, two validation tracks: a GPU, or an estimated 6-10 hours on 2 cores, from the hour's per-step times) or smoke (every stage in minutes; numbers mean nothing); the flags below override it."),
-    recipes: str = typer.Option(None, "--recipes", help="paper (the paper's own SFT data, GRPO on Circle), rxr (rxr's best, chosen on validation) or both, comma-separated. [paper,rxr]"),
-    seeds: str = typer.Option(None, "--seeds", help="GRPO seeds, comma-separated; the report gives mean ± sd. [0,1,2]"),
-    teacher: str = typer.Option(None, "--teacher", help="Override every recipe's MPC SFT teacher: upstream (GPT-4o's answers, shipped in datasets/upstream_sft), memories, memories:varied, oracle (the oracle of --oracle-track) or oracle:FILE.json."),
-    grpo_tracks: str = typer.Option(None, "--grpo-tracks", help="Override every recipe's grpo-mpc tracks, comma-separated; family:NAME:K adds K generated tracks (never the Grand Tour or a validation track)."),
-    oracle_track: str = typer.Option(None, "--oracle-track", help="The oracle teacher's track. [oval]"),
-    validation_tracks: str = typer.Option(None, "--validation-tracks", help="The held-out validation tracks (the first also gives the decision validation windows). [family:mixed:1:100]"),
-    grpo_mpc_steps: int = typer.Option(None, "--grpo-mpc-steps", help="grpo-mpc steps per recipe and seed."),
-    grpo_decision_steps: int = typer.Option(None, "--grpo-decision-steps", help="grpo-decision steps per seed."),
-    sft_steps: int = typer.Option(None, "--sft-steps", help="SFT steps on the real prompt (after the short-prompt stage)."),
-    decision_sft_steps: int = typer.Option(None, "--decision-sft-steps", help="Steps of the judges' own SFT stage (decision rows only, from the shared SFT); 0 turns it off. [150; long: 600]"),
-    decision_sft_windows: int = typer.Option(None, "--decision-sft-windows", help="Decision windows of that stage (x 8 instructions), spread over the train set. [200; long: 800]"),
-    decision_reasoning: str = typer.Option(None, "--decision-reasoning", help="How the judge stage's SFT answers reason: rules (the numbers each rule computes), columns (the table values each rule reads, then the numbers) or rule-only (no number). On validation none beat each instruction's majority label, so rules, the only one that reads the state, stays (docs/training.md). [rules]"),
-    verify: bool = typer.Option(None, "--verify/--no-verify", help="Drive B' again with the digital twin for the Q5_K_M drivers. [on]"),
-    publish: Path = typer.Option(None, "--publish", help="Also write tiny-pipeline.md and tiny-pipeline.json into this folder (make tiny-pipeline: docs/results)."),
-    resume: bool = typer.Option(False, "--resume", help="Go on with an interrupted run in --out, started by the same rxr code with the same settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the rest; GGUFs and evaluations are made again. The report says what was kept."),
-):
-    """From an untrained tiny model to trained, quantized drivers on this CPU by two recipes, with the paper's tables."""
-    from robotxr1_cli.recipes.config import PipelineConfig
-    from robotxr1_cli.recipes.pipeline import run_tiny_pipeline
-
-    cfg = PipelineConfig.for_budget(
-        budget, out=out, seeds=_ints("--seeds", seeds),
-        recipes=tuple(r.strip() for r in recipes.split(",") if r.strip()) if recipes is not None else None,
-        grpo_mpc_steps=grpo_mpc_steps, grpo_decision_steps=grpo_decision_steps, sft_steps=sft_steps, teacher=teacher,
-        grpo_tracks=grpo_tracks, oracle_track=oracle_track, validation_tracks=validation_tracks, verify=verify,
-        decision_reasoning=decision_reasoning, decision_sft_steps=decision_sft_steps,
-        decision_sft_windows=decision_sft_windows,
-        publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
-    t = time.perf_counter()
-    report = run_tiny_pipeline(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"),
-                               resume=resume)
-    console.print(f"wrote {report}" + (f", {publish}/tiny-pipeline.md and tiny-pipeline.json" if publish else ""))
+def _shown(value) -> str:
+    return ",".join(str(v) for v in value) if isinstance(value, tuple) else str(value)
 
 
-def tiny_judge(
-    out: str = typer.Option("runs/tiny-judge", "--out", help="Run folder; results.json and report.md are written there."),
-    sft: Path = typer.Option(None, "--sft", help="The shared SFT model the judge stage starts from: a tiny-pipeline run's upstream/sft folder. Left out: the tiny model and that SFT are built here first (about 7 minutes on 2 cores)."),
-    steps: int = typer.Option(800, "--steps", help="Steps of the judge's own SFT stage (decision rows only); 800 x 8 rows is one pass over 800 windows x 8 instructions."),
-    windows: int = typer.Option(800, "--decision-sft-windows", help="Decision windows of that stage, spread over the shipped train set (it holds 800)."),
-    save_every: int = typer.Option(200, "--save-every", help="A checkpoint every N steps; each is judged on the validation windows and the best one goes on."),
-    seeds: str = typer.Option("0,1,2", "--seeds", help="grpo-decision seeds, comma-separated; the best on validation is tested."),
-    grpo_decision_steps: int = typer.Option(8, "--grpo-decision-steps", help="grpo-decision steps per seed."),
-    reasoning: str = typer.Option("rules", "--reasoning", help="How the judge stage's answers reason: rules, columns or rule-only (docs/training.md)."),
-    balance: bool = typer.Option(True, "--balance/--no-balance", help="Give the judge stage each instruction's True and False rows equally often (the minority repeated); without it six instructions are True in one window of eight. --no-balance needs --calibrate-steps 0."),
-    calibrate_steps: int = typer.Option(200, "--calibrate-steps", help="After the balanced stage: this many steps more on the natural rows, so the judge relearns each instruction's label prior; its checkpoints are candidates too. 0: none."),
-    calibrate_lr: float = typer.Option(2e-4, "--calibrate-lr", help="Learning rate of that calibration stage."),
-    calibrate_every: int = typer.Option(50, "--calibrate-every", help="A checkpoint every N calibration steps, each judged on the validation windows."),
-    validation_track: str = typer.Option("family:mixed:1:100", "--validation-track", help="The held-out track the validation windows are driven on (never the Grand Tour)."),
-    validation_per_style: int = typer.Option(6, "--validation-per-style", help="Validation windows per driving style (8 styles)."),
-    eval_windows: int = typer.Option(None, "--eval-windows", help="Use N of the 200 test windows (a quick check; the paper's comparison needs all 200)."),
-    publish: Path = typer.Option(None, "--publish", help="Also write tiny-judge.md and tiny-judge.json into this folder (docs/results/tiny-judge)."),
-    resume: bool = typer.Option(False, "--resume", help="Go on with an interrupted run in --out, started by the same rxr code with the same settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the rest; GGUFs and evaluations are made again. The report says what was kept."),
-):
-    """The decision judge alone at a longer budget: judge-stage SFT on balanced rows, then calibration on the natural rows, every checkpoint judged; the checkpoint and the grpo-decision seed chosen on validation windows, then the test windows once (about an hour on 2 cores)."""
-    from robotxr1_cli.recipes.judge import JudgeConfig, run_tiny_judge
+def _config_options(cls: type, budgets: dict[str, dict] | None) -> list[inspect.Parameter]:
+    """One typer option per ``cls.CLI_OPTIONS`` field, its help from the field's ``opt`` with its default (and each
+    named budget's, where one changes it). Tuple fields take comma-separated values; with ``budgets`` every default
+    is None (the budget fills it in)."""
+    from robotxr1_cli.train.config import field_help
 
-    cfg = JudgeConfig(out=out, sft=str(sft) if sft else None, steps=steps, windows=windows, save_every=save_every,
-                      seeds=_ints("--seeds", seeds) or (0,), grpo_decision_steps=grpo_decision_steps,
-                      reasoning=reasoning, balance=balance, calibrate_steps=calibrate_steps,
-                      calibrate_lr=calibrate_lr, calibrate_every=calibrate_every, validation_track=validation_track,
-                      validation_per_style=validation_per_style, eval_windows=eval_windows,
-                      publish=str(publish) if publish else None, command="rxr " + shlex.join(sys.argv[1:]))
-    t = time.perf_counter()
-    report = run_tiny_judge(cfg, say=lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}"),
-                            resume=resume)
-    console.print(f"wrote {report}" + (f", {publish}/tiny-judge.md and tiny-judge.json" if publish else ""))
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    params = []
+    for name in getattr(cls, "CLI_OPTIONS"):
+        text, flag = field_help(cls, name)
+        default = fields[name].default
+        shown = [_shown(default)] + [f"{b}: {_shown(v[name])}" for b, v in (budgets or {}).items() if name in v]
+        if default is not None:
+            text += f" (default: {'; '.join(shown)})"
+        hint = hints[name]
+        kind = next((a for a in typing.get_args(hint) if a is not type(None)), hint) if \
+            isinstance(hint, types.UnionType) else hint
+        kind = str if typing.get_origin(kind) is tuple else kind
+        value = None if budgets is not None else _shown(default) if isinstance(default, tuple) else default
+        info = typer.Option(value, flag or "--" + name.replace("_", "-"), help=text, show_default=False)
+        params.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=info, annotation=kind))
+    return params
+
+
+def _config_fields(cls: type, kw: dict) -> dict:
+    """The typer values as ``cls`` fields: comma-separated tuples split (integers checked), None left out."""
+    hints = typing.get_type_hints(cls)
+    out = {}
+    for name, value in kw.items():
+        if value is None:
+            continue
+        args = typing.get_args(hints[name])
+        if typing.get_origin(hints[name]) is tuple:
+            value = _ints("--" + name.replace("_", "-"), value) if args[0] is int else \
+                tuple(v.strip() for v in value.split(",") if v.strip())
+        out[name] = value
+    return out
+
+
+def _say(t: float):
+    return lambda s: console.print(f"[bold]{time.perf_counter() - t:6.0f} s[/] {s}")
+
+
+def _budget_param() -> inspect.Parameter:
+    return inspect.Parameter("budget", inspect.Parameter.KEYWORD_ONLY, annotation=str, default=typer.Option(
+        "hour", "--budget", help="hour (both recipes, three seeds, within 60 minutes on 2 cores), long (the same "
+        "recipes with 4-5x the SFT and 15-20x the GRPO steps, two validation tracks: a GPU, or an estimated 6-10 hours "
+        "on 2 cores, from the hour's per-step times) or smoke (every stage in minutes; numbers mean nothing); the "
+        "flags below override it."))
+
+
+def _resume_param() -> inspect.Parameter:
+    return inspect.Parameter("resume", inspect.Parameter.KEYWORD_ONLY, annotation=bool, default=typer.Option(
+        False, "--resume", help="Go on with an interrupted run in --out, started by the same rxr code with the same "
+        "settings: keep every training stage it finished, go on from a cut-off stage's last checkpoint, train the "
+        "rest; GGUFs and evaluations are made again. The report says what was kept."))
+
+
+def _command(params: list[inspect.Parameter], body, doc: str, name: str):
+    body.__signature__ = inspect.Signature(params)
+    body.__annotations__ = {p.name: p.annotation for p in params}
+    body.__doc__, body.__name__ = doc, name
+    return body
+
+
+def _tiny_pipeline_command():
+    from robotxr1_cli.recipes.config import BUDGETS, PipelineConfig
+
+    def run(budget: str, resume: bool, **kw):
+        from robotxr1_cli.recipes.pipeline import run_tiny_pipeline
+
+        cfg = PipelineConfig.for_budget(budget, **_config_fields(PipelineConfig, kw),
+                                        command="rxr " + shlex.join(sys.argv[1:]))
+        report = run_tiny_pipeline(cfg, say=_say(time.perf_counter()), resume=resume)
+        console.print(f"wrote {report}" + (f", {cfg.publish}/tiny-pipeline.md and tiny-pipeline.json"
+                                           if cfg.publish else ""))
+
+    params = [_budget_param()] + _config_options(PipelineConfig, {k: v for k, v in BUDGETS.items() if v}) + [
+        _resume_param()]
+    return _command(params, run, "From an untrained tiny model to trained, quantized drivers on this CPU by two "
+                    "recipes, with the paper's tables.", "tiny_pipeline")
+
+
+def _tiny_judge_command():
+    from robotxr1_cli.recipes.config import JudgeConfig
+
+    def run(resume: bool, **kw):
+        from robotxr1_cli.recipes.judge import run_tiny_judge
+
+        cfg = JudgeConfig(**_config_fields(JudgeConfig, kw), command="rxr " + shlex.join(sys.argv[1:]))
+        report = run_tiny_judge(cfg, say=_say(time.perf_counter()), resume=resume)
+        console.print(f"wrote {report}" + (f", {cfg.publish}/tiny-judge.md and tiny-judge.json" if cfg.publish else ""))
+
+    return _command(_config_options(JudgeConfig, None) + [_resume_param()], run, "The decision judge alone at a "
+                    "longer budget: judge-stage SFT on balanced rows, then calibration on the natural rows, every "
+                    "checkpoint judged; the checkpoint and the grpo-decision seed chosen on validation windows, then "
+                    "the test windows once (about an hour on 2 cores).", "tiny_judge")
+
+
+tiny_pipeline = _tiny_pipeline_command()
+tiny_judge = _tiny_judge_command()
 
 
 def trend(

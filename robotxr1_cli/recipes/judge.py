@@ -19,19 +19,19 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 
-from robotxr1_cli.datagen.labels import REASONING, read_windows
+from robotxr1_cli.datagen.labels import read_windows
 from robotxr1_cli.deploy.quantize import run_quantize
 from robotxr1_cli.env.pool import default_workers
-from robotxr1_cli.errors import BadConfig, RxrError
+from robotxr1_cli.errors import RxrError
 from robotxr1_cli.files import write_jsonl
 from robotxr1_cli.llm.roles import LLMOptions
 from robotxr1_cli.llm.tiny import build_tiny
 from robotxr1_cli.paths import TEST_WINDOWS
 from robotxr1_cli.recipes.common import best_seed, git_commit, run_parallel, settings, timed, write_run
-from robotxr1_cli.recipes.config import PipelineConfig
+from robotxr1_cli.recipes.config import JudgeConfig, PipelineConfig
 from robotxr1_cli.recipes.pipeline import (
     decision_sft_fields,
     decision_stage_rows,
@@ -45,76 +45,6 @@ from robotxr1_cli.recipes.report import PAPER_3B, decision_table, pub_decision, 
 from robotxr1_cli.recipes.resume import Resume
 from robotxr1_cli.train.config import SFTRunConfig, build_config, track_list
 from robotxr1_cli.train.sft import run_sft
-
-
-@dataclass
-class JudgeConfig:
-    """Every setting of ``rxr tiny-judge``; the defaults spend about an hour on 2 cores."""
-
-    out: str = "runs/tiny-judge"
-    sft: str | None = None  # the shared SFT model (a tiny-pipeline run's upstream/sft); None: built here
-    steps: int = 800  # the judge stage: 800 steps x 8 rows = one pass over the 800 train windows x 8 instructions
-    windows: int = 800
-    save_every: int = 200  # a checkpoint every N steps, each judged on the validation windows
-    seeds: tuple[int, ...] = (0, 1, 2)  # grpo-decision seeds
-    grpo_decision_steps: int = 8
-    reasoning: str = "rules"
-    # The judge stage sees each instruction's True and False rows equally often, then calibration relearns the labels'
-    # prior on the rows as they come (chosen on validation: docs/results/tiny-judge-calibrated/notes.md)
-    balance: bool = True
-    calibrate_steps: int = 200  # after the balanced stage: this many steps more on the natural (unbalanced) rows
-    calibrate_lr: float = 2e-4  # that stage's peak learning rate (the tiny model's 10 warm-up steps, linear decay)
-    calibrate_every: int = 50  # a checkpoint every N steps of that stage, each judged on validation as well
-    validation_track: str = "family:mixed:1:100"  # held out: never trained on, never the Grand Tour
-    validation_per_style: int = 6  # validation windows per driving style (8 styles)
-    eval_windows: int | None = None  # test windows; None: all 200
-    quant: str = "q5_k_m"  # the judges as deploy-chat runs them
-    sft_short_steps: int = 80  # the shared SFT built here (no --sft): the hour's two steps
-    sft_steps: int = 120
-    publish: str | None = None  # a folder for tiny-judge.md and tiny-judge.json (docs/results)
-    command: str = field(default="", repr=False)
-
-    def pipeline(self) -> PipelineConfig:
-        """The tiny pipeline's settings with this run's judge budget (the data, SFT and grpo-decision they name)."""
-        return PipelineConfig(out=self.out, seeds=self.seeds, sft_short_steps=self.sft_short_steps,
-                              sft_steps=self.sft_steps, decision_sft_steps=self.steps,
-                              decision_sft_windows=self.windows, decision_reasoning=self.reasoning,
-                              decision_balance=self.balance,
-                              grpo_decision_steps=self.grpo_decision_steps, validation_tracks=self.validation_track,
-                              decision_validation_per_style=self.validation_per_style, eval_windows=self.eval_windows)
-
-    def check(self, resume: bool = False) -> None:
-        """Bad budgets, seeds, reasoning, tracks and a missing SFT model fail before anything trains; so does an
-        --out that holds an earlier run, unless ``resume`` goes on with it."""
-        from robotxr1_cli.env.families import ensure
-        from robotxr1_cli.env.tracks import find_track_file
-
-        if self.steps < 1 or self.windows < 1 or self.save_every < 1 or self.grpo_decision_steps < 1:
-            raise BadConfig("--steps, --decision-sft-windows, --save-every and --grpo-decision-steps must each be at least 1")
-        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
-            raise BadConfig("--seeds needs at least one seed, each once")
-        if self.reasoning not in REASONING:
-            raise BadConfig(f"--reasoning '{self.reasoning}': use one of {', '.join(REASONING)}")
-        if self.calibrate_steps < 0 or self.calibrate_every < 1 or self.calibrate_lr <= 0:
-            raise BadConfig("--calibrate-steps must be 0 or more, --calibrate-every at least 1, --calibrate-lr above 0")
-        if self.calibrate_steps and not self.balance:
-            raise BadConfig("--calibrate-steps continues a balanced judge stage on the natural rows: add --balance, "
-                            "or give --calibrate-steps 0 with --no-balance")
-        if self.validation_per_style < 1:
-            raise BadConfig("--validation-per-style must be at least 1: the checkpoint and the seed are chosen there")
-        if self.quant not in ("q5_k_m", "f32"):
-            raise BadConfig(f"--quant '{self.quant}': use q5_k_m or f32")
-        val = track_list(self.validation_track)
-        if len(val) != 1 or val[0] == "grand_tour":
-            raise BadConfig(f"--validation-track '{self.validation_track}': name one held-out track, not the Grand Tour")
-        ensure(val)
-        find_track_file(val[0])
-        if (Path(self.out) / "decision" / "sft" / "checkpoints").is_dir() and not resume:
-            raise BadConfig(f"--out {self.out} holds an earlier tiny-judge run; pass --resume to go on with it, choose "
-                            "another --out, or remove it")
-        if self.sft and not (Path(self.sft) / "config.json").is_file():
-            raise BadConfig(f"--sft {self.sft}: no model there (config.json); give a tiny-pipeline run's "
-                            "upstream/sft folder, or leave --sft out to build one")
 
 
 def _candidates(sft_out: Path, steps: int, every: int, before: int = 0, stage: str = "judge") -> list[tuple[int, Path]]:
