@@ -92,6 +92,10 @@ class TrainCommon:
     load_in_4bit: bool = opt(False, "QLoRA: 4-bit weights through bitsandbytes (CUDA only).", "--load-in-4bit")
     bf16: bool | None = opt(None, "bf16 mixed precision (default: on CUDA where supported, off on a CPU; --bf16 on a "
                             "CPU runs autocast, --no-bf16 keeps fp32 everywhere).", "--bf16/--no-bf16")
+    gradient_checkpointing: bool | None = opt(
+        None, "Recompute activations in the backward pass to save memory (default: on CUDA, as TRL does; off on a "
+        "CPU, where memory is plenty and the recomputation costs a forward pass per step).",
+        "--gradient-checkpointing/--no-gradient-checkpointing")
     report_to: tuple[str, ...] = ("tensorboard",)  # add "wandb" to log there too (never interactive)
     resume: bool = opt(False, "Continue from the last checkpoint in --out (weights, optimizer, scheduler, RNG, step).",
                        "--resume")
@@ -127,7 +131,7 @@ class SFTRunConfig(TrainCommon):
 
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "max_steps", "save_steps", "resume", "learning_rate", "batch_size",
-        "grad_accum", "lora_r", "seed", "device", "load_in_4bit", "bf16", "merge")
+        "grad_accum", "lora_r", "seed", "device", "load_in_4bit", "bf16", "gradient_checkpointing", "merge")
 
     out: str = "runs/sft"
     datasets: tuple[str, ...] = ()
@@ -193,7 +197,7 @@ class GRPOMPCConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "track", "eval_track", "eval_steps", "num_generations",
         "max_completion_length", "workers", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device",
-        "load_in_4bit", "bf16", "merge", "rag_k", "vllm", "rollouts", "smooth_metric")
+        "load_in_4bit", "bf16", "gradient_checkpointing", "merge", "rag_k", "vllm", "rollouts", "smooth_metric")
 
     out: str = "runs/grpo_mpc"
     max_steps: int = 750
@@ -245,7 +249,7 @@ class GRPODecisionConfig(GRPORunConfig):
     CLI_OPTIONS: ClassVar[tuple[str, ...]] = (
         "model", "out", "adapter", "full", "dataset", "test_dataset", "eval_steps", "num_generations",
         "max_completion_length", "max_steps", "save_steps", "resume", "learning_rate", "seed", "device", "load_in_4bit",
-        "bf16", "merge", "rag_k", "vllm")
+        "bf16", "gradient_checkpointing", "merge", "rag_k", "vllm")
 
     out: str = "runs/grpo_decision"
     max_steps: int = 800

@@ -89,6 +89,9 @@ def common_args(cfg, device: str) -> dict:
         max_grad_norm=cfg.max_grad_norm, logging_steps=cfg.logging_steps,
         save_steps=cfg.save_steps, save_strategy="steps", seed=cfg.seed, data_seed=cfg.seed,
         bf16=bf16, fp16=device == "cuda" and not bf16 and getattr(cfg, "bf16", None) is None, use_cpu=device == "cpu",
+        # transformers 5.23 renamed gradient_checkpointing (TRL's default: on) to activation_checkpointing
+        activation_checkpointing=device == "cuda" if getattr(cfg, "gradient_checkpointing", None) is None
+        else bool(cfg.gradient_checkpointing),
         report_to=list(cfg.report_to), disable_tqdm=True,
         dataloader_num_workers=0, save_total_limit=cfg.keep_checkpoints or None,
     )
