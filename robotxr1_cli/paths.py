@@ -38,15 +38,14 @@ def track_search_path(extra: list[str | Path] | None = None) -> list[Path]:
     """Folders searched for tracks, first match wins.
 
     Order: folders given explicitly, then ``$RXR_TRACK_PATH`` (os.pathsep
-    separated), then the project's own ``tracks/``, then the race stack's
-    tracks in ``../shared/data/tracks`` next to a source checkout when present.
-    (``env.tracks`` adds the user's imported tracks after the explicit ones.)
+    separated), then the project's own ``tracks/`` (the oval and the race
+    stack's Circle and Grand Tour). ``env.tracks`` adds the user's imported
+    tracks after the explicit ones.
     """
     out: list[Path] = [Path(p) for p in (extra or [])]
     env = os.environ.get(TRACK_PATH_ENV, "")
     out += [Path(p) for p in env.split(os.pathsep) if p]
     out.append(TRACKS_DIR)
-    out.append(_CHECKOUT.parent / "shared" / "data" / "tracks")
     seen: list[Path] = []
     for p in out:
         if p not in seen:
