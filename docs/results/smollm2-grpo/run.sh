@@ -2,6 +2,7 @@
 # The paper's recipe on SmolLM2-135M-Instruct: SFT on the paper's data, then grpo-mpc on Circle from that adapter,
 # both measured on B' (the Grand Tour, paper protocol) through llama.cpp, paired by SFT seed, on 2 CPU cores.
 # Every setting is the smollm2 profile's or named here, fixed before the run; nothing below was chosen on B'.
+# fp32 throughout: on this CPU (no avx512_bf16) bf16 autocast made an SFT step about 2x and a grpo-mpc step 1.1x slower.
 # Usage: bash docs/results/smollm2-grpo/run.sh [OUT]
 #   SEEDS: SFT seeds ("0 1 2"); GSEEDS: GRPO seeds per SFT seed ("0"); GSTEPS: grpo-mpc steps
 set -euo pipefail
@@ -10,7 +11,7 @@ RXR=${RXR:-.venv/bin/rxr}
 SEEDS=${SEEDS:-"0 1 2"}
 GSEEDS=${GSEEDS:-"0"}
 STEPS=${STEPS:-40}
-GSTEPS=${GSTEPS:-15}  # the profile has 40; 15 steps (about 20 minutes here) fit three seeds in a session
+GSTEPS=${GSTEPS:-12}  # the profile has 40; 12 steps (about 16 minutes here) fit three seeds in a session
 BATCH=${BATCH:-2}
 RAGK=${RAGK:-0}  # memories in every prompt (0: none; the paper's 5 double a step's tokens)
 mkdir -p "$OUT"
@@ -26,15 +27,15 @@ log "data: the paper's 150 GPT-4o answers (upstream), rag-k $RAGK"
 t $RXR generate-sft-dataset --role mpc --teacher upstream --rag-k "$RAGK" --output "$OUT/sft_upstream.jsonl" > /dev/null
 for seed in $SEEDS; do
   if [ ! -s "$OUT/sft-s$seed.f32.json" ]; then
-    log "SFT seed $seed: LoRA r16, lr 1e-3, $STEPS steps of $BATCH conversations, bf16 autocast"
+    log "SFT seed $seed: LoRA r16, lr 1e-3, $STEPS steps of $BATCH conversations, fp32"
     t $RXR sft --model smollm2-135m --dataset "$OUT/sft_upstream.jsonl" --max-steps "$STEPS" --batch-size "$BATCH" \
-      --grad-accum 1 --bf16 --seed "$seed" --save-steps 1000 --merge --out "$OUT/sft-s$seed" > "$OUT/sft-s$seed.txt"
+      --grad-accum 1 --no-bf16 --seed "$seed" --save-steps 1000 --merge --out "$OUT/sft-s$seed" > "$OUT/sft-s$seed.txt"
     bprime "$OUT/sft-s$seed/merged" "sft-s$seed"
   fi
   for g in $GSEEDS; do
     name="grpo-s$seed-g$g"
     [ -s "$OUT/$name.f32.json" ] && continue
-    log "grpo-mpc from SFT seed $seed, GRPO seed $g: $GSTEPS steps on Circle, the smollm2 profile, fp32 (faster than bf16 autocast here)"
+    log "grpo-mpc from SFT seed $seed, GRPO seed $g: $GSTEPS steps on Circle, the smollm2 profile, fp32"
     t $RXR grpo-mpc --model smollm2-135m --adapter "$OUT/sft-s$seed" --max-steps "$GSTEPS" --seed "$g" --no-bf16 \
       --rag-k "$RAGK" --eval-steps 0 --save-steps 1000 --merge --out "$OUT/$name" > "$OUT/$name.txt"
     bprime "$OUT/$name/merged" "$name"
