@@ -276,7 +276,7 @@ TINY_DEFAULTS: dict[type, dict] = {
 
 
 # SmolLM2-135M (``--model smollm2-135m``) is pretrained: LoRA at a higher rate than the paper's 3B, answers and
-# groups sized for a CPU (a GRPO step of 4 answers of 160 tokens is about a minute on 2 cores).
+# groups sized for a CPU (a GRPO step of 4 answers of 160 tokens is about 80 s on 2 cores in fp32).
 SMOLLM2_DEFAULTS: dict[type, dict] = {
     SFTRunConfig: {"learning_rate": 1e-3, "max_steps": 150, "batch_size": 4, "grad_accum": 2, "warmup_steps": 5,
                    "max_length": 1536, "lora_r": 16, "lora_alpha": 32},
