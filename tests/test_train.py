@@ -317,3 +317,21 @@ def test_a_trainer_keeps_its_newest_checkpoints_or_every_one_when_told(tmp_path)
     assert common_args(every, "cpu")["save_total_limit"] is None  # rxr tiny-judge judges each checkpoint
     with pytest.raises(BadConfig, match="keep_checkpoints"):
         SFTRunConfig(out=str(tmp_path / "run"), datasets=("x.jsonl",), keep_checkpoints=-1).check()
+
+
+def test_activation_checkpointing_is_off_on_a_cpu_unless_asked_and_changes_no_number(tiny_dir, sft_set, tmp_path):
+    from robotxr1_cli.train.runtime import common_args
+    from robotxr1_cli.train.sft import run_sft
+
+    cfg = SFTRunConfig(out=str(tmp_path / "run"), datasets=("x.jsonl",))
+    assert common_args(cfg, "cpu")["activation_checkpointing"] is False
+    assert common_args(cfg, "cuda")["activation_checkpointing"] is True  # TRL's default where memory is short
+    losses = {}
+    for on in (False, True):
+        out = tmp_path / f"ckpt-{on}"
+        run = build_config(SFTRunConfig, model=str(tiny_dir), datasets=(str(sft_set),), out=str(out), max_steps=2,
+                           save_steps=100, batch_size=2, rag_k=0, gradient_checkpointing=on, seed=3)
+        assert common_args(run, "cpu")["activation_checkpointing"] is on
+        run_sft(run)
+        losses[on] = [r["loss"] for r in _rows(out / "metrics.jsonl")]
+    assert len(losses[True]) == 2 and losses[True] == pytest.approx(losses[False], rel=1e-5)
