@@ -40,6 +40,35 @@ def sim(
 
 
 @app.command()
+def qp(
+    track: str = typer.Option("grand_tour", "--track"),
+    solver: list[str] = typer.Option(["hpipm", "osqp", "qpoases", "proxqp"], "--solver",
+                                     help="QP solvers inside CasADi to compare (repeat it): hpipm (the MPC's), osqp, "
+                                          "qpoases, proxqp."),
+    per_set: int = typer.Option(150, "--per-set", help="QPs recorded from each of the 4 parameter sets' rollouts."),
+    json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
+):
+    """QP solvers on the same MPC QPs (recorded from rollouts): time per QP, failures, distance from HPIPM's answer."""
+    from rich.table import Table
+
+    from robotxr1_cli.eval.bench import bench_qp
+    from robotxr1_cli.files import write_json
+
+    with console.status("recording QPs and solving them with each solver ..."):
+        out = bench_qp(track, tuple(solver), per_set)
+    t = Table(title=f"rxr bench qp ({track}, {out['qps']} QPs from {out['parameter_sets']} parameter sets)")
+    cols = ("solver", "ms_median", "ms_p95", "speed_vs_hpipm", "failures", "within_1e-3", "dx_median", "dx_max")
+    for col in cols:
+        t.add_column(col.replace("_", " "), justify="left" if col == "solver" else "right")
+    for r in out["solvers"]:
+        t.add_row(*[f"{r[k]:.3g}" if isinstance(r[k], float) else str(r[k]) for k in cols])
+    console.print(t)
+    if json_out:
+        write_json(json_out, out)
+        console.print(f"wrote {json_out}")
+
+
+@app.command()
 def rollouts(
     n: int = typer.Option(16, "--n", help="Rollouts per engine (distinct parameter sets, training protocol)."),
     track: str = typer.Option("grand_tour", "--track"),

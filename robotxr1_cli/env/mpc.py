@@ -258,12 +258,17 @@ class MPC:
         X[0] = x0
         return X, U
 
-    def _iterate(self, X, U, x0):
+    def qp_inputs(self, X, U, x0) -> dict:
+        """The QP of one SQP iteration around the plan (X, U) from x0, as the conic solver's named inputs (with the
+        warm start); ``rxr bench qp`` hands the same inputs to other solvers."""
         w0 = self._pack(X, U)
         d = self.qp_data(w0, x0, self._stage_data(X, x0), self._weights)
+        return dict(h=d[0], g=d[1], a=d[2], lba=d[3], uba=d[4], lbx=d[5], ubx=d[6], x0=w0, lam_x0=self.lam_x,
+                    lam_a0=self.lam_a)
+
+    def _iterate(self, X, U, x0):
         try:
-            sol = self.qp(h=d[0], g=d[1], a=d[2], lba=d[3], uba=d[4], lbx=d[5], ubx=d[6],
-                          x0=w0, lam_x0=self.lam_x, lam_a0=self.lam_a)
+            sol = self.qp(**self.qp_inputs(X, U, x0))
         except RuntimeError:
             return None
         st = self.qp.stats()

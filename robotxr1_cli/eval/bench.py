@@ -223,3 +223,85 @@ def bench_smooth_reward(tracks: tuple[str, ...], workers: int | None = None, pro
     agree = {c: sum(bool(v["ranks_like_a_driver"]) for v in verdicts if v["convention"] == c) for c in SMOOTH_CONVENTIONS}
     return {"protocol": protocol, "tracks": list(tracks), "answers": SMOOTH_ANSWERS, "rows": rows, "verdicts": verdicts,
             "tracks_ranked_like_a_driver": agree}
+
+
+# CasADi's QP solvers that ship inside its wheel, with settings for an exact-as-possible answer; HPIPM is the MPC's
+QP_SOLVERS: dict[str, dict] = {
+    "hpipm": {},  # the MPC's own instance and options
+    "osqp": {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "verbose": False, "polish": True}, "warm_start_primal": True},
+    "qpoases": {"printLevel": "none", "sparse": True},
+    "proxqp": {"proxqp": {"eps_abs": 1e-9}},
+}
+
+
+def record_qps(cfg: RolloutConfig, param_sets: list[dict], per_set: int) -> tuple[Roller, list[dict]]:
+    """The first ``per_set`` QPs the MPC solves in a rollout of each parameter set (inputs with warm starts)."""
+    roller = Roller(cfg)
+    mpc, limit = roller.mpc, [0]
+    qps: list[dict] = []
+    solve_one = mpc._iterate
+
+    def recording(X, U, x0):
+        if len(qps) < limit[0]:
+            qps.append({k: np.array(v, copy=True) if isinstance(v, np.ndarray) else v
+                        for k, v in mpc.qp_inputs(X, U, x0).items()})
+        return solve_one(X, U, x0)
+
+    mpc._iterate = recording  # type: ignore[method-assign]
+    try:
+        for i, p in enumerate(param_sets):
+            limit[0] = (i + 1) * per_set
+            roller.run(p)
+    finally:
+        del mpc._iterate
+    return roller, qps
+
+
+def bench_qp(track: str = "grand_tour", solvers: tuple[str, ...] = tuple(QP_SOLVERS), per_set: int = 150,
+             seed: int = 0) -> dict:
+    """Each solver on the same QPs (the default's and the stress sets' first ``per_set`` from a rollout): time per QP
+    (median, p95), failures, and how far its answer lies from HPIPM's (the MPC's solver, to its 1e-5 tolerance)."""
+    import casadi as ca
+
+    from robotxr1_cli.errors import BadConfig
+
+    bad = [s for s in solvers if s not in QP_SOLVERS]
+    if bad:
+        raise BadConfig(f"unknown QP solver '{bad[0]}'; use {', '.join(QP_SOLVERS)}")
+    rng = np.random.default_rng(seed)
+    sets = [{}, {"v_min": -2.0, "v_max": -1.0}, {"qn": 0.0, "track_safety_margin": 0.9}] + [random_params(rng)]
+    roller, qps = record_qps(RolloutConfig(track=track), sets, per_set)
+    mpc = roller.mpc
+    sparsity = {"h": mpc.qp_data.sparsity_out(0), "a": mpc.qp_data.sparsity_out(2)}
+    reference = None
+    rows: list[dict] = []
+    medians: list[float] = []
+    for name in ("hpipm",) + tuple(s for s in solvers if s != "hpipm"):
+        qp = mpc.qp if name == "hpipm" else ca.conic("bench_" + name, name, sparsity,
+                                                      QP_SOLVERS[name] | {"error_on_fail": False})
+        ms, xs, fails = [], [], 0
+        for q in qps:
+            t = time.perf_counter()
+            try:
+                sol = qp(**q)
+                ok = bool(qp.stats().get("success", True)) or qp.stats().get("return_status") == 2
+            except RuntimeError:
+                sol, ok = None, False
+            ms.append((time.perf_counter() - t) * 1e3)
+            x = np.asarray(sol["x"]).ravel() if sol is not None else np.full(mpc.nw, np.nan)
+            fails += int(not ok or not np.all(np.isfinite(x)))
+            xs.append(x)
+        if reference is None:
+            reference = xs
+        dx = np.array([np.max(np.abs(x - r)) for x, r in zip(xs, reference, strict=True)])
+        medians.append(float(np.median(ms)))
+        rows.append({"solver": name, "qps": len(qps), "ms_median": round(medians[-1], 3),
+                     "ms_p95": round(float(np.percentile(ms, 95)), 3), "failures": fails,
+                     "dx_median": float(np.nanmedian(dx)) if np.isfinite(dx).any() else None,
+                     "dx_max": float(np.nanmax(dx)) if np.isfinite(dx).any() else None,
+                     "within_1e-3": int(np.sum(dx <= 1e-3))})
+    for r, m in zip(rows, medians, strict=True):
+        r["speed_vs_hpipm"] = round(medians[0] / m, 2) if m > 0 else None
+    if rows and rows[0]["solver"] == "hpipm" and "hpipm" not in solvers:
+        rows = rows[1:]
+    return {"track": track, "qps": len(qps), "parameter_sets": len(sets), "solvers": rows}
