@@ -2,7 +2,7 @@
 paired by SFT seed. Usage: python docs/results/smollm2-grpo/summarize.py RUN_FOLDER OUT_FOLDER COMMIT
 
 Writes OUT_FOLDER/smollm2-grpo.json (with the commit and the command, for rxr results-index), OUT_FOLDER/table.md and
-copies each evaluation with its completions into OUT_FOLDER/evals.
+copies each evaluation with its completions into OUT_FOLDER/evals (report.md is written by hand around table.md).
 """
 
 from __future__ import annotations
