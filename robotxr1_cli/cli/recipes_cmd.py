@@ -7,7 +7,6 @@ import inspect
 import shlex
 import sys
 import time
-import types
 import typing
 from pathlib import Path
 
@@ -38,6 +37,7 @@ def _config_options(cls: type, budgets: dict[str, dict] | None) -> list[inspect.
     """One typer option per ``cls.CLI_OPTIONS`` field, its help from the field's ``opt`` with its default (and each
     named budget's, where one changes it). Tuple fields take comma-separated values; with ``budgets`` every default
     is None (the budget fills it in)."""
+    from robotxr1_cli.cli.train_cmd import _cli_type
     from robotxr1_cli.train.config import field_help
 
     hints = typing.get_type_hints(cls)
@@ -49,9 +49,7 @@ def _config_options(cls: type, budgets: dict[str, dict] | None) -> list[inspect.
         shown = [_shown(default)] + [f"{b}: {_shown(v[name])}" for b, v in (budgets or {}).items() if name in v]
         if default is not None:
             text += f" (default: {'; '.join(shown)})"
-        hint = hints[name]
-        kind = next((a for a in typing.get_args(hint) if a is not type(None)), hint) if \
-            isinstance(hint, types.UnionType) else hint
+        kind = _cli_type(hints[name])
         kind = str if typing.get_origin(kind) is tuple else kind
         value = None if budgets is not None else _shown(default) if isinstance(default, tuple) else default
         info = typer.Option(value, flag or "--" + name.replace("_", "-"), help=text, show_default=False)
