@@ -165,6 +165,29 @@ def test_extra_bufts_switch(monkeypatch):
     assert gguf.use_extra_bufts() is (not gguf.cpu_has_amx())
 
 
+def test_rxr_threads_sets_llama_and_torch_threads(monkeypatch, tiny_dir):
+    """RXR_THREADS (the other-thread-count reruns) reaches both llama.cpp's and torch's thread count; bad values fall back."""
+    import os
+
+    import torch
+
+    from robotxr1_cli.llm.backends import gguf
+    from robotxr1_cli.llm.backends.hf import load_hf
+
+    before = torch.get_num_threads()
+    want = 3 if before != 3 else 2
+    try:
+        monkeypatch.setenv("RXR_THREADS", str(want))
+        assert gguf.llm_threads() == want
+        load_hf(str(tiny_dir))
+        assert torch.get_num_threads() == want
+        for bad in ("0", "-1", "two", ""):
+            monkeypatch.setenv("RXR_THREADS", bad)
+            assert gguf.llm_threads() == max(1, os.cpu_count() or 1)
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_grammar_gives_zero_extraction_failures_on_bprime(gguf16, retriever_mpc):
     from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
 

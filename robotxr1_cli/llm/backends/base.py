@@ -8,12 +8,22 @@ grammar); others ignore it.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Callable, Protocol, Sequence
 
 from robotxr1_cli.errors import BadConfig
 
 Messages = list[dict]
+
+
+def env_threads() -> int | None:
+    """``$RXR_THREADS`` as a positive thread count, or None when unset: llama.cpp's and torch's threads alike.
+
+    Another thread count splits the float sums another way, as another CPU does: the runs that check a result
+    against the machine it came from set it."""
+    env = os.environ.get("RXR_THREADS", "")
+    return int(env) if env.isdigit() and int(env) > 0 else None
 
 
 @dataclass

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Sequence
 
 from robotxr1_cli.errors import BackendError
-from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
+from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream, env_threads
 
 ANSWER_BUDGET = 256  # most tokens the constrained answer may take
 ANSWER_SHARE = 4  # ...and at least 1/4 of the whole budget stays for it, however long the reasoning runs
@@ -49,8 +49,7 @@ def use_extra_bufts() -> bool:
 
 def llm_threads() -> int:
     """llama.cpp's threads: ``$RXR_THREADS`` when set (tests running side by side), else every core."""
-    env = os.environ.get("RXR_THREADS", "")
-    return int(env) if env.isdigit() and int(env) > 0 else max(1, os.cpu_count() or 1)
+    return env_threads() or max(1, os.cpu_count() or 1)
 
 
 def open_llama(path: str | Path, n_ctx: int = 4096, n_threads: int | None = None, seed: int = 0):

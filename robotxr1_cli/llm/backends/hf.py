@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from robotxr1_cli.errors import BackendError
-from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream
+from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream, env_threads
 
 HUB_ALIASES = {
     "qwen2.5-0.5b": "Qwen/Qwen2.5-0.5B-Instruct",
@@ -82,12 +82,16 @@ def _hub_reachable(timeout: float = 3.0) -> bool:
 
 def load_hf(model_id: str, adapter: str | None = None, device: str | None = None, dtype: str | None = None,
             for_training: bool = False, load_in_4bit: bool = False):
-    """(model, tokenizer, device) with a clear error when the weights are not reachable."""
+    """(model, tokenizer, device) with a clear error when the weights are not reachable; ``$RXR_THREADS`` sets torch's
+    CPU threads (training and generation) when given."""
+    import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from transformers.utils import logging as hf_logging
 
     from robotxr1_cli.llm.pretrained import PACKAGED, resolve
 
+    if threads := env_threads():
+        torch.set_num_threads(threads)
     hf_logging.disable_progress_bar()
     hf_logging.set_verbosity_error()
     model_id = resolve(hub_id(model_id), say=lambda m: print(m, file=sys.stderr))
