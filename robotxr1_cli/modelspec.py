@@ -33,7 +33,7 @@ KINDS: tuple[SpecKind, ...] = (
     SpecKind("fake", "fake:SCRIPT.json", llm=True, prefix="fake:"),
     SpecKind("openai", "openai:MODEL[@BASE_URL]", llm=True, prefix="openai:"),
     SpecKind("gguf", "FILE.gguf", llm=True),
-    SpecKind("hf", "a Hugging Face folder, hub id or alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b; smollm2-135m offline)", llm=True),
+    SpecKind("hf", "a Hugging Face folder, hub id or alias (qwen2.5-1.5b, qwen2.5-3b, qwen2.5-7b; offline: smollm2-135m, and smollm2-135m-driver, the trained driver rxr ships)", llm=True),
 )
 BY_KIND = {k.name: k for k in KINDS}
 

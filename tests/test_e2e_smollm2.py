@@ -146,6 +146,25 @@ def test_deploy_chat_scripted(smol, w):
 
 
 @needs_package
+def test_the_shipped_driver_merges_once_and_drives_a_scripted_chat(smol, w):
+    from robotxr1_cli.llm.pretrained import DRIVERS, driver_sha256
+
+    d = DRIVERS["smollm2-135m-driver"]
+    script, log = w / "driver_chat.txt", w / "driver_chat.jsonl"
+    script.write_text("Drive at 2 m/s\n/wait 4\nReverse the car\n/wait 4\n")
+    r = smol("deploy-chat", "--model", d.alias, "--track", "oval", "--speed", "0", "--script", script, "--log", log,
+             "--max-new-tokens", "160", "--rag-k", "0")
+    assert r.stderr.count(f"merging {d.alias} once") == 1
+    info = json.loads((smol.home / "models" / d.alias / "rxr_base.json").read_text())
+    assert info["adapter_sha256"] == driver_sha256(d) and info["profile"] == "smollm2" and info["sha256"].startswith("b179c952")
+    answers = [e for e in jsonl(log) if e["type"] == "answer"]
+    assert [a["instruction"] for a in answers] == ["Drive at 2 m/s", "Reverse the car"]
+    assert all(isinstance(a["params"], dict) and a["params"] for a in answers)  # the driver's answers parse
+    again = smol("ask", "Drive smoothly", "--model", d.alias, "--max-new-tokens", "8", "--rag-k", "0")
+    assert "merging" not in again.stderr  # the merged folder is reused
+
+
+@needs_package
 def test_serve_the_smollm2_gguf(smol, w):
     p = smol.popen("serve", "--model", w / "smol.gguf", "--port", "0", "--role", "mpc", "--name", "smol")
     try:

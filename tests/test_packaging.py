@@ -38,6 +38,8 @@ def test_wheel_holds_code_and_data(wheel):
             for f in (ROOT / d).rglob("*") if f.is_file()}
     assert data - names == set()
     assert "robotxr1_cli/env/sim/presets/nuc2.yaml" in names
+    shipped = {str(f.relative_to(ROOT)) for f in (ROOT / "robotxr1_cli" / "drivers").rglob("*") if f.is_file()}
+    assert "robotxr1_cli/drivers/smollm2-135m-driver/adapter_model.safetensors" in shipped and shipped - names == set()
     assert not any(n.startswith("tests/") or "__pycache__" in n for n in names)
 
 

@@ -1,5 +1,6 @@
 """Rows of docs/results/smollm2-grpo from a run folder of run.sh: each model's B' figures, and SFT+GRPO against SFT
-paired by SFT seed. Usage: python docs/results/smollm2-grpo/summarize.py RUN_FOLDER OUT_FOLDER COMMIT
+paired by SFT seed. Usage: python docs/results/smollm2-grpo/summarize.py RUN_FOLDER OUT_FOLDER COMMIT [COMMAND]
+(COMMAND: how the run was made, default ``bash docs/results/smollm2-grpo/run.sh``)
 
 Writes OUT_FOLDER/smollm2-grpo.json (with the commit and the command, for rxr results-index), OUT_FOLDER/table.md and
 copies each evaluation with its completions into OUT_FOLDER/evals (report.md is written by hand around table.md).
@@ -45,7 +46,7 @@ def ms(xs: list[float]) -> str:
     return f"{statistics.mean(xs):+.1f} ± {statistics.stdev(xs):.1f}" if len(xs) > 1 else f"{xs[0]:+.1f}"
 
 
-def main(run: Path, out: Path, commit: str) -> None:
+def main(run: Path, out: Path, commit: str, command: str = "bash docs/results/smollm2-grpo/run.sh") -> None:
     rows, pairs = [], []
     for sft in sorted(run.glob("sft-s*.f32.json")):
         seed = int(re.search(r"sft-s(\d+)", sft.name).group(1))
@@ -69,7 +70,7 @@ def main(run: Path, out: Path, commit: str) -> None:
     (out / "evals").mkdir(parents=True, exist_ok=True)
     for f in list(run.glob("*.f32.json")) + list(run.glob("*.f32.completions.jsonl")):
         shutil.copyfile(f, out / "evals" / f.name)
-    summary = {"commit": commit, "command": "bash docs/results/smollm2-grpo/run.sh", "protocol": "paper",
+    summary = {"commit": commit, "command": command, "protocol": "paper",
                "headline": headline, "rows": rows, "pairs": pairs, "sft_mean_sd": ms(sft), "grpo_mean_sd": ms(grpo),
                "gain_mean_sd": ms(gains), "closed_loop_helps": helps,
                "seconds": _seconds(run / "log.txt")}
@@ -98,4 +99,4 @@ def _seconds(log: Path) -> int | None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3])
+    main(Path(sys.argv[1]), Path(sys.argv[2]), *sys.argv[3:5])

@@ -88,7 +88,7 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from transformers.utils import logging as hf_logging
 
-    from robotxr1_cli.llm.pretrained import PACKAGED, resolve
+    from robotxr1_cli.llm.pretrained import DRIVERS, PACKAGED, resolve
 
     if threads := env_threads():
         torch.set_num_threads(threads)
@@ -98,7 +98,7 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
     is_local = Path(model_id).exists()
     if not is_local and (model_id.startswith((".", "/", "~")) or model_id.count("/") != 1):
         raise BackendError(f"--model '{model_id}' is not a folder, a hub id (owner/name) or an alias "
-                           f"({', '.join([*HUB_ALIASES, *PACKAGED])}); other choices: default, params:FILE.json, FILE.gguf, "
+                           f"({', '.join([*HUB_ALIASES, *PACKAGED, *DRIVERS])}); other choices: default, params:FILE.json, FILE.gguf, "
                            "openai:MODEL[@URL]")
     dev = pick_device(device)
     dt = pick_dtype(dev, dtype)
