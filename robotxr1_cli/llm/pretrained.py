@@ -176,8 +176,6 @@ def merge_driver(d: ShippedDriver, out: Path, say=None) -> dict:
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from transformers.utils import logging as hf_logging
 
-    from robotxr1_cli.files import atomic_dir
-
     hf_logging.disable_progress_bar()
     hf_logging.set_verbosity_error()
     digest = driver_sha256(d)
@@ -190,11 +188,7 @@ def merge_driver(d: ShippedDriver, out: Path, say=None) -> dict:
     tok = AutoTokenizer.from_pretrained(base)
     info = json.loads((Path(base) / MARKER).read_text()) | {
         "driver": d.alias, "adapter": str(d.adapter), "adapter_sha256": digest, "report": d.report}
-    with atomic_dir(out) as tmp:
-        merged.save_pretrained(tmp)
-        tok.save_pretrained(tmp)
-        info["merged_s"] = round(time.perf_counter() - t0, 1)
-        (Path(tmp) / MARKER).write_text(json.dumps(info, indent=2))
+    write_model_folder(out, merged, tok, info, "merged_s", t0)
     if say:
         say(f"{d.alias}: merged in {info['merged_s']} s (figures: {d.report})")
     return info
@@ -247,8 +241,6 @@ def convert(m: PackagedModel, out: Path, say=None) -> dict:
     from transformers import AutoConfig, AutoModelForCausalLM
     from transformers.utils import logging as hf_logging
 
-    from robotxr1_cli.files import atomic_dir
-
     hf_logging.disable_progress_bar()
     hf_logging.set_verbosity_error()
     src = packaged_gguf(m)
@@ -283,14 +275,21 @@ def convert(m: PackagedModel, out: Path, say=None) -> dict:
     model.generation_config.bos_token_id = tok.bos_token_id
     n_params = sum(p.numel() for p in model.parameters())
     info = asdict(m) | {"gguf": src.name, "parameters": n_params, "converted_s": 0.0}
-    with atomic_dir(out) as tmp:
-        model.save_pretrained(tmp)
-        tok.save_pretrained(tmp)
-        info["converted_s"] = round(time.perf_counter() - t0, 1)
-        (Path(tmp) / MARKER).write_text(json.dumps(info, indent=2))
+    write_model_folder(out, model, tok, info, "converted_s", t0)
     if say:
         say(f"{m.alias}: {n_params / 1e6:.1f} M parameters in {info['converted_s']} s")
     return info
+
+
+def write_model_folder(out: Path, model, tok, info: dict, seconds_key: str, t0: float) -> None:
+    """Model, tokenizer and marker at ``out``, atomically; the marker (written last) gets the seconds since ``t0``."""
+    from robotxr1_cli.files import atomic_dir
+
+    with atomic_dir(out) as tmp:
+        model.save_pretrained(tmp)
+        tok.save_pretrained(tmp)
+        info[seconds_key] = round(time.perf_counter() - t0, 1)
+        (Path(tmp) / MARKER).write_text(json.dumps(info, indent=2))
 
 
 def base_profile(model: str) -> str | None:
