@@ -30,6 +30,7 @@ KINDS: tuple[SpecKind, ...] = (
     SpecKind("params", "params:FILE.json", llm=False, prefix="params:"),
     SpecKind("oracle", "oracle[:FILE.json]", llm=False, prefix="oracle:", bare=("oracle",)),
     SpecKind("memories", "memories[:varied]", llm=False, bare=("memories", "memories:varied")),
+    SpecKind("replay", "replay:COMPLETIONS.jsonl", llm=False, prefix="replay:"),
     SpecKind("fake", "fake:SCRIPT.json", llm=True, prefix="fake:"),
     SpecKind("openai", "openai:MODEL[@BASE_URL]", llm=True, prefix="openai:"),
     SpecKind("gguf", "FILE.gguf", llm=True),

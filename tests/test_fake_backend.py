@@ -92,6 +92,37 @@ def test_eval_control_counts_extraction_failures(script, tmp_path):
     assert rep["behaviours"]["speed"]["improvement_pct"] is None and rep["behaviours"]["speed"]["failures"] == 5
     assert rep["improvement_pct"] == pytest.approx(rep["behaviours"]["reverse"]["improvement_pct"])
     assert len((tmp_path / "c.jsonl").read_text().splitlines()) == 20
+    # the recorded answers, replayed without the model, score the same; --verify adds the twin's verdicts
+    again = tmp_path / "again.json"
+    r = CliRunner().invoke(app, ["eval-control", "--model", f"replay:{tmp_path / 'c.jsonl'}", "--track", "oval",
+                                 "--prompts", "B'", "--workers", "1", "--verify", "--json", str(again)])
+    assert r.exit_code == 0, r.output
+    rep2 = json.loads(again.read_text())
+    assert rep2["behaviours"] == rep["behaviours"] and rep2["extraction_failures"] == 15
+    assert rep2["improvement_pct"] == rep["improvement_pct"]
+    # the five reverse answers (v_max -1) reverse, so the twin's reverse check accepts every one
+    assert rep2["verified"]["rejected"] == 0
+    assert len([p for p in rep2["verified"]["prompts"] if p["ok"]]) == 5
+
+
+def test_replay_refuses_a_file_of_other_prompts_or_no_completions(tmp_path):
+    import subprocess
+    import sys
+
+    from robotxr1_cli.env.behaviours import BehaviourPrompt
+    from robotxr1_cli.sources import ReplayAnswers, resolve_fixed
+
+    rec = tmp_path / "c.jsonl"
+    rec.write_text(json.dumps({"instruction": "Reverse the car", "behaviour": "reverse", "completion": REVERSE}) + "\n")
+    src = resolve_fixed(f"replay:{rec}")
+    assert isinstance(src, ReplayAnswers)
+    assert src.params_for(BehaviourPrompt("reverse", "E_R", 0.0, "Reverse the car ")) == {"v_min": -2.0, "v_max": -1.0}
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(json.dumps({"prompt": "x"}) + "\n")
+    for spec, message in ((rec, "has no answer to the centerline prompt"), (bad, "not a completion record")):
+        p = subprocess.run([sys.executable, "-m", "robotxr1_cli", "eval-control", "--model", f"replay:{spec}",
+                            "--track", "oval", "--workers", "1"], capture_output=True, text=True, timeout=300)
+        assert p.returncode == 1 and message in p.stderr and "Traceback" not in p.stderr
 
 
 def test_decision_judge_and_eval_decision_tables(tmp_path):

@@ -22,6 +22,9 @@ sources answer from tables:
   out (the paper's kind of teacher: plausible, unoptimised);
   ``memories:varied`` draws each value from the range the words allow
   instead of taking its middle (one draw per instruction, reproducible).
+- ``replay:FILE.jsonl``: the answers a model gave, read back from an
+  ``eval-control --completions`` file and parsed again (score them anew
+  without the model, e.g. with ``--verify``).
 
 Every other spec is a language model (``llm.backends.load_backend``),
 adapted to a source by ``llm.roles.MPCTuner``.
@@ -35,9 +38,10 @@ from robotxr1_cli.llm.roles import LLMOptions, MPCTuner
 from robotxr1_cli.modelspec import FIXED_HELP, is_llm_spec, parse_spec
 from robotxr1_cli.sources.base import ParamSource
 from robotxr1_cli.sources.memories import MemoriesTeacher
+from robotxr1_cli.sources.replay import ReplayAnswers
 from robotxr1_cli.sources.tables import DefaultParams, OracleParams, ParamsFile, find_oracle, oracle_cache, shipped_oracle
 
-__all__ = ["ParamSource", "DefaultParams", "ParamsFile", "OracleParams", "MemoriesTeacher", "is_llm_spec",
+__all__ = ["ParamSource", "DefaultParams", "ParamsFile", "OracleParams", "MemoriesTeacher", "ReplayAnswers", "is_llm_spec",
            "resolve_fixed", "resolve_source", "oracle_cache", "shipped_oracle", "find_oracle"]
 
 
@@ -52,6 +56,8 @@ def resolve_fixed(spec: str, track: str = "grand_tour") -> ParamSource:
         return OracleParams(s.arg or None, track=track)
     if s.kind.name == "memories":
         return MemoriesTeacher(varied=s.arg == "varied")
+    if s.kind.name == "replay":
+        return ReplayAnswers(s.arg)
     raise BadConfig(f"--model '{spec}' is a language model, not a fixed table; use {FIXED_HELP}")
 
 
