@@ -39,6 +39,14 @@ def test_frenet_round_trip(name, request):
     # the local search used by the simulator agrees with the global one
     s3, n3 = track.cartesian_to_frenet(x, y, s_guess=s + 0.5)
     assert np.allclose(s3, s2) and np.allclose(n3, n2)
+    # the simulator's case, one guess for a step's few points (read as one window), gives the global answer to the bit,
+    # also where the window would wrap past the start line
+    for s0 in (*rng.uniform(5, track.length - 5, 40), 0.2, track.length - 0.2):
+        ss = s0 + np.linspace(0.0, 0.12, 5)
+        px, py = track.frenet_to_cartesian(ss, rng.uniform(-0.4, 0.4, 5))
+        sa, na = track.cartesian_to_frenet(px, py, s_guess=np.full(5, s0))
+        sb, nb = track.cartesian_to_frenet(px, py)
+        assert np.array_equal(sa, sb) and np.array_equal(na, nb)
 
 
 def test_wall_and_centerline_distances(grand_tour):

@@ -13,6 +13,7 @@ own generated tracks in the same shape, so there is one loader).
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,6 +57,8 @@ class Track:
     centerline_length: float = 0.0
     source: str = ""
     speed_scaling: float = 1.0  # the race stack's velocity scaler: v_ref = speed_scaling * vx
+    _as_lists: tuple[list[float], list[float], list[float]] | None = field(default=None, init=False, repr=False,
+                                                                           compare=False)
 
     # ----- construction -------------------------------------------------
     @classmethod
@@ -159,26 +162,47 @@ class Track:
         else:
             k0 = np.round(np.mod(np.atleast_1d(s_guess), self.length) / self.length * m).astype(int)
             w = int(window / (self.length / m)) + 1
+            lo = int(k0[0]) - w
+            if 0 <= lo and lo + 2 * w < m and (len(k0) == 1 or np.all(k0 == k0[0])):
+                # one window for every point, not wrapping: the same candidates in the same order, read as views
+                # (the simulator's case, a period's points around one guess); the same nearest points to the bit
+                xw, yw = self.x[lo:lo + 2 * w + 1], self.y[lo:lo + 2 * w + 1]
+                d2 = (xw[None, :] - x[:, None]) ** 2 + (yw[None, :] - y[:, None]) ** 2
+                return self._refine(x, y, lo + np.argmin(d2, axis=1), m, x0)
             cand = np.mod(k0[:, None] + np.arange(-w, w + 1)[None, :], m)
         d2 = (self.x[cand] - x[:, None]) ** 2 + (self.y[cand] - y[:, None]) ** 2
-        k = cand[np.arange(len(x)), np.argmin(d2, axis=1)]
-        # refine on the segments before and after the nearest table point
-        best_d2 = np.full(len(x), np.inf)
+        return self._refine(x, y, cand[np.arange(len(x)), np.argmin(d2, axis=1)], m, x0)
+
+    def _refine(self, x: np.ndarray, y: np.ndarray, k: np.ndarray, m: int, x0):
+        """(s, n) of each point, projected on the raceline segments before and after its nearest table point k.
+
+        A point takes the segment after k only where it is strictly nearer than the one before. Plain floats, point
+        by point: for the few points of a simulator step this is several times faster than numpy on tiny arrays,
+        and the same IEEE operations give the same numbers.
+        """
+        tx_, ty_, ts_ = self._lists()
         s_out, n_out = np.empty(len(x)), np.empty(len(x))
-        for a in ((k - 1) % m, k):
-            b = a + 1
-            px, py = self.x[a], self.y[a]
-            tx, ty = self.x[b] - px, self.y[b] - py
-            seg2 = tx * tx + ty * ty
-            t = np.clip(((x - px) * tx + (y - py) * ty) / seg2, 0.0, 1.0)
-            ex, ey = x - (px + t * tx), y - (py + t * ty)
-            d2 = ex * ex + ey * ey
-            better = d2 < best_d2
-            best_d2 = np.where(better, d2, best_d2)
-            s_out = np.where(better, self.s[a] + t * (self.s[b] - self.s[a]), s_out)
-            n_out = np.where(better, (tx * ey - ty * ex) / np.sqrt(seg2), n_out)
+        for i, (xi, yi, ki) in enumerate(zip(x.tolist(), y.tolist(), k.tolist())):
+            best = math.inf
+            for a in ((ki - 1) % m, ki):
+                px, py = tx_[a], ty_[a]
+                dx, dy = tx_[a + 1] - px, ty_[a + 1] - py
+                seg2 = dx * dx + dy * dy
+                t = min(max(((xi - px) * dx + (yi - py) * dy) / seg2, 0.0), 1.0)
+                ex, ey = xi - (px + t * dx), yi - (py + t * dy)
+                d2 = ex * ex + ey * ey
+                if d2 < best:
+                    best = d2
+                    s_out[i] = ts_[a] + t * (ts_[a + 1] - ts_[a])
+                    n_out[i] = (dx * ey - dy * ex) / math.sqrt(seg2)
         s_out = np.mod(s_out, self.length)
         return (s_out, n_out) if len(x) > 1 or np.ndim(x0) else (float(s_out[0]), float(n_out[0]))
+
+    def _lists(self) -> tuple[list[float], list[float], list[float]]:
+        """The raceline table's x, y and s as Python lists, made once (scalar reads from numpy are slow)."""
+        if self._as_lists is None:
+            self._as_lists = (self.x.tolist(), self.y.tolist(), self.s.tolist())
+        return self._as_lists
 
     def straight_start(self, span: float = 3.0) -> float:
         """s at the start of the straightest ``span`` metres: where rollouts begin."""
