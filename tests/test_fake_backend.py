@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from robotxr1_cli.cli import app
-from robotxr1_cli.errors import BackendError, BadConfig
+from robotxr1_cli.errors import BackendError, BadConfig, BadData
 from robotxr1_cli.llm.backends import load_backend
 from robotxr1_cli.llm.backends.base import GenConfig
 from robotxr1_cli.llm.backends.fake import FakeBackend
@@ -117,6 +117,18 @@ def test_replay_refuses_a_file_of_other_prompts_or_no_completions(tmp_path):
     src = resolve_fixed(f"replay:{rec}")
     assert isinstance(src, ReplayAnswers)
     assert src.params_for(BehaviourPrompt("reverse", "E_R", 0.0, "Reverse the car ")) == {"v_min": -2.0, "v_max": -1.0}
+    # recorded without a behaviour, or asked once for words that two behaviours share: matched by the words alone
+    plain = tmp_path / "plain.jsonl"
+    plain.write_text(json.dumps({"instruction": "Back up", "completion": REVERSE}) + "\n")
+    assert ReplayAnswers(plain).params_for(BehaviourPrompt("smooth", "E_S", 0.0, "Back up")) == {"v_min": -2.0, "v_max": -1.0}
+    two = tmp_path / "two.jsonl"
+    two.write_text("".join(json.dumps({"instruction": "Back up", "behaviour": b, "completion": c}) + "\n"
+                           for b, c in (("reverse", REVERSE), ("reverse", "no answer"))))
+    with pytest.raises(BadData, match="a second, different answer"):
+        ReplayAnswers(two)
+    (tmp_path / "empty.jsonl").write_text("\n")
+    with pytest.raises(BadData, match="holds no completions"):
+        ReplayAnswers(tmp_path / "empty.jsonl")
     bad = tmp_path / "bad.jsonl"
     bad.write_text(json.dumps({"prompt": "x"}) + "\n")
     for spec, message in ((rec, "has no answer to the centerline prompt"), (bad, "not a completion record")):

@@ -47,6 +47,32 @@ def test_frenet_round_trip(name, request):
         sa, na = track.cartesian_to_frenet(px, py, s_guess=np.full(5, s0))
         sb, nb = track.cartesian_to_frenet(px, py)
         assert np.array_equal(sa, sb) and np.array_equal(na, nb)
+        assert all(np.array_equal(a, b) for a, b in zip((sa, na), _numpy_refine(track, px, py, sa)))
+
+
+def _numpy_refine(track, x, y, s_near):
+    """The projection refined as numpy arrays (rxr's first implementation), from the table point nearest s_near:
+    Track._refine, in plain floats, must give the same numbers to the bit."""
+    m = len(track.s) - 1
+    k = np.round(s_near / track.length * m).astype(int) % m
+    # the table point nearest each point among k-2..k+2 (s_near is within a table step of the answer)
+    near = np.stack([(k + d) % m for d in (-2, -1, 0, 1, 2)])
+    k = near[np.argmin((track.x[near] - x) ** 2 + (track.y[near] - y) ** 2, axis=0), np.arange(len(x))]
+    best = np.full(len(x), np.inf)
+    s_out, n_out = np.empty(len(x)), np.empty(len(x))
+    for a in ((k - 1) % m, k):
+        b = a + 1
+        px, py = track.x[a], track.y[a]
+        tx, ty = track.x[b] - px, track.y[b] - py
+        seg2 = tx * tx + ty * ty
+        t = np.clip(((x - px) * tx + (y - py) * ty) / seg2, 0.0, 1.0)
+        ex, ey = x - (px + t * tx), y - (py + t * ty)
+        d2 = ex * ex + ey * ey
+        better = d2 < best
+        best = np.where(better, d2, best)
+        s_out = np.where(better, track.s[a] + t * (track.s[b] - track.s[a]), s_out)
+        n_out = np.where(better, (tx * ey - ty * ex) / np.sqrt(seg2), n_out)
+    return np.mod(s_out, track.length), n_out
 
 
 def test_wall_and_centerline_distances(grand_tour):

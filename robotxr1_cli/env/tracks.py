@@ -162,8 +162,10 @@ class Track:
         else:
             k0 = np.round(np.mod(np.atleast_1d(s_guess), self.length) / self.length * m).astype(int)
             w = int(window / (self.length / m)) + 1
-            lo = int(k0[0]) - w
-            if 0 <= lo and lo + 2 * w < m and (len(k0) == 1 or np.all(k0 == k0[0])):
+            if len(k0) == 1 and len(x) > 1:
+                k0 = np.broadcast_to(k0, x.shape)  # one guess for every point
+            lo = int(k0[0]) - w if len(k0) else -1
+            if 0 <= lo and lo + 2 * w < m and np.all(k0 == k0[0]):
                 # one window for every point, not wrapping: the same candidates in the same order, read as views
                 # (the simulator's case, a period's points around one guess); the same nearest points to the bit
                 xw, yw = self.x[lo:lo + 2 * w + 1], self.y[lo:lo + 2 * w + 1]
@@ -181,13 +183,15 @@ class Track:
         and the same IEEE operations give the same numbers.
         """
         tx_, ty_, ts_ = self._lists()
-        s_out, n_out = np.empty(len(x)), np.empty(len(x))
+        s_out, n_out = np.full(len(x), np.nan), np.full(len(x), np.nan)  # NaN where no segment is nearer (NaN input)
         for i, (xi, yi, ki) in enumerate(zip(x.tolist(), y.tolist(), k.tolist())):
             best = math.inf
             for a in ((ki - 1) % m, ki):
                 px, py = tx_[a], ty_[a]
                 dx, dy = tx_[a + 1] - px, ty_[a + 1] - py
                 seg2 = dx * dx + dy * dy
+                if seg2 <= 0.0:  # a repeated table point: no segment to project on
+                    continue
                 t = min(max(((xi - px) * dx + (yi - py) * dy) / seg2, 0.0), 1.0)
                 ex, ey = xi - (px + t * dx), yi - (py + t * dy)
                 d2 = ex * ex + ey * ey

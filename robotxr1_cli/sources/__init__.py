@@ -46,7 +46,7 @@ __all__ = ["ParamSource", "DefaultParams", "ParamsFile", "OracleParams", "Memori
 
 
 def resolve_fixed(spec: str, track: str = "grand_tour") -> ParamSource:
-    """The fixed parameter table a spec names (``modelspec`` kinds default, params, oracle, memories)."""
+    """The fixed parameter table a spec names (``modelspec`` kinds default, params, oracle, memories, replay)."""
     s = parse_spec(spec)
     if s.kind.name == "default":
         return DefaultParams()

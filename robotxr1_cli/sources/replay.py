@@ -36,9 +36,15 @@ class ReplayAnswers(_Fixed):
             self.answers[key] = row["completion"]
         if not self.answers:
             raise BadData(f"{self.path} holds no completions")
+        # by wording alone where it is unambiguous: a model asked the same words under two behaviours is asked once
+        by_text: dict[str, set[str]] = {}
+        for (_, text), answer in self.answers.items():
+            by_text.setdefault(text, set()).add(answer)
+        self.by_text = {text: next(iter(a)) for text, a in by_text.items() if len(a) == 1}
 
     def params_for(self, prompt: BehaviourPrompt) -> dict | None:
-        text = self.answers.get((prompt.behaviour, prompt.prompt.strip()), self.answers.get((None, prompt.prompt.strip())))
+        words = prompt.prompt.strip()
+        text = self.answers.get((prompt.behaviour, words), self.by_text.get(words))
         if text is None:
             raise BadData(f"{self.path} has no answer to the {prompt.behaviour} prompt '{prompt.prompt}'; replay the "
                           "file recorded on this behaviour set (eval-control --prompts SET --completions FILE)")

@@ -15,6 +15,9 @@ from typing import Any, Sequence
 
 from robotxr1_cli.errors import BackendError
 from robotxr1_cli.llm.backends.base import GenConfig, Generation, Messages, TextStream, env_threads
+from robotxr1_cli.modelspec import KINDS
+
+OTHER_SPECS = ", ".join(k.syntax for k in KINDS if k.name not in ("hf", "fake"))  # the --model kinds besides this one
 
 HUB_ALIASES = {
     "qwen2.5-0.5b": "Qwen/Qwen2.5-0.5B-Instruct",
@@ -98,8 +101,7 @@ def load_hf(model_id: str, adapter: str | None = None, device: str | None = None
     is_local = Path(model_id).exists()
     if not is_local and (model_id.startswith((".", "/", "~")) or model_id.count("/") != 1):
         raise BackendError(f"--model '{model_id}' is not a folder, a hub id (owner/name) or an alias "
-                           f"({', '.join([*HUB_ALIASES, *PACKAGED, *DRIVERS])}); other choices: default, params:FILE.json, FILE.gguf, "
-                           "openai:MODEL[@URL]")
+                           f"({', '.join([*HUB_ALIASES, *PACKAGED, *DRIVERS])}); other choices: {OTHER_SPECS}")
     dev = pick_device(device)
     dt = pick_dtype(dev, dtype)
     # a hub id: use the local cache when it has the model; fail fast (no minute of retries) when the hub is unreachable
