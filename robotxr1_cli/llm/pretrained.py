@@ -18,6 +18,7 @@ once into the converted base the same way, under ``$RXR_HOME/models/smollm2-135m
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -151,8 +152,9 @@ def resolve(name: str, say=None) -> str:
     return _once(folder, m.alias, lambda f: is_converted(f, m), lambda: convert(m, folder, say=say))
 
 
+@functools.cache
 def driver_sha256(d: ShippedDriver) -> str:
-    """The shipped adapter's weights' SHA256; BackendError when the install lacks them."""
+    """The shipped adapter's weights' SHA256 (hashed once a process); BackendError when the install lacks them."""
     path = d.adapter / "adapter_model.safetensors"
     if not path.is_file() or not (d.adapter / "adapter_config.json").is_file():
         raise BackendError(f"--model {d.alias}: this install holds no adapter at {d.adapter}; reinstall rxr "

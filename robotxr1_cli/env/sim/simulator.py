@@ -153,7 +153,7 @@ class Simulator:
             self.t_chunks += self.chunks
             return False
         tr = self.track
-        s, n = tr.cartesian_to_frenet(xs[0], xs[1], s_guess=np.full(self.chunks, self.s), window=3.0)
+        s, n = tr.cartesian_to_frenet(xs[0], xs[1], s_guess=self.s, window=3.0)  # one guess for the period's points
         psi = tr.psi_at(s)
         e = (xs[2] - psi + np.pi) % (2 * np.pi) - np.pi
         hit = self._collides(s, n, e)
