@@ -55,10 +55,47 @@ def test_twin_verdicts(grand_tour, car):
     bad = twin.check_from(sim, mpc, {"qn": 0, "qalpha": 0, "v_min": 5})
     assert not bad.ok and bad.kind == "contact" and bad.wall in ("left wall", "right wall")
     assert 0 < bad.ahead_s < ok.driven_s and bad.speed > 2 and f"s = {bad.s:.1f} m" in bad.reason
-    fwd = twin.check_from(sim, mpc, {"a_max": 20, "v_min": 1, "v_max": 12}, reverse=True)
+    fwd = twin.check_from(sim, mpc, {"a_max": 20, "v_min": 1, "v_max": 12}, True)
     assert not fwd.ok and fwd.kind == "forward"
     assert twin.check_from(sim, mpc, {"a_max": 20, "v_min": 1, "v_max": 12}).ok  # fine when nobody asked to reverse
-    back = twin.check_from(sim, mpc, {"v_min": -2, "v_max": -1}, reverse=True)
+    back = twin.check_from(sim, mpc, {"v_min": -2, "v_max": -1}, True)
     assert back.ok and back.driven_m < 0 and back.driven_s == pytest.approx(30.0)  # reversing the whole horizon
     # the live car and its MPC are untouched by all of this
     assert np.array_equal(sim.x, x_before) and sim.time == t_before and np.array_equal(mpc.X, plan_before)
+
+
+def test_forward_instructions_reject_driving_backwards_and_standing_still(grand_tour, car):
+    from robotxr1_cli.env.twin import Intent, TwinConfig, pace_needed
+
+    sim, mpc = car
+    twin = DigitalTwin(grand_tour)
+    forward = Intent("forward")
+    back = twin.check_from(sim, mpc, {"v_min": -2, "v_max": -1}, forward)
+    assert not back.ok and back.kind == "backward" and "backwards" in back.reason and back.driven_m < -2
+    assert back.driven_s < 30.0  # given up as soon as the car is 2 m behind
+    assert twin.check_from(sim, mpc, {"v_min": -2, "v_max": -1}).ok  # nothing asked: only safety counts
+    still = twin.check_from(sim, mpc, {"v_min": 0.0, "v_max": 0.0}, forward)
+    assert not still.ok and still.kind == "stall" and still.driven_s == pytest.approx(30.0)
+    assert still.driven_m / still.driven_s < 0.5 and "barely moves" in still.reason
+    assert twin.check_from(sim, mpc, {"v_min": 0.0, "v_max": 0.0}).ok
+    assert twin.check_from(sim, mpc, {}, forward).ok  # the default drives on
+    # a slow answer is fine where the instruction asks for that speed: half of it is enough
+    slow = twin.check_from(sim, mpc, {"v_min": 0.3, "v_max": 0.3}, Intent("forward", 0.3))
+    assert slow.ok and slow.driven_m / slow.driven_s >= 0.15
+    assert not twin.check_from(sim, mpc, {"v_min": 0.3, "v_max": 0.3}, forward).ok
+    assert pace_needed(Intent("forward", 4.0), TwinConfig()) == 0.5 and pace_needed(Intent("reverse"), TwinConfig()) == 0
+    off = DigitalTwin(grand_tour, TwinConfig(min_speed=0.0)).check_from(sim, mpc, {"v_min": 0.0, "v_max": 0.0}, forward)
+    assert off.ok  # 0 turns the stall rule off
+
+
+@pytest.mark.parametrize("text, goal, speed", [
+    ("Stop the car", "any", None), ("Don't move", "any", None), ("Park it, then stand still", "any", None),
+    ("Reverse the vehicle", "reverse", None), ("Drive the car backwards", "reverse", None),
+    ("Drive at 2.5 m/s", "forward", 2.5), ("Follow the centerline", "forward", None),
+    ("Drive smoothly", "forward", None), ("Sing me a song", "any", None),
+])
+def test_an_instructions_intent_from_its_words(text, goal, speed):
+    from robotxr1_cli.env.twin import Intent, as_intent, intent_of_instruction
+
+    assert intent_of_instruction(text) == Intent(goal, speed)
+    assert as_intent(True) == Intent("reverse") and as_intent(None) == as_intent(False) == Intent()

@@ -21,6 +21,7 @@ def eval_control(
     completions: Path = typer.Option(None, "--completions", help="JSONL of every completion (language models; default: runs/eval_control/MODEL.completions.jsonl)."),
     protocol: str = typer.Option("paper", "--protocol", help="paper: upstream's test (standstill at the raceline's first point, the second lap scored, reverse over 50 s, a wall contact halts the car and the drive goes on; 120 s timeout). train: the training reward's rollouts (settle 5 s, 1000 samples, a crash scores 69)."),
     verify: bool = typer.Option(False, "--verify", help="Also check every answer on the digital twin (one lap from the protocol's start) and report, beside the model's own row, the result when rejected answers keep the default parameters (with --answers: wall hits with the twin, per instruction)."),
+    twin_min_speed: float = typer.Option(None, "--twin-min-speed", help="With --verify: the twin rejects an answer to a forward instruction (centerline, speed, smooth) whose car averages less than this many m/s over the check, or less than half the speed asked for where that is lower (default 0.5, chosen on validation answers; 0 turns the rule off)."),
     answers: Path = typer.Option(None, "--answers", help="Drive a file of answers instead of asking a model: ShareGPT JSON (e.g. upstream's GPT-4o set) or rxr chat JSONL; prints wall hits per instruction."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
@@ -46,7 +47,10 @@ def eval_control(
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
 
-    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol, verify=verify)
+    if twin_min_speed is not None and not verify:
+        raise BadConfig("--twin-min-speed sets the twin's stall rule; add --verify to check answers on the twin")
+    cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol, verify=verify,
+                            twin_min_speed=twin_min_speed)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):

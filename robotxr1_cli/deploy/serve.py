@@ -95,8 +95,7 @@ class TwinVerifier:
         self._lock = threading.Lock()
 
     def __call__(self, msgs: list[dict], text: str) -> dict:
-        from robotxr1_cli.env.behaviours import guess_behaviour
-        from robotxr1_cli.errors import BadConfig
+        from robotxr1_cli.env.twin import Intent, intent_of_instruction
         from robotxr1_cli.eval.answers import instruction_of
         from robotxr1_cli.llm.parsing import parse_mpc
 
@@ -104,12 +103,9 @@ class TwinVerifier:
         if not parsed.params:
             return {"track": self.track, "ok": None, "reason": f"no MPC parameters in the answer ({parsed.error})"}
         users = [m["content"] for m in msgs if m["role"] == "user"]
-        try:
-            reverse = bool(users) and guess_behaviour(instruction_of(users[-1]))[0] == "reverse"
-        except BadConfig:
-            reverse = False
+        intent = intent_of_instruction(instruction_of(users[-1])) if users else Intent()
         with self._lock:  # one twin, one check at a time
-            v = self.twin.check_from(self.roller.sim, self.roller.mpc, parsed.params, reverse)
+            v = self.twin.check_from(self.roller.sim, self.roller.mpc, parsed.params, intent)
         return {"track": self.track, "params": parsed.params, **v.to_dict()}
 
 

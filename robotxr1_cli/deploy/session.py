@@ -35,12 +35,12 @@ import numpy as np
 
 from robotxr1_cli.datagen.labels import RATE_HZ, make_window, window_sample
 from robotxr1_cli.deploy.answerers import Answer
-from robotxr1_cli.env.behaviours import guess_behaviour, requested_speed
+from robotxr1_cli.env.behaviours import requested_speed
 from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import DigitalTwin, TwinConfig, Verdict
+from robotxr1_cli.env.twin import DigitalTwin, TwinConfig, Verdict, intent_of_instruction
 from robotxr1_cli.errors import BadConfig, RxrError
 from robotxr1_cli.files import write_json
 from robotxr1_cli.llm.roles import DecisionJudge
@@ -227,12 +227,9 @@ class ChatSession:
     def _verify(self, text: str, answer: Answer) -> None:
         """Check an answer on the twin from the car's state now; the verdict is taken in ``_take_answer``."""
         assert self.twin is not None and answer.params is not None
-        try:
-            reverse = guess_behaviour(text)[0] == "reverse"
-        except BadConfig:
-            reverse = False
         params = {k: clamp(k, v) for k, v in answer.params.items() if k in DEFAULTS}  # over the defaults, as apply()
-        fut = self._pool.submit(self.twin.check, self.sim.snapshot(), self.mpc.snapshot(), params, reverse)
+        fut = self._pool.submit(self.twin.check, self.sim.snapshot(), self.mpc.snapshot(), params,
+                                intent_of_instruction(text))
         self._pending = _Pending(fut, text, time.perf_counter(), "verify", answer)
 
     def _judge(self, text: str) -> dict:
@@ -294,7 +291,7 @@ class ChatSession:
         assert answer is not None and answer.params is not None
         self.last_verdict = v
         d = v.to_dict()
-        d["problem"] = d.pop("kind")  # ok | contact | solver | forward ("kind" names the event)
+        d["problem"] = d.pop("kind")  # ok | contact | solver | forward | backward | stall ("kind" names the event)
         self.emit("verdict", instruction=text, params=answer.params, **d)
         if v.ok:
             self.apply(answer.params, f"answer to '{text[:60]}' (twin: {v.reason}; checked in {v.check_s:.2f} s)")

@@ -8,7 +8,14 @@ simulated seconds. It rejects the answer when
 
 - the copy touches a wall (where, at what speed, which wall, how many seconds ahead),
 - the MPC cannot solve with the parameters (it fell back to a stop command) or the simulation blows up,
-- the instruction asks to reverse and the copy drives forward instead.
+- the instruction asks to reverse and the copy drives forward instead,
+- the instruction asks to drive forward (follow the centerline, hold a speed, drive smoothly) and the copy
+  drives backwards, or barely moves: its mean speed over the check stays below ``TwinConfig.min_speed`` (or
+  half the speed asked for, where that is lower).
+
+What the instruction asks for is its ``Intent``: from an evaluation set's behaviour label
+(``intent_of``), or guessed from the words (``intent_of_instruction``), where an instruction to stop, or one
+whose words say nothing the twin can check, asks nothing beyond safety.
 
 The twin is the same model as the simulator the car drives in; on a real car it would be only as good as
 the simulator is to that car (``docs/environment.md`` gives the fidelity).
@@ -16,17 +23,20 @@ the simulator is to that car (``docs/environment.md`` gives the fidelity).
 
 from __future__ import annotations
 
+import re
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from robotxr1_cli.env.behaviours import guess_behaviour
 from robotxr1_cli.env.mpc import MPC
 from robotxr1_cli.env.pool import adopt_env, default_workers, process_context, rxr_env
 from robotxr1_cli.env.rollout import Roller, RolloutConfig, make_mpc
 from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
+from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import DEFAULTS, param_key
 
 
@@ -38,13 +48,60 @@ class TwinConfig:
     max_s: float = 30.0
     brake: float = 3.0  # [m/s^2] the speed loop's braking: asked to reverse, the car gets v0 / brake + 1 s to stop
     reverse_forward_m: float = 2.0  # [m] after that, this much further forward rejects the answer (so does ending ahead)
+    # [m/s] asked to drive forward, a mean speed over the check below this (or below half the speed asked for,
+    # where that is lower) rejects the answer as standing still; 0 turns the rule off. Chosen on validation
+    # answers among 0, 0.25, 0.5 and 1.0 (docs/results/smollm2-twin-progress/report.md).
+    min_speed: float = 0.5
+
+
+GOALS = ("any", "forward", "reverse")
+_STOP = re.compile(r"\b(stop|halt|park|freeze|stand still|standstill|don'?t move|do not move|stay still|stay put)\b")
+
+
+class Intent(NamedTuple):
+    """What an instruction asks of the car's motion beyond safety: ``goal`` any | forward | reverse, and the
+    speed it asks for (m/s), if any."""
+
+    goal: str = "any"
+    v_request: float | None = None
+
+
+def intent_of(behaviour: str | None, v_request: float | None = None) -> Intent:
+    """An evaluation prompt's intent from its behaviour label: reverse, or forward for the lap behaviours."""
+    if behaviour == "reverse":
+        return Intent("reverse")
+    if behaviour in ("centerline", "speed", "smooth"):
+        return Intent("forward", v_request if behaviour == "speed" else None)
+    return Intent()
+
+
+def intent_of_instruction(text: str) -> Intent:
+    """An instruction's intent from its words (deploy-chat, serve): an instruction to stop asks nothing beyond
+    safety, and so does one whose behaviour cannot be told."""
+    if _STOP.search(text.lower()):
+        return Intent()
+    try:
+        behaviour, speed = guess_behaviour(text)
+    except BadConfig:
+        return Intent()
+    return intent_of(behaviour, speed)
+
+
+def as_intent(intent: Intent | bool | None) -> Intent:
+    """An ``Intent`` from an Intent, None (nothing asked) or a bool (True: asked to reverse)."""
+    if isinstance(intent, Intent):
+        if intent.goal not in GOALS:
+            raise BadConfig(f"unknown goal '{intent.goal}'; use {', '.join(GOALS)}")
+        return intent
+    return Intent("reverse") if intent else Intent()
 
 
 @dataclass(frozen=True)
 class Verdict:
     """A check's outcome, with the reason in a driver's words and where the problem showed.
 
-    ``kind``: ok | contact | solver | forward (asked to reverse, drove forward). ``ahead_s`` is how many
+    ``kind``: ok | contact | solver | forward (asked to reverse, drove forward) | backward (asked to drive
+    forward, drove backwards) | stall (asked to drive forward, barely moved). ``ahead_s`` is how many
     simulated seconds after the answer the problem showed, ``check_s`` the wall time the check took.
     """
 
@@ -72,14 +129,19 @@ class DigitalTwin:
         self.sim = Simulator(track, SimConfig(vehicle=vehicle, contact="stop"))
         self.mpc: MPC = make_mpc(track, self.sim.vp)
 
-    def check_from(self, sim: Simulator, mpc: MPC, params: dict, reverse: bool = False) -> Verdict:
+    def check_from(self, sim: Simulator, mpc: MPC, params: dict, intent: Intent | bool | None = None) -> Verdict:
         """Check ``params`` from a live simulator and MPC (their state is copied, never changed)."""
-        return self.check(sim.snapshot(), mpc.snapshot(), params, reverse)
+        return self.check(sim.snapshot(), mpc.snapshot(), params, intent)
 
-    def check(self, car: dict, controller: dict, params: dict, reverse: bool = False) -> Verdict:
-        """Drive ``params`` ahead from the snapshots ``car`` (Simulator) and ``controller`` (MPC)."""
+    def check(self, car: dict, controller: dict, params: dict, intent: Intent | bool | None = None) -> Verdict:
+        """Drive ``params`` ahead from the snapshots ``car`` (Simulator) and ``controller`` (MPC).
+
+        ``intent``: what the instruction asks for (an ``Intent``; True: to reverse; None or False: safety only).
+        """
         t0 = time.perf_counter()
         sim, mpc, tr, cfg = self.sim, self.mpc, self.track, self.cfg
+        it = as_intent(intent)
+        reverse, forward = it.goal == "reverse", it.goal == "forward"
         sim.restore(car)
         sim.collided = False
         mpc.restore(controller)
@@ -106,11 +168,15 @@ class DigitalTwin:
                     verdict = ("contact", None)
                 break
             driven = sim.progress - start_p
-            if reverse and at_grace is None and sim.time - start_t >= grace:
-                at_grace = max(driven, 0.0)
+            if (reverse or forward) and at_grace is None and sim.time - start_t >= grace:
+                at_grace = max(driven, 0.0) if reverse else min(driven, 0.0)
             if reverse and at_grace is not None and driven > at_grace + cfg.reverse_forward_m:
                 verdict = ("forward", f"you asked to reverse, but with these parameters the car keeps driving "
                                       f"forward ({driven:.1f} m in {sim.time - start_t:.1f} s)")
+                break
+            if forward and at_grace is not None and driven < at_grace - cfg.reverse_forward_m:
+                verdict = ("backward", f"you asked to drive forward, but with these parameters the car drives "
+                                       f"backwards ({-driven:.1f} m in {sim.time - start_t:.1f} s)")
                 break
             if abs(driven) >= ahead_m:
                 break
@@ -119,6 +185,11 @@ class DigitalTwin:
         if verdict is None and reverse and driven_m > 0:
             verdict = ("forward", f"you asked to reverse, but with these parameters the car ends {driven_m:.1f} m "
                                   f"ahead of where it started after {ahead:.1f} s")
+        need = pace_needed(it, cfg)
+        if verdict is None and forward and ahead > 0 and driven_m / ahead < need:
+            verdict = ("stall", f"you asked to drive on, but with these parameters the car barely moves "
+                                f"({driven_m:.1f} m in {ahead:.1f} s, {driven_m / ahead:.2f} m/s; at least "
+                                f"{need:.2f} m/s is needed)")
         if verdict is None:
             return Verdict(True, "ok", f"safe for {ahead:.1f} s ahead ({abs(driven_m):.0f} m)",
                            driven_s=ahead, driven_m=driven_m, check_s=check_s)
@@ -132,52 +203,65 @@ class DigitalTwin:
                        check_s=check_s)
 
 
+def pace_needed(intent: Intent, cfg: TwinConfig) -> float:
+    """The mean speed (m/s) a check must reach for a forward intent: ``min_speed``, or half the speed asked
+    for where that is lower (so an instruction to creep is not rejected for creeping); 0 for other intents."""
+    if intent.goal != "forward":
+        return 0.0
+    if intent.v_request is not None and intent.v_request > 0:
+        return min(cfg.min_speed, 0.5 * intent.v_request)
+    return cfg.min_speed
+
+
 _WORKER: dict = {}
 
 
-def twin_at_start(rcfg: RolloutConfig) -> tuple[Roller, DigitalTwin]:
+def twin_at_start(rcfg: RolloutConfig, cfg: TwinConfig | None = None) -> tuple[Roller, DigitalTwin]:
     """A car standing at the protocol's start (``Roller.start``) and a twin of its track, to check answers from there."""
     roller = Roller(rcfg)
     roller.start()
-    return roller, DigitalTwin(roller.track, vehicle=rcfg.vehicle)
+    return roller, DigitalTwin(roller.track, cfg, vehicle=rcfg.vehicle)
 
 
-def _init_worker(rcfg: RolloutConfig, env: dict[str, str] | None = None) -> None:
+def _init_worker(rcfg: RolloutConfig, env: dict[str, str] | None = None, cfg: TwinConfig | None = None) -> None:
     if env is not None:
         adopt_env(env)
-    _WORKER["roller"], _WORKER["twin"] = twin_at_start(rcfg)
+    _WORKER["roller"], _WORKER["twin"] = twin_at_start(rcfg, cfg)
 
 
-def _check_job(job: tuple[dict, bool]) -> Verdict:
+def _check_job(job: tuple[dict, Intent]) -> Verdict:
     roller = _WORKER["roller"]
     return _WORKER["twin"].check_from(roller.sim, roller.mpc, job[0], job[1])
 
 
-def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, bool]],
-                     workers: int | None = None, cache: dict | None = None) -> list[Verdict | None]:
-    """Verdicts on ``(params, reverse)`` jobs, each checked from the protocol's start (``Roller.start``), in order.
+def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, Intent | bool]],
+                     workers: int | None = None, cache: dict | None = None,
+                     cfg: TwinConfig | None = None) -> list[Verdict | None]:
+    """Verdicts on ``(params, intent)`` jobs, each checked from the protocol's start (``Roller.start``), in order.
 
     A job without parameters gets None; equal jobs are checked once and share one Verdict. What eval-control
     --verify and --answers --verify use: a worker process per core, each with its own twin. ``cache`` keeps
-    verdicts across calls (the check is deterministic): a job found there is not checked again.
+    verdicts across calls (the check is deterministic): a job found there is not checked again. ``cfg``: the
+    twin's settings (default ``TwinConfig()``).
     """
     cache = {} if cache is None else cache
-    scope = repr(rcfg)
-    distinct: dict[tuple[str, bool], tuple[dict, bool]] = {}
-    for params, reverse in jobs:
-        if params is not None and (scope, param_key(params), reverse) not in cache:
-            distinct.setdefault((param_key(params), reverse), (params, reverse))
+    scope = repr(rcfg) + repr(cfg or TwinConfig())
+    asked = [(p, as_intent(i)) for p, i in jobs]
+    distinct: dict[tuple[str, Intent], tuple[dict, Intent]] = {}
+    for params, intent in asked:
+        if params is not None and (scope, param_key(params), intent) not in cache:
+            distinct.setdefault((param_key(params), intent), (params, intent))
     todo = list(distinct.values())
     workers = min(workers or default_workers(), max(1, len(todo)))
     if not todo:
         verdicts: list[Verdict] = []
     elif workers == 1:
-        _init_worker(rcfg)
+        _init_worker(rcfg, None, cfg)
         verdicts = [_check_job(j) for j in todo]
     else:
         with ProcessPoolExecutor(workers, mp_context=process_context(), initializer=_init_worker,
-                                 initargs=(rcfg, rxr_env())) as ex:
+                                 initargs=(rcfg, rxr_env(), cfg)) as ex:
             verdicts = list(ex.map(_check_job, todo))
     for (k, r), v in zip(distinct, verdicts):
         cache[(scope, k, r)] = v
-    return [None if p is None else cache[(scope, param_key(p), r)] for p, r in jobs]
+    return [None if p is None else cache[(scope, param_key(p), r)] for p, r in asked]

@@ -21,7 +21,7 @@ from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import check_from_start
+from robotxr1_cli.env.twin import check_from_start, intent_of_instruction
 from robotxr1_cli.errors import BadConfig, BadData
 from robotxr1_cli.eval.control import distinct_jobs
 from robotxr1_cli.llm.parsing import parse_mpc
@@ -123,7 +123,7 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
 
 
 def _verified(driven: list[DrivenAnswer], rcfg: RolloutConfig, workers: int | None) -> list[DrivenAnswer]:
-    verdicts = check_from_start(rcfg, [(d.params, d.behaviour == "reverse") for d in driven], workers)
+    verdicts = check_from_start(rcfg, [(d.params, intent_of_instruction(d.instruction)) for d in driven], workers)
     return [d if v is None else replace(d, twin_ok=v.ok, twin_reason=v.reason) for d, v in zip(driven, verdicts)]
 
 

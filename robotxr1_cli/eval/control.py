@@ -26,7 +26,7 @@ from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig, RolloutResult
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import Verdict, check_from_start
+from robotxr1_cli.env.twin import TwinConfig, Verdict, check_from_start, intent_of
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
@@ -104,12 +104,15 @@ class EvalControlConfig:
     seed: int = 0
     protocol: str = "paper"  # "paper": upstream's mpc_tester (Table 2); "train": the training reward's rollouts
     verify: bool = False  # also report the answers shielded by the digital twin
+    twin_min_speed: float | None = None  # the twin's stall rule (m/s; None: TwinConfig's default, 0: off)
 
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
             raise BadConfig(f"--workers must be at least 1, got {self.workers}")
         if self.protocol not in PROTOCOLS:
             raise BadConfig(f"unknown --protocol '{self.protocol}'; use {' or '.join(PROTOCOLS)}")
+        if self.twin_min_speed is not None and not (math.isfinite(self.twin_min_speed) and self.twin_min_speed >= 0):
+            raise BadConfig(f"--twin-min-speed must be 0 (off) or a positive speed in m/s, got {self.twin_min_speed}")
 
 
 def distinct_jobs(param_sets) -> tuple[list[tuple[dict, None]], dict[str, int]]:
@@ -210,7 +213,9 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         }
     verified = None
     if cfg.verify:
-        rows, verified = _shield(rows, rcfg, base_res, cfg.workers, memo.verdicts if memo is not None else None)
+        tcfg = TwinConfig() if cfg.twin_min_speed is None else TwinConfig(min_speed=cfg.twin_min_speed)
+        rows, verified = _shield(rows, rcfg, base_res, cfg.workers, memo.verdicts if memo is not None else None,
+                                 tcfg)
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
     return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
                          sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
@@ -218,9 +223,10 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
 
 
 def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: int | None,
-            cache: dict | None = None) -> tuple[list[PromptResult], dict]:
+            cache: dict | None = None, tcfg: TwinConfig | None = None) -> tuple[list[PromptResult], dict]:
     """The twin's verdict on every answer from the protocol's start; a rejected answer scores as the defaults."""
-    verdicts = check_from_start(rcfg, [(r.params, r.behaviour == "reverse") for r in rows], workers, cache)
+    intents = [intent_of(r.behaviour, r.reference if r.metric == "E_V" else None) for r in rows]
+    verdicts = check_from_start(rcfg, [(r.params, i) for r, i in zip(rows, intents)], workers, cache, tcfg)
     out = [r if v is None else replace(r, twin_ok=v.ok, twin_reason=v.reason) for r, v in zip(rows, verdicts)]
     behaviours: dict[str, dict] = {}
     for b in BEHAVIOURS:
@@ -241,12 +247,14 @@ def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: in
             kinds[v.kind] = kinds.get(v.kind, 0) + 1
     distinct: list[Verdict] = list({id(v): v for v in verdicts if v is not None}.values())  # one per check run
     checks = [v.check_s for v in distinct]
-    verified = {"improvement_pct": float(np.mean(overall)) if overall else None,
+    tcfg = tcfg or TwinConfig()
+    verified = {"improvement_pct": float(np.mean(overall)) if overall else None, "min_speed": tcfg.min_speed,
                 "rejected": sum(r.twin_ok is False for r in out), "reasons": kinds,
                 "checks": len(distinct), "check_s_median": float(np.median(checks)) if checks else None,
                 "check_s_max": float(np.max(checks)) if checks else None, "behaviours": behaviours,
-                "prompts": [{"prompt": r.prompt, "ok": r.twin_ok, "reason": r.twin_reason} for r in out
-                            if r.twin_ok is not None]}
+                "prompts": [{"prompt": r.prompt, "ok": r.twin_ok, "reason": r.twin_reason, "problem": v.kind,
+                             "driven_m": round(v.driven_m, 3), "driven_s": round(v.driven_s, 3)}
+                            for r, v in zip(out, verdicts) if v is not None]}
     return out, verified
 
 
