@@ -178,3 +178,39 @@ def test_served_fake_answers_the_openai_backend(script):
     finally:
         srv.shutdown()
         srv.server_close()
+
+
+def test_eval_control_retry_asks_again_with_the_twins_reason(tmp_path):
+    """--verify --retry: every first answer is rejected (reverse prompts drive forward, the rest stand still); asked
+    again with the twin's reason, the model reverses or keeps the defaults, and the twin accepts those."""
+    rules = {"rules": [
+        {"match": r"(?s)instruction: [^\n]*(revers|backward|back [^\n]*up|retreat).*rejected your last answer",
+         "text": "<answer>new_mpc_params = {'v_min': -1.5, 'v_max': -0.5}</answer>"},
+        {"match": "rejected your last answer", "text": "<answer>new_mpc_params = {'v_min': 1}</answer>"},  # the default
+        {"match": r"instruction: [^\n]*(revers|backward|back [^\n]*up|retreat)",
+         "text": "<answer>new_mpc_params = {'v_min': 1, 'v_max': 3}</answer>"}],
+        "default": "<answer>new_mpc_params = {'v_min': 0, 'v_max': 0}</answer>"}
+    f = tmp_path / "script.json"
+    f.write_text(json.dumps(rules))
+    out, comp = tmp_path / "r.json", tmp_path / "c.jsonl"
+    r = CliRunner().invoke(app, ["eval-control", "--model", f"fake:{f}", "--track", "oval", "--prompts", "B'",
+                                 "--rag-k", "0", "--workers", "1", "--verify", "--retry", "1", "--json", str(out),
+                                 "--completions", str(comp)])
+    assert r.exit_code == 0, r.output
+    ver = json.loads(out.read_text())["verified"]
+    assert ver["rejected"] == 20 and ver["reasons"] == {"forward": 5, "stall": 15}
+    assert ver["improvement_pct"] == 0.0  # every answer rejected: the defaults everywhere
+    rt = ver["retry"]
+    assert rt["retries"] == 1 and rt["asked_again"] == 20 and rt["accepted_after_retry"] == 20 and rt["rejected"] == 0
+    assert rt["behaviours"]["reverse"]["improvement_pct"] > 50  # the second answers reverse
+    assert rt["behaviours"]["centerline"]["improvement_pct"] == 0.0  # the defaults, asked for by the model this time
+    assert all("simulation check rejected" not in p["prompt"] for p in rt["prompts"])  # scored on the prompt as set
+    asked = [json.loads(line)["instruction"] for line in comp.read_text().splitlines()]
+    assert len(asked) == 40 and sum("rejected your last answer" in a for a in asked) == 20
+    assert "overall improvement with the twin and up to 1 retries" in r.output
+    for extra, message in ((["--model", f"replay:{comp}", "--verify", "--retry", "1"], "hold only the first answers"),
+                           (["--model", f"fake:{f}", "--retry", "1"], "add --verify"),
+                           (["--model", f"fake:{f}", "--twin-min-speed", "0.3"], "add --verify"),
+                           (["--model", f"fake:{f}", "--verify", "--twin-min-speed", "-1"], "--twin-min-speed must be")):
+        r = CliRunner().invoke(app, ["eval-control", "--track", "oval", "--workers", "1", *extra])
+        assert r.exit_code != 0 and message in (r.output + str(r.exception)), (extra, r.output)

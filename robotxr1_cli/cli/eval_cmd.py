@@ -22,6 +22,7 @@ def eval_control(
     protocol: str = typer.Option("paper", "--protocol", help="paper: upstream's test (standstill at the raceline's first point, the second lap scored, reverse over 50 s, a wall contact halts the car and the drive goes on; 120 s timeout). train: the training reward's rollouts (settle 5 s, 1000 samples, a crash scores 69)."),
     verify: bool = typer.Option(False, "--verify", help="Also check every answer on the digital twin (one lap from the protocol's start) and report, beside the model's own row, the result when rejected answers keep the default parameters (with --answers: wall hits with the twin, per instruction)."),
     twin_min_speed: float = typer.Option(None, "--twin-min-speed", help="With --verify: the twin rejects an answer to a forward instruction (centerline, speed, smooth) whose car averages less than this many m/s over the check, or less than half the speed asked for where that is lower (default 0.5, chosen on validation answers; 0 turns the rule off)."),
+    retry: int = typer.Option(0, "--retry", help="With --verify: ask again, up to N times, for each answer the twin rejects, with its reason in the prompt (as deploy-chat --retry does); the first answer it accepts drives, one rejected every time keeps the defaults. Reported beside the twin's row."),
     answers: Path = typer.Option(None, "--answers", help="Drive a file of answers instead of asking a model: ShareGPT JSON (e.g. upstream's GPT-4o set) or rxr chat JSONL; prints wall hits per instruction."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,
@@ -39,6 +40,9 @@ def eval_control(
 
     ensure([track])  # a generated family's track (mixed-3) is written on first use
 
+    if retry and (answers is not None or model.startswith("replay:")):
+        raise BadConfig("--retry asks the model again with the twin's reason; --answers and replay: hold only the "
+                        "first answers, so pass a model that can answer")
     if answers is not None:
         if model != "default":
             raise BadConfig("pass --answers FILE or --model, not both: --answers drives the file's own answers")
@@ -50,7 +54,7 @@ def eval_control(
     if twin_min_speed is not None and not verify:
         raise BadConfig("--twin-min-speed sets the twin's stall rule; add --verify to check answers on the twin")
     cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol, verify=verify,
-                            twin_min_speed=twin_min_speed)
+                            twin_min_speed=twin_min_speed, retries=retry)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
     trk = load_track(cfg.track)  # fail fast on a bad --track before loading a model
     with console.status(f"loading {model}"):
@@ -169,6 +173,14 @@ def _print_verified(report) -> None:
     console.print(f"[bold]overall improvement with the twin: {_fmt(ver['improvement_pct'], '+.1f')} %[/]   "
                   f"rejected: {ver['rejected']} ({why})   checks: {ver['checks']}, "
                   f"median {_fmt(ver['check_s_median'], '.2f')} s, max {_fmt(ver['check_s_max'], '.2f')} s each")
+    rt = ver.get("retry")
+    if rt:
+        for p in rt["prompts"]:
+            got = "accepted" if p["ok"] else f"still rejected: {p['reason']}"
+            console.print(f"  asked again ({p['asked_again']}x): {p['prompt'][:60]!r}: {p['params']} {got}")
+        console.print(f"[bold]overall improvement with the twin and up to {rt['retries']} retries: "
+                      f"{_fmt(rt['improvement_pct'], '+.1f')} %[/]   asked again: {rt['asked_again']}   "
+                      f"accepted after a retry: {rt['accepted_after_retry']}   still rejected: {rt['rejected']}")
 
 
 def eval_decision(

@@ -40,7 +40,7 @@ from robotxr1_cli.env.metrics import rmse
 from robotxr1_cli.env.rollout import drive, make_mpc, start_mpc
 from robotxr1_cli.env.sim.simulator import COL, SimConfig, Simulator
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import DigitalTwin, TwinConfig, Verdict, intent_of_instruction
+from robotxr1_cli.env.twin import DigitalTwin, TwinConfig, Verdict, intent_of_instruction, rejection_feedback, with_feedback
 from robotxr1_cli.errors import BadConfig, RxrError
 from robotxr1_cli.files import write_json
 from robotxr1_cli.llm.roles import DecisionJudge
@@ -218,7 +218,7 @@ class ChatSession:
             self._queued = (kind, text, feedback)
             return
         if kind == "mpc":
-            prompt = text if not feedback else f"{text}\n({feedback})"
+            prompt = text if not feedback else with_feedback(text, feedback)
             fut = self._pool.submit(self.answerer.answer, prompt)
         else:
             fut = self._pool.submit(self._judge, text)
@@ -299,9 +299,7 @@ class ChatSession:
         self.message(f"rejected the answer: {v.reason}; the car keeps its parameters", "warning")
         if self._retries_left > 0 and text == self.instruction:
             self._retries_left -= 1
-            shown = ", ".join(f"'{k}': {x:g}" for k, x in answer.params.items())
-            self._ask("mpc", text, feedback=f"A simulation check rejected your last answer {{{shown}}}: {v.reason}. "
-                                            "Give parameters that avoid this.")
+            self._ask("mpc", text, feedback=rejection_feedback(answer.params, v.reason))
 
     @property
     def thinking(self) -> bool:

@@ -203,6 +203,17 @@ class DigitalTwin:
                        check_s=check_s)
 
 
+def rejection_feedback(params: dict, reason: str) -> str:
+    """What a model is told when the twin rejected its answer (deploy-chat --retry, eval-control --retry)."""
+    shown = ", ".join(f"'{k}': {x:g}" for k, x in params.items())
+    return f"A simulation check rejected your last answer {{{shown}}}: {reason}. Give parameters that avoid this."
+
+
+def with_feedback(instruction: str, feedback: str) -> str:
+    """The instruction asked again with a note: the instruction's line, then the note in brackets."""
+    return f"{instruction}\n({feedback})"
+
+
 def pace_needed(intent: Intent, cfg: TwinConfig) -> float:
     """The mean speed (m/s) a check must reach for a forward intent: ``min_speed``, or half the speed asked
     for where that is lower (so an instruction to creep is not rejected for creeping); 0 for other intents."""

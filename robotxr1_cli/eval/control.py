@@ -26,7 +26,7 @@ from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import PROTOCOLS, RolloutConfig, RolloutResult
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import TwinConfig, Verdict, check_from_start, intent_of
+from robotxr1_cli.env.twin import TwinConfig, Verdict, check_from_start, intent_of, rejection_feedback, with_feedback
 from robotxr1_cli.errors import BadConfig
 from robotxr1_cli.params import param_key
 from robotxr1_cli.sources import ParamSource, resolve_source
@@ -105,6 +105,7 @@ class EvalControlConfig:
     protocol: str = "paper"  # "paper": upstream's mpc_tester (Table 2); "train": the training reward's rollouts
     verify: bool = False  # also report the answers shielded by the digital twin
     twin_min_speed: float | None = None  # the twin's stall rule (m/s; None: TwinConfig's default, 0: off)
+    retries: int = 0  # with verify: a rejected answer is asked again this many times, with the twin's reason
 
     def __post_init__(self):
         if self.workers is not None and self.workers < 1:
@@ -113,6 +114,10 @@ class EvalControlConfig:
             raise BadConfig(f"unknown --protocol '{self.protocol}'; use {' or '.join(PROTOCOLS)}")
         if self.twin_min_speed is not None and not (math.isfinite(self.twin_min_speed) and self.twin_min_speed >= 0):
             raise BadConfig(f"--twin-min-speed must be 0 (off) or a positive speed in m/s, got {self.twin_min_speed}")
+        if self.retries < 0:
+            raise BadConfig(f"--retry must be 0 or more, got {self.retries}")
+        if self.retries and not self.verify:
+            raise BadConfig("--retry asks again when the twin rejects an answer; add --verify")
 
 
 def distinct_jobs(param_sets) -> tuple[list[tuple[dict, None]], dict[str, int]]:
@@ -216,6 +221,8 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
         tcfg = TwinConfig() if cfg.twin_min_speed is None else TwinConfig(min_speed=cfg.twin_min_speed)
         rows, verified = _shield(rows, rcfg, base_res, cfg.workers, memo.verdicts if memo is not None else None,
                                  tcfg)
+        if cfg.retries:
+            verified["retry"] = _retry(rows, prompts, model, rcfg, track, base_res, cfg, tcfg, memo)
     imps = [v["improvement_pct"] for v in behaviours.values() if v["improvement_pct"] is not None]
     return ControlReport(cfg.track, getattr(model, "name", cfg.model), float(np.mean(imps)) if imps else None,
                          sum(v["failures"] for v in behaviours.values()), round(time.perf_counter() - t0, 2), len(jobs),
@@ -225,22 +232,10 @@ def run_eval_control(cfg: EvalControlConfig, model: ParamSource | None = None, p
 def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: int | None,
             cache: dict | None = None, tcfg: TwinConfig | None = None) -> tuple[list[PromptResult], dict]:
     """The twin's verdict on every answer from the protocol's start; a rejected answer scores as the defaults."""
-    intents = [intent_of(r.behaviour, r.reference if r.metric == "E_V" else None) for r in rows]
+    intents = [intent_of(r.behaviour, _v_request(r)) for r in rows]
     verdicts = check_from_start(rcfg, [(r.params, i) for r, i in zip(rows, intents)], workers, cache, tcfg)
     out = [r if v is None else replace(r, twin_ok=v.ok, twin_reason=v.reason) for r, v in zip(rows, verdicts)]
-    behaviours: dict[str, dict] = {}
-    for b in BEHAVIOURS:
-        ok = [r for r in out if r.behaviour == b and not r.extraction_failure]
-        if not [r for r in out if r.behaviour == b]:
-            continue
-        # a rejected answer keeps the defaults: the default's error, no improvement, the default's contacts
-        errs = [r.error if r.twin_ok and r.error is not None else r.baseline for r in ok]
-        imps = [r.improvement_pct if r.twin_ok and r.improvement_pct is not None else 0.0 for r in ok]
-        behaviours[b] = {"error": float(np.mean(errs)) if ok else None,
-                         "improvement_pct": float(np.mean(imps)) if ok else None,
-                         "rejected": sum(not r.twin_ok for r in ok),
-                         "wall_hits": sum(bool(r.contacts) if r.twin_ok else bool(base_res.contacts) for r in ok)}
-    overall = [float(v["improvement_pct"]) for v in behaviours.values() if v["improvement_pct"] is not None]
+    behaviours, overall = _shielded(out, base_res)
     kinds: dict[str, int] = {}
     for v in verdicts:
         if v is not None and not v.ok:
@@ -256,6 +251,71 @@ def _shield(rows: list[PromptResult], rcfg: RolloutConfig, base_res, workers: in
                              "driven_m": round(v.driven_m, 3), "driven_s": round(v.driven_s, 3)}
                             for r, v in zip(out, verdicts) if v is not None]}
     return out, verified
+
+
+def _shielded(out: list[PromptResult], base_res) -> tuple[dict[str, dict], list[float]]:
+    """Per behaviour, the result when every answer the twin rejected keeps the defaults; the behaviours' figures."""
+    behaviours: dict[str, dict] = {}
+    for b in BEHAVIOURS:
+        ok = [r for r in out if r.behaviour == b and not r.extraction_failure]
+        if not [r for r in out if r.behaviour == b]:
+            continue
+        # a rejected answer keeps the defaults: the default's error, no improvement, the default's contacts
+        errs = [r.error if r.twin_ok and r.error is not None else r.baseline for r in ok]
+        imps = [r.improvement_pct if r.twin_ok and r.improvement_pct is not None else 0.0 for r in ok]
+        behaviours[b] = {"error": float(np.mean(errs)) if ok else None,
+                         "improvement_pct": float(np.mean(imps)) if ok else None,
+                         "rejected": sum(not r.twin_ok for r in ok),
+                         "wall_hits": sum(bool(r.contacts) if r.twin_ok else bool(base_res.contacts) for r in ok)}
+    overall = [float(v["improvement_pct"]) for v in behaviours.values() if v["improvement_pct"] is not None]
+    return behaviours, overall
+
+
+def _retry(rows: list[PromptResult], prompts: list[BehaviourPrompt], model: ParamSource, rcfg: RolloutConfig,
+           track, base_res, cfg: EvalControlConfig, tcfg: TwinConfig, memo: EvalMemo | None) -> dict:
+    """deploy-chat's --retry on the set: each answer the twin rejected is asked again with the twin's reason in
+    the prompt, up to ``cfg.retries`` times; the first answer it accepts drives, and one it rejects every time
+    keeps the defaults. Scored on the original prompt, as the first answers are."""
+    cur, asked = list(rows), [0] * len(rows)
+    for _ in range(cfg.retries):
+        todo = [i for i, r in enumerate(cur) if r.twin_ok is False and r.params is not None]
+        if not todo:
+            break
+        again = [replace(prompts[i], prompt=with_feedback(prompts[i].prompt,
+                                                          rejection_feedback(cur[i].params or {}, cur[i].twin_reason or "")))
+                 for i in todo]
+        answers: list[dict | None] = []
+        for k in range(0, len(again), GEN_BATCH):
+            answers += model.params_for_batch(again[k:k + GEN_BATCH])
+        for i in todo:
+            asked[i] += 1
+        new = [(i, p) for i, p in zip(todo, answers) if p is not None]  # no parameters: the rejected answer stands
+        if not new:
+            continue
+        jobs, index = distinct_jobs([p for _, p in new])
+        results = (rollout_many(rcfg, jobs, cfg.workers, keep_trace=True) if memo is None
+                   else memo.drive(rcfg, jobs, cfg.workers))
+        verdicts = check_from_start(rcfg, [(p, intent_of(prompts[i].behaviour, _v_request(prompts[i])))
+                                           for i, p in new], cfg.workers,
+                                    memo.verdicts if memo is not None else None, tcfg)
+        for (i, p), v in zip(new, verdicts):
+            res = results[index[param_key(p)]]
+            err = prompt_error(res, prompts[i], track)
+            cur[i] = replace(cur[i], params=p, error=err, improvement_pct=improvement(cur[i].baseline, err),
+                             crashed=res.crashed, contacts=res.contacts, solver_failures=res.solver_failures,
+                             twin_ok=v is not None and v.ok, twin_reason=None if v is None else v.reason)
+    behaviours, overall = _shielded(cur, base_res)
+    return {"retries": cfg.retries, "improvement_pct": float(np.mean(overall)) if overall else None,
+            "asked_again": sum(asked), "accepted_after_retry": sum(bool(n) and bool(r.twin_ok) for n, r in zip(asked, cur)),
+            "rejected": sum(r.twin_ok is False for r in cur), "behaviours": behaviours,
+            "prompts": [{"prompt": r.prompt, "asked_again": n, "ok": r.twin_ok, "reason": r.twin_reason,
+                         "params": r.params, "improvement_pct": r.improvement_pct}
+                        for r, n in zip(cur, asked) if n]}
+
+
+def _v_request(prompt: BehaviourPrompt | PromptResult) -> float | None:
+    """The speed a prompt asks for (E_V's reference), for the twin's stall rule."""
+    return prompt.reference if prompt.metric == "E_V" else None
 
 
 def _finite(x):
