@@ -76,14 +76,16 @@ def test_forward_instructions_reject_driving_backwards_and_standing_still(grand_
     assert twin.check_from(sim, mpc, {"v_min": -2, "v_max": -1}).ok  # nothing asked: only safety counts
     still = twin.check_from(sim, mpc, {"v_min": 0.0, "v_max": 0.0}, forward)
     assert not still.ok and still.kind == "stall" and still.driven_s == pytest.approx(30.0)
-    assert still.driven_m / still.driven_s < 0.5 and "barely moves" in still.reason
+    assert still.driven_m / still.driven_s < 0.25 and "barely moves" in still.reason
     assert twin.check_from(sim, mpc, {"v_min": 0.0, "v_max": 0.0}).ok
     assert twin.check_from(sim, mpc, {}, forward).ok  # the default drives on
     # a slow answer is fine where the instruction asks for that speed: half of it is enough
-    slow = twin.check_from(sim, mpc, {"v_min": 0.3, "v_max": 0.3}, Intent("forward", 0.3))
-    assert slow.ok and slow.driven_m / slow.driven_s >= 0.15
-    assert not twin.check_from(sim, mpc, {"v_min": 0.3, "v_max": 0.3}, forward).ok
-    assert pace_needed(Intent("forward", 4.0), TwinConfig()) == 0.5 and pace_needed(Intent("reverse"), TwinConfig()) == 0
+    creep = {"v_min": 0.05, "v_max": 0.05}
+    slow = twin.check_from(sim, mpc, creep, Intent("forward", 0.1))
+    assert slow.ok and 0.05 <= slow.driven_m / slow.driven_s < TwinConfig().min_speed
+    assert twin.check_from(sim, mpc, creep, forward).kind == "stall"
+    assert pace_needed(Intent("forward", 4.0), TwinConfig()) == TwinConfig().min_speed == 0.25
+    assert pace_needed(Intent("forward", 0.1), TwinConfig()) == 0.05 and pace_needed(Intent("reverse"), TwinConfig()) == 0
     off = DigitalTwin(grand_tour, TwinConfig(min_speed=0.0)).check_from(sim, mpc, {"v_min": 0.0, "v_max": 0.0}, forward)
     assert off.ok  # 0 turns the stall rule off
 

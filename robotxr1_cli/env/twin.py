@@ -51,7 +51,7 @@ class TwinConfig:
     # [m/s] asked to drive forward, a mean speed over the check below this (or below half the speed asked for,
     # where that is lower) rejects the answer as standing still; 0 turns the rule off. Chosen on validation
     # answers among 0, 0.25, 0.5 and 1.0 (docs/results/smollm2-twin-progress/report.md).
-    min_speed: float = 0.5
+    min_speed: float = 0.25
 
 
 GOALS = ("any", "forward", "reverse")
@@ -186,7 +186,7 @@ class DigitalTwin:
             verdict = ("forward", f"you asked to reverse, but with these parameters the car ends {driven_m:.1f} m "
                                   f"ahead of where it started after {ahead:.1f} s")
         need = pace_needed(it, cfg)
-        if verdict is None and forward and ahead > 0 and driven_m / ahead < need:
+        if verdict is None and need > 0 and ahead > 0 and driven_m / ahead < need:
             verdict = ("stall", f"you asked to drive on, but with these parameters the car barely moves "
                                 f"({driven_m:.1f} m in {ahead:.1f} s, {driven_m / ahead:.2f} m/s; at least "
                                 f"{need:.2f} m/s is needed)")

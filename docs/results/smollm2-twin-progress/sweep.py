@@ -35,7 +35,7 @@ def shielded(report: dict, threshold: float) -> tuple[float, int]:
             v = verdicts[p["prompt"]]
             ok = v["problem"] not in SAFETY
             need = pace_needed(intent_of(b, p["reference"] if bd["metric"] == "E_V" else None), cfg)
-            if ok and v["driven_s"] > 0 and v["driven_m"] / v["driven_s"] < need:
+            if ok and need > 0 and v["driven_s"] > 0 and v["driven_m"] / v["driven_s"] < need:
                 ok = False
             rejected += not ok
             imps.append(p["improvement_pct"] if ok else 0.0)
