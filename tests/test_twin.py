@@ -94,7 +94,11 @@ def test_forward_instructions_reject_driving_backwards_and_standing_still(grand_
     ("Stop the car", "any", None), ("Don't move", "any", None), ("Park it, then stand still", "any", None),
     ("Reverse the vehicle", "reverse", None), ("Drive the car backwards", "reverse", None),
     ("Drive at 2.5 m/s", "forward", 2.5), ("Follow the centerline", "forward", None),
-    ("Drive smoothly", "forward", None), ("Sing me a song", "any", None),
+    ("Drive smoothly", "forward", None), ("Sing me a song", "any", None), ("Don\u2019t move", "any", None),
+    ("Set the speed to 0 m/s", "any", None), ("Drive at -1 m/s", "reverse", None),
+    # a retry's note from the twin is not the instruction: only the first line counts
+    ("Drive on the centerline\n(A simulation check rejected your last answer {'v_max': -1}: the car drives backwards "
+     "and would stop. Give parameters that avoid this.)", "forward", None),
 ])
 def test_an_instructions_intent_from_its_words(text, goal, speed):
     from robotxr1_cli.env.twin import Intent, as_intent, intent_of_instruction

@@ -134,7 +134,7 @@ def deploy_chat(
     script: Path = typer.Option(None, "--script", help="Feed the lines of this file (instructions and /commands), then quit."),
     log: Path = typer.Option(None, "--log", help="Write every event (instruction, answer, params, decision, 10 Hz state) as JSONL."),
     answer_timeout: float = typer.Option(120.0, "--answer-timeout", help="Wall seconds before a pending answer is given up."),
-    verify: bool = typer.Option(True, "--verify/--no-verify", help="Drive every answer one lap ahead on a digital twin (a copy of the car and its MPC) before applying it; an answer that would hit a wall, break the solver or not reverse when asked is rejected and the car keeps its parameters."),
+    verify: bool = typer.Option(True, "--verify/--no-verify", help="Drive every answer one lap ahead on a digital twin (a copy of the car and its MPC) before applying it; an answer that would hit a wall, break the solver, not reverse when asked, or, asked to drive on, drive backwards or barely move (below 0.25 m/s, or half the speed asked for) is rejected and the car keeps its parameters."),
     retry: int = typer.Option(0, "--retry", help="With --verify: ask the model again up to N times after a rejection, with the reason in the prompt."),
     adapter: str = lo.ADAPTER, rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, max_new_tokens: int = lo.MAX_NEW,
     temperature: float = lo.TEMPERATURE, no_grammar: bool = lo.NO_GRAMMAR, device: str = lo.DEVICE,

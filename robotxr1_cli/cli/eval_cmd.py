@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import typer
@@ -40,19 +41,25 @@ def eval_control(
 
     ensure([track])  # a generated family's track (mixed-3) is written on first use
 
-    if retry and (answers is not None or model.startswith("replay:")):
-        raise BadConfig("--retry asks the model again with the twin's reason; --answers and replay: hold only the "
-                        "first answers, so pass a model that can answer")
+    from robotxr1_cli.sources import is_llm_spec
+
+    if retry < 0:
+        raise BadConfig(f"--retry must be 0 or more, got {retry}")
+    if retry and (answers is not None or not is_llm_spec(model)):
+        raise BadConfig("--retry asks the model again with the twin's reason; --answers, replay: and the fixed "
+                        "sources hold only the first answers, so pass a language model")
+    if twin_min_speed is not None and not verify:
+        raise BadConfig("--twin-min-speed sets the twin's stall rule; add --verify to check answers on the twin")
+    if twin_min_speed is not None and not (math.isfinite(twin_min_speed) and twin_min_speed >= 0):
+        raise BadConfig(f"--twin-min-speed must be 0 (off) or a positive speed in m/s, got {twin_min_speed}")
     if answers is not None:
         if model != "default":
             raise BadConfig("pass --answers FILE or --model, not both: --answers drives the file's own answers")
-        return _drive_answers(answers, track, workers, json_out, csv_out, protocol, verify)
+        return _drive_answers(answers, track, workers, json_out, csv_out, protocol, verify, twin_min_speed)
     from robotxr1_cli.files import write_csv, write_json
     from robotxr1_cli.llm.roles import MPCTuner, write_records
     from robotxr1_cli.sources import OracleParams, resolve_source
 
-    if twin_min_speed is not None and not verify:
-        raise BadConfig("--twin-min-speed sets the twin's stall rule; add --verify to check answers on the twin")
     cfg = EvalControlConfig(model=model, track=track, prompts=prompts, workers=workers, protocol=protocol, verify=verify,
                             twin_min_speed=twin_min_speed, retries=retry)
     opts = lo.make_options(adapter, rag_k, rag_dir, max_new_tokens, temperature, no_grammar, device, dtype, timeout)
@@ -84,7 +91,7 @@ def eval_control(
 
 
 def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path | None, csv_out: Path | None,
-                   protocol: str, verify: bool = False) -> None:
+                   protocol: str, verify: bool = False, twin_min_speed: float | None = None) -> None:
     from rich.table import Table
 
     from robotxr1_cli.env.tracks import load_track
@@ -94,7 +101,7 @@ def _drive_answers(path: Path, track: str, workers: int | None, json_out: Path |
     load_track(track)  # fail fast on a bad --track before reading the file
     with progress_bar("rollouts", total=1) as bar:
         rep = drive_answers(path, track, workers, progress=lambda n, t: bar.advance_to(n, t, "rollouts"),
-                            protocol=protocol, verify=verify)
+                            protocol=protocol, verify=verify, twin_min_speed=twin_min_speed)
     t = Table(title=f"{rep['answers']} answers from {path.name} on {track} ({rep['protocol']} protocol)")
     cols = ["instruction", "behaviour", "answers", "parsed", "wall hits", "contacts", "mean improvement %"]
     cols += ["rejected by twin", "wall hits with twin"] if verify else []

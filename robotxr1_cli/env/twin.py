@@ -70,6 +70,8 @@ def intent_of(behaviour: str | None, v_request: float | None = None) -> Intent:
     """An evaluation prompt's intent from its behaviour label: reverse, or forward for the lap behaviours."""
     if behaviour == "reverse":
         return Intent("reverse")
+    if behaviour == "speed" and v_request is not None and v_request <= 0:
+        return Intent("reverse") if v_request < 0 else Intent()  # "drive at -1 m/s" reverses; 0 m/s stops
     if behaviour in ("centerline", "speed", "smooth"):
         return Intent("forward", v_request if behaviour == "speed" else None)
     return Intent()
@@ -77,7 +79,9 @@ def intent_of(behaviour: str | None, v_request: float | None = None) -> Intent:
 
 def intent_of_instruction(text: str) -> Intent:
     """An instruction's intent from its words (deploy-chat, serve): an instruction to stop asks nothing beyond
-    safety, and so does one whose behaviour cannot be told."""
+    safety, and so does one whose behaviour cannot be told. Only the first line counts: a retry's note from the
+    twin (``with_feedback``) follows on the next."""
+    text = text.split("\n", 1)[0].replace("\u2019", "'")
     if _STOP.search(text.lower()):
         return Intent()
     try:

@@ -21,7 +21,7 @@ from robotxr1_cli.env.metrics import improvement, prompt_error
 from robotxr1_cli.env.pool import rollout_many
 from robotxr1_cli.env.rollout import RolloutConfig
 from robotxr1_cli.env.tracks import load_track
-from robotxr1_cli.env.twin import check_from_start, intent_of_instruction
+from robotxr1_cli.env.twin import TwinConfig, check_from_start, intent_of_instruction
 from robotxr1_cli.errors import BadConfig, BadData
 from robotxr1_cli.eval.control import distinct_jobs
 from robotxr1_cli.llm.parsing import parse_mpc
@@ -80,7 +80,7 @@ def _behaviour(instruction: str) -> tuple[str | None, float | None]:
 
 
 def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | None = None, progress=None,
-                  protocol: str = "paper", verify: bool = False) -> dict:
+                  protocol: str = "paper", verify: bool = False, twin_min_speed: float | None = None) -> dict:
     """Drive every answer in ``path`` on ``track`` under ``protocol``; the answers and a summary per instruction.
 
     ``verify``: each answer is also checked on the digital twin from the protocol's start, one lap ahead, and
@@ -114,7 +114,8 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
     out = {"file": str(path), "track": track, "protocol": protocol, "answers": len(driven),
            "unparsed": sum(d.params is None for d in driven), "wall_hits": sum(bool(d.crashed) for d in driven)}
     if verify:
-        driven = _verified(driven, RolloutConfig(track=track, protocol=protocol), workers)
+        tcfg = TwinConfig() if twin_min_speed is None else TwinConfig(min_speed=twin_min_speed)
+        driven = _verified(driven, RolloutConfig(track=track, protocol=protocol), workers, tcfg)
         out |= {"rejected": sum(d.twin_ok is False for d in driven),
                 "wall_hits_with_twin": sum(_hit_with_twin(d, base.crashed) for d in driven)}
     return out | {"rollouts": len(jobs), "wall_seconds": round(time.perf_counter() - t0, 2),
@@ -122,8 +123,10 @@ def drive_answers(path: str | Path, track: str = "grand_tour", workers: int | No
                   "driven": [asdict(d) for d in driven]}
 
 
-def _verified(driven: list[DrivenAnswer], rcfg: RolloutConfig, workers: int | None) -> list[DrivenAnswer]:
-    verdicts = check_from_start(rcfg, [(d.params, intent_of_instruction(d.instruction)) for d in driven], workers)
+def _verified(driven: list[DrivenAnswer], rcfg: RolloutConfig, workers: int | None,
+              tcfg: TwinConfig | None = None) -> list[DrivenAnswer]:
+    verdicts = check_from_start(rcfg, [(d.params, intent_of_instruction(d.instruction)) for d in driven], workers,
+                                cfg=tcfg)
     return [d if v is None else replace(d, twin_ok=v.ok, twin_reason=v.reason) for d, v in zip(driven, verdicts)]
 
 
