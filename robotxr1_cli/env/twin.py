@@ -228,6 +228,14 @@ def pace_needed(intent: Intent, cfg: TwinConfig) -> float:
     return cfg.min_speed
 
 
+def _canonical(intent: Intent, cfg: TwinConfig) -> Intent:
+    """The intent as far as a check can tell it apart: a requested speed that sets no lower bar than
+    ``min_speed`` is dropped, so one check serves every such prompt with the same parameters."""
+    if intent.goal == "forward" and intent.v_request is not None and pace_needed(intent, cfg) >= cfg.min_speed:
+        return Intent("forward")
+    return intent
+
+
 _WORKER: dict = {}
 
 
@@ -261,7 +269,8 @@ def check_from_start(rcfg: RolloutConfig, jobs: Sequence[tuple[dict | None, Inte
     """
     cache = {} if cache is None else cache
     scope = repr(rcfg) + repr(cfg or TwinConfig())
-    asked = [(p, as_intent(i)) for p, i in jobs]
+    tcfg = cfg or TwinConfig()
+    asked = [(p, _canonical(as_intent(i), tcfg)) for p, i in jobs]
     distinct: dict[tuple[str, Intent], tuple[dict, Intent]] = {}
     for params, intent in asked:
         if params is not None and (scope, param_key(params), intent) not in cache:
