@@ -293,8 +293,9 @@ def _retry(rows: list[PromptResult], prompts: list[BehaviourPrompt], model: Para
         if not new:
             continue
         jobs, index = distinct_jobs([p for _, p in new])
-        results = (rollout_many(rcfg, jobs, cfg.workers, keep_trace=True) if memo is None
-                   else memo.drive(rcfg, jobs, cfg.workers))
+        # jobs[0] is the defaults, driven already: base_res
+        results = [base_res] + (rollout_many(rcfg, jobs[1:], cfg.workers, keep_trace=True) if memo is None
+                                else memo.drive(rcfg, jobs[1:], cfg.workers))
         verdicts = check_from_start(rcfg, [(p, intent_of(prompts[i].behaviour, _v_request(prompts[i])))
                                            for i, p in new], cfg.workers,
                                     memo.verdicts if memo is not None else None, tcfg)
