@@ -37,7 +37,8 @@ def init_tiny(
 
 
 def quantize(
-    model: str = typer.Option(..., "--model", help="Hugging Face Qwen2/Qwen2.5 folder or hub id."),
+    model: str = typer.Option(..., "--model", help="Hugging Face model folder (Qwen2/Qwen2.5 or Llama, e.g. SmolLM2), hub id or "
+                               "alias (smollm2-135m offline)."),
     out: Path = typer.Option(..., "--output", help="Output FILE.gguf."),
     qtype: str = typer.Option("q5_k_m", "--type", help="f32, f16, q8_0, q6_k, q5_k_m or q4_k_m."),
     adapter: str = lo.ADAPTER,
