@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Choose the SmolLM2 driver that ships (robotxr1_cli/drivers/) on validation, never on B': every SFT and SFT+GRPO
-# model of a smollm2-grpo run answers the tiny pipeline's validation set (20 generated phrasings, 5 per behaviour,
+# model of a smollm2-grpo run (either recipe) answers the tiny pipeline's validation set (20 generated phrasings, 5 per behaviour,
 # seed 2000) on its validation track mixed-100 (generated, never trained on), through its f32 GGUF, paper protocol.
 # The rule, fixed before any of these ran: the highest validation improvement with 0 extraction failures.
 # Usage: bash docs/results/smollm2-driver/validate.sh RUN_FOLDER [OUT]
@@ -13,7 +13,7 @@ TRACK=mixed-100
 mkdir -p "$OUT"
 $PY -c "import sys; from pathlib import Path; from robotxr1_cli.recipes.pipeline import check_set, VALIDATION_SEED
 check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$OUT/validation_$TRACK.json" "$TRACK"
-for folder in "$RUN"/sft-s* "$RUN"/grpo-s*; do
+for folder in "$RUN"/sft-s* "$RUN"/grpo-s* "$RUN"/rxr-s*; do
   [ -d "$folder/merged" ] || continue
   name=$(basename "$folder")
   [ -s "$OUT/$name.val.json" ] && continue

@@ -5,6 +5,8 @@
 # fp32 throughout: on this CPU (no avx512_bf16) bf16 autocast made an SFT step about 2x and a grpo-mpc step 1.1x slower.
 # Usage: bash docs/results/smollm2-grpo/run.sh [OUT]
 #   SEEDS: SFT seeds ("0 1 2"); GSEEDS: GRPO seeds per SFT seed ("0"); GSTEPS: grpo-mpc steps
+#   RECIPE: paper (GRPO on Circle; models grpo-sK-gJ) or rxr (rxr's recipe: GRPO on Circle and 4 generated mixed
+#   tracks, as the tiny pipeline's; models rxr-sK-gJ); both start from the same SFT models
 set -euo pipefail
 OUT=${1:-runs/smollm2-grpo}
 RXR=${RXR:-.venv/bin/rxr}
@@ -13,6 +15,12 @@ GSEEDS=${GSEEDS:-"0"}
 STEPS=${STEPS:-40}
 GSTEPS=${GSTEPS:-12}  # the profile has 40; 12 steps (about 16 minutes here) fit three seeds in a session
 BATCH=${BATCH:-2}
+RECIPE=${RECIPE:-paper}
+case "$RECIPE" in
+  paper) GTRACK=circle; PREFIX=grpo ;;
+  rxr) GTRACK=circle,family:mixed:4; PREFIX=rxr ;;
+  *) echo "RECIPE '$RECIPE': use paper or rxr" >&2; exit 2 ;;
+esac
 RAGK=${RAGK:-0}  # memories in every prompt (0: none; the paper's 5 double a step's tokens)
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
@@ -33,10 +41,11 @@ for seed in $SEEDS; do
     bprime "$OUT/sft-s$seed/merged" "sft-s$seed"
   fi
   for g in $GSEEDS; do
-    name="grpo-s$seed-g$g"
+    name="$PREFIX-s$seed-g$g"
     [ -s "$OUT/$name.f32.json" ] && continue
-    log "grpo-mpc from SFT seed $seed, GRPO seed $g: $GSTEPS steps on Circle, the smollm2 profile, fp32"
+    log "grpo-mpc from SFT seed $seed, GRPO seed $g: $GSTEPS steps on $GTRACK, the smollm2 profile, fp32"
     t $RXR grpo-mpc --model smollm2-135m --adapter "$OUT/sft-s$seed" --max-steps "$GSTEPS" --seed "$g" --no-bf16 \
+      --track "$GTRACK" \
       --rag-k "$RAGK" --eval-steps 0 --save-steps 1000 --merge --out "$OUT/$name" > "$OUT/$name.txt"
     bprime "$OUT/$name/merged" "$name"
   done

@@ -21,9 +21,11 @@ QUANT=q8_0
 mkdir -p "$OUT"
 log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
 t() { local s=$SECONDS; "$@"; log "  $(( SECONDS - s )) s: ${*:1:3}"; }
-judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS
+judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS (ADAPTER -: none)
   [ -s "$OUT/$2.json" ] && return 0
-  t $RXR quantize --model smollm2-135m --adapter "$1" --type "$QUANT" --output "$OUT/$2.gguf" --no-check --force \
+  local adapter=()
+  [ "$1" != - ] && adapter=(--adapter "$1")
+  t $RXR quantize --model smollm2-135m "${adapter[@]}" --type "$QUANT" --output "$OUT/$2.gguf" --no-check --force \
     > "$OUT/$2.quantize.txt"
   t $RXR eval-decision --model "$OUT/$2.gguf" --dataset "$3" --rag-k 2 --max-new-tokens 96 --workers 2 \
     --json "$OUT/$2.json.tmp" --completions "$OUT/$2.completions.jsonl" > "$OUT/$2.txt"
@@ -44,6 +46,8 @@ if [ ! -s "$OUT/sft/adapter_config.json" ]; then
     --no-bf16 --seed 0 --save-steps "$EVERY" $resume --out "$OUT/sft" > "$OUT/sft.txt"
 fi
 [ "${STOP_AFTER:-}" = train ] && exit 0
+log "validation: the untrained SmolLM2 (a baseline, not a candidate)"
+judge - "val-untrained" "$OUT/validation/test.jsonl"
 for step in $(seq "$EVERY" "$EVERY" "$STEPS"); do
   ck="$OUT/sft/checkpoints/checkpoint-$step"
   [ "$step" = "$STEPS" ] && ck="$OUT/sft"

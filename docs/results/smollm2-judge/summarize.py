@@ -29,6 +29,10 @@ def main(run: Path, out: Path, commit: str) -> None:
     test = load(run / f"test-{choice['step']}.json") if choice else None
     lines = ["| checkpoint (SFT step) | validation % | always False % | extraction failures | seconds |",
              "|---|---|---|---|---|"]
+    base = load(run / "val-untrained.json")
+    if base:
+        lines.append(f"| untrained (a baseline, not a candidate) | {base['accuracy_pct']:.2f} | "
+                     f"{base['always_false_baseline_pct']:.2f} | {base['extraction_failures']} | {base['wall_seconds']:.0f} |")
     for step, r in vals:
         mark = " (chosen)" if choice and choice["step"] == step else ""
         lines.append(f"| {step}{mark} | {r['accuracy_pct']:.2f} | {r['always_false_baseline_pct']:.2f} | "
@@ -59,6 +63,8 @@ def main(run: Path, out: Path, commit: str) -> None:
             shutil.copyfile(p, evals / p.name)
     res = {"commit": commit, "command": "bash docs/results/smollm2-judge/run.sh runs/smollm2-judge",
            "headline": headline, "bar_pct": PAPER, "choice": choice,
+           "untrained_validation": base and {k: base[k] for k in ("accuracy_pct", "always_false_baseline_pct",
+                                                                 "extraction_failures", "windows", "cases")},
            "validation": {str(s): {k: r[k] for k in ("accuracy_pct", "always_false_baseline_pct", "extraction_failures",
                                                     "windows", "cases", "wall_seconds")} for s, r in vals},
            "test": test and {k: test[k] for k in ("accuracy_pct", "always_false_baseline_pct", "extraction_failures",
