@@ -41,9 +41,10 @@ fi
 if [ ! -s "$OUT/sft/adapter_config.json" ]; then
   resume=""
   ls -d "$OUT"/sft/checkpoints/checkpoint-* > /dev/null 2>&1 && resume="--resume"
+  printf 'keep_checkpoints: 0\n' > "$OUT/sft-config.yaml"  # every checkpoint stays: each one is a candidate
   log "SFT: LoRA r16, lr 1e-3, $STEPS steps of 4 conversations, a checkpoint every $EVERY ${resume:+(resumed)}"
   t $RXR sft --model smollm2-135m --dataset "$OUT/rows.jsonl" --max-steps "$STEPS" --batch-size 4 --grad-accum 1 \
-    --no-bf16 --seed 0 --save-steps "$EVERY" $resume --out "$OUT/sft" > "$OUT/sft.txt"
+    --no-bf16 --seed 0 --save-steps "$EVERY" $resume --config "$OUT/sft-config.yaml" --out "$OUT/sft" > "$OUT/sft.txt"
 fi
 [ "${STOP_AFTER:-}" = train ] && exit 0
 log "validation: the untrained SmolLM2 (a baseline, not a candidate)"
@@ -51,14 +52,20 @@ judge - "val-untrained" "$OUT/validation/test.jsonl"
 for step in $(seq "$EVERY" "$EVERY" "$STEPS"); do
   ck="$OUT/sft/checkpoints/checkpoint-$step"
   [ "$step" = "$STEPS" ] && ck="$OUT/sft"
+  if [ ! -s "$OUT/val-$step.json" ] && [ ! -d "$ck" ]; then
+    # the first run kept only the newest 3 checkpoints (the trainer's default): step 100 went before it was judged
+    log "validation: step $step skipped, its checkpoint is gone (not a candidate)"
+    continue
+  fi
   log "validation: step $step"
   judge "$ck" "val-$step" "$OUT/validation/test.jsonl"
 done
 [ "${STOP_AFTER:-}" = validate ] && exit 0
 best=$(python3 - "$OUT" "$EVERY" "$STEPS" <<'PY'
-import json, sys
+import json, os, sys
 out, every, steps = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-rows = [(json.load(open(f"{out}/val-{s}.json"))["accuracy_pct"], s) for s in range(every, steps + 1, every)]
+rows = [(json.load(open(f"{out}/val-{s}.json"))["accuracy_pct"], s) for s in range(every, steps + 1, every)
+        if os.path.isfile(f"{out}/val-{s}.json")]
 acc, step = max(rows, key=lambda r: (r[0], -r[1]))  # a tie goes to the earlier step
 json.dump({"rule": "highest validation accuracy, a tie to the earlier step", "step": step, "validation_pct": acc,
            "validation": {str(s): a for a, s in rows}}, open(f"{out}/choice.json", "w"), indent=1)
