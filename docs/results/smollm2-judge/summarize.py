@@ -50,9 +50,8 @@ def main(run: Path, out: Path, commit: str) -> None:
                     f"validation ({choice['validation_pct']:.2f} %)")
     else:
         lines += ["", "The test windows have not run yet: the run is not finished."]
-        best = max(vals, key=lambda r: (r[1]["accuracy_pct"], -r[0])) if vals else None
         headline = ("SmolLM2-135M judge (LoRA SFT, Q8_0), unfinished: validation " +
-                    (", ".join(f"step {s} {r['accuracy_pct']:.2f} %" for s, r in vals) if best else "none yet"))
+                    (", ".join(f"step {s} {r['accuracy_pct']:.2f} %" for s, r in vals) or "none yet"))
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text("\n".join(lines) + "\n")
     evals = out / "evals"
