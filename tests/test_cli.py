@@ -108,6 +108,7 @@ def test_bench_sim_json(tmp_path, grand_tour):
     for k in ("mpc_solve_ms_median", "mpc_solve_ms_p95", "solver_failures", "realtime_factor", "rollout_wall_s", "rollouts_per_s", "workers"):
         assert k in b
     assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], abs=0.051)  # printed to 0.1
+    assert b["qp_solver_path"] == "hpipm direct" or b["qp_solver_path"].startswith("hpipm conic (")
     assert b["twin_check_sim_s"] > 10 and b["twin_check_m"] > 76  # past the end of the next lap, or 30 s
     assert 0 < b["twin_check_s_per_lap"] <= b["twin_check_s"]
     assert 0 < b["twin_reject_ahead_s"] < b["twin_check_sim_s"] and b["twin_reject_check_s"] < b["twin_check_s"]

@@ -23,6 +23,7 @@ def _rollouts(track: str, on: bool, monkeypatch) -> list:
     roller = Roller(RolloutConfig(track=track, protocol="paper"))
     used = codegen.path_used()
     assert (used["qp_data"] == "codegen") == on and (used["plant"] == "codegen") == on, used
+    assert (roller.mpc.direct is not None) == on  # RXR_CODEGEN=0: CasADi's conic, the path before this one
     return [roller.run(p, keep_trace=True) for p in PARAMS]
 
 
@@ -80,3 +81,61 @@ def test_two_processes_build_one_library_and_a_third_reuses_it(tmp_path):
     mtime = libs[0].stat().st_mtime_ns
     third = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=300)
     assert third.stdout.split()[0] == "codegen" and libs[0].stat().st_mtime_ns == mtime  # reused, not rebuilt
+
+
+def _direct_or_skip(roller: Roller):
+    from robotxr1_cli.env.qp_direct import why_not
+
+    if roller.mpc.direct is None:
+        pytest.skip(f"HPIPM's direct call is not built here: {why_not.get('hpipm')}")
+    return roller.mpc.direct
+
+
+def test_the_direct_hpipm_call_returns_conics_answer_to_the_last_bit(monkeypatch):
+    from robotxr1_cli.eval.bench import record_qps
+
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller, qps = record_qps(RolloutConfig(track="grand_tour"), PARAMS[:2], 40)
+    direct = _direct_or_skip(roller)
+    assert len(qps) == 80
+    iterations = set()
+    for q in qps:
+        ref = roller.mpc.qp(**q)
+        st = roller.mpc.qp.stats()
+        w, status, it = direct.solve_inputs(q)
+        assert np.array_equal(w, np.asarray(ref["x"]).ravel())  # the same numbers in, the same plan out
+        assert (status, it) == (st["return_status"], st["iter_count"])
+        iterations.add(it)
+    assert len(iterations) > 1  # warm and hard QPs among them, not one easy case repeated
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("track", ["grand_tour", "circle"])
+def test_the_direct_hpipm_call_drives_exactly_as_conic_does(track, monkeypatch):
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track=track, protocol="paper"))
+    direct = _direct_or_skip(roller)
+    for p in PARAMS:
+        roller.mpc.direct = direct
+        a = roller.run(p, keep_trace=True)
+        roller.mpc.direct = None  # CasADi's conic interface, the same compiled QP data
+        b = roller.run(p, keep_trace=True)
+        assert a.solves == b.solves and a.solver_failures == b.solver_failures, p
+        assert np.array_equal(a.trace, b.trace), p
+        assert a.metrics == b.metrics, p
+
+
+def test_the_direct_call_refuses_a_qp_that_is_not_stagewise():
+    from robotxr1_cli.env.qp_direct import LayoutError, index_maps
+
+    N, nx, nu, ng = 2, 2, 1, 1
+    nw, na = N * (nx + nu) + nx, N * (nx + ng)
+    off = list(range(19))
+    dense_h = ca.Sparsity.dense(nw, nw)
+    a = ca.Sparsity.dense(na, nw)
+    with pytest.raises(LayoutError, match="H is not diagonal"):
+        index_maps(dense_h, a, N, nx, nu, ng, off)
+    with pytest.raises(LayoutError, match="touches stage"):  # a dense A couples every stage
+        index_maps(ca.Sparsity.diag(nw), a, N, nx, nu, ng, off)
+    with pytest.raises(LayoutError, match="expected"):
+        index_maps(ca.Sparsity.diag(nw + 1), a, N, nx, nu, ng, off)

@@ -228,11 +228,14 @@ def test_benches_print_their_figures(rxr, user):
 @covers("bench qp")
 def test_bench_qp_solves_the_same_qps_with_each_solver(rxr, user):
     js = user / "bench_qp.json"
-    r = rxr("bench", "qp", "--track", "oval", "--per-set", 5, "--solver", "hpipm", "--solver", "proxqp", "--json", js)
+    r = rxr("bench", "qp", "--track", "oval", "--per-set", 5, "--solver", "hpipm", "--solver", "hpipm-direct",
+            "--solver", "proxqp", "--json", js)
     b = json.loads(js.read_text())
-    assert b["qps"] == 20 and [s["solver"] for s in b["solvers"]] == ["hpipm", "proxqp"] and "proxqp" in r.stdout
-    hp, px = b["solvers"]
+    assert b["qps"] == 20 and [s["solver"] for s in b["solvers"]] == ["hpipm", "hpipm-direct", "proxqp"]
+    assert "proxqp" in r.stdout
+    hp, direct, px = b["solvers"]
     assert hp["dx_max"] == 0.0 and hp["failures"] == 0 and hp["speed_vs_hpipm"] == 1.0  # HPIPM is the reference
+    assert direct["dx_max"] == 0.0 and direct["failures"] == 0  # the same solver on the same numbers
     assert px["failures"] == 0 and px["dx_median"] < 1e-2 and px["ms_median"] > 0
     bad = rxr("bench", "qp", "--solver", "gurobi", ok=False)
     assert bad.returncode == 1 and "unknown QP solver 'gurobi'" in bad.stderr

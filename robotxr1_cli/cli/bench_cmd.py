@@ -42,9 +42,10 @@ def sim(
 @app.command()
 def qp(
     track: str = typer.Option("grand_tour", "--track"),
-    solver: list[str] = typer.Option(["hpipm", "osqp", "qpoases", "proxqp"], "--solver",
-                                     help="QP solvers inside CasADi to compare (repeat it): hpipm (the MPC's), osqp, "
-                                          "qpoases, proxqp."),
+    solver: list[str] = typer.Option(["hpipm", "hpipm-direct", "osqp", "qpoases", "proxqp"], "--solver",
+                                     help="QP solvers inside CasADi to compare (repeat it): hpipm (through CasADi's "
+                                          "conic, the reference), hpipm-direct (the same HPIPM called directly, "
+                                          "the MPC's when built), osqp, qpoases, proxqp."),
     per_set: int = typer.Option(150, "--per-set", help="QPs recorded from each of the 4 parameter sets' rollouts."),
     json_out: Path = typer.Option(None, "--json", help="Write the figures as JSON."),
 ):

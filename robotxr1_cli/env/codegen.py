@@ -65,20 +65,29 @@ def cache_dir() -> Path:
 
 
 def _build(f: ca.Function, cc: str, so: Path) -> None:
+    def generate(tmp: str) -> list[str]:
+        gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+        gen.add(f)
+        return [gen.generate(tmp + os.sep), "-lm"]  # into this build's own folder, never the working folder
+
+    _build_locked(cc, so, generate, CFLAGS)
+
+
+def _build_locked(cc: str, so: Path, generate, flags: tuple[str, ...]) -> None:
+    """Build ``so`` once: under a lock (another process building it: wait, then find it built), from the sources
+    and link flags ``generate(tmp)`` returns, into a temporary folder, then renamed into place."""
     import fcntl
 
     so.parent.mkdir(parents=True, exist_ok=True)
     with open(so.with_suffix(".lock"), "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)  # another process building it: wait, then find it built
+        fcntl.flock(lock, fcntl.LOCK_EX)
         if so.is_file():
             return
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
-            gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
-            gen.add(f)
-            src = gen.generate(tmp + os.sep)  # into this build's own folder, never the working folder
+            args = generate(tmp)
             out = Path(tmp) / so.name
-            subprocess.run([cc, *CFLAGS, src, "-o", str(out), "-lm"], check=True, capture_output=True, text=True,
-                           timeout=900)
+            subprocess.run([cc, *flags, *args[:1], "-o", str(out), *args[1:]], check=True, capture_output=True,
+                           text=True, timeout=900)
             os.replace(out, so)
 
 
@@ -119,6 +128,66 @@ def _compiled(f: ca.Function) -> ca.Function:
         return f
     _used[f.name()] = "codegen"
     return g
+
+
+def bind(fb: ca.FunctionBuffer, ins: list, outs: list) -> None:
+    """Bind numpy arrays as a FunctionBuffer's inputs and outputs (they must outlive it, and stay in place)."""
+    for i, a in enumerate(ins):
+        fb.set_arg(i, memoryview(a))  # type: ignore[call-arg]  # the stub names a size the binding refuses
+    for i, a in enumerate(outs):
+        fb.set_res(i, memoryview(a))  # type: ignore[call-arg]
+
+
+class Buffered:
+    """``f`` called on numpy arrays through ``Function.buffer``: the inputs are copied into bound buffers, one C
+    call evaluates it, the outputs come back as fresh arrays of their shapes. It skips the conversion to and from
+    CasADi's DM on every call, and returns the very numbers ``f`` returns. Every input and output must be dense."""
+
+    def __init__(self, f: ca.Function):
+        import numpy as np
+
+        if not all(f.sparsity_in(i).is_dense() for i in range(f.n_in())) or not all(
+                f.sparsity_out(i).is_dense() for i in range(f.n_out())):
+            raise ValueError(f"{f.name()}: Buffered needs dense inputs and outputs")
+        self.f = f
+        self._fb, self._eval = f.buffer()
+        self._in = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self._out = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        self._shape = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
+        bind(self._fb, self._in, self._out)
+
+    def __call__(self, *args):
+        import numpy as np
+
+        for buf, a in zip(self._in, args, strict=True):
+            buf[:] = np.ravel(np.asarray(a, dtype=float), order="F")
+        self._eval()
+        return tuple(o.reshape(sh, order="F").copy() for o, sh in zip(self._out, self._shape, strict=True))
+
+
+def c_library(name: str, source: Path, include: Path, libdir: Path, libs: tuple[str, ...],
+              cflags: tuple[str, ...] = ("-O2", "-fPIC", "-shared")) -> tuple[Path | None, str]:
+    """A C file of ours compiled into a shared library against ``libs`` in ``libdir`` (found there at run time
+    too), cached like the generated functions by a hash of the source, the compiler, the flags and CasADi's
+    version. Returns (path, "codegen"), or (None, why) without a compiler, with ``RXR_CODEGEN=0`` or when the
+    build fails."""
+    if not enabled():
+        return None, f"vm ({ENV}=0)"
+    cc = compiler()
+    if cc is None:
+        return None, "vm (no C compiler)"
+    flags = (*cflags, f"-I{include}")
+    h = hashlib.sha256()
+    for part in (source.read_text(), cc[1], " ".join(flags), str(libdir), " ".join(libs), ca.CasadiMeta.version()):
+        h.update(part.encode())
+    so = cache_dir() / f"{name}-{h.hexdigest()[:20]}.so"
+    link = (f"-L{libdir}", *(f"-l{lib}" for lib in libs), f"-Wl,-rpath,{libdir}", "-lm")
+    try:
+        if not so.is_file():
+            _build_locked(cc[0], so, lambda tmp: [str(source), *link], flags)
+    except (OSError, subprocess.SubprocessError) as e:
+        return None, f"vm (build failed: {str(e).splitlines()[0][:80] if str(e) else type(e).__name__})"
+    return so, "codegen"
 
 
 @contextmanager

@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from robotxr1_cli.env.codegen import compiled
+from robotxr1_cli.env.qp_direct import DirectQP
 from robotxr1_cli.params import DEFAULTS, NAMES
 
 NX, NU = 5, 4
@@ -164,17 +165,22 @@ class MPC:
         H_sp = self.qp_data.sparsity_out(0)
         A_sp = self.qp_data.sparsity_out(2)
         self.nc = A_sp.size1()
+        iter_max, warm_start, inf = 50, 1, 1e3
+        hpipm = {"mode": c.hpipm_mode, "iter_max": iter_max, "warm_start": warm_start,
+                 "res_g_max": c.qp_tol, "res_b_max": c.qp_tol, "res_d_max": c.qp_tol, "res_m_max": c.qp_tol}
         opts = {
             "N": c.N,
             "nx": [NX] * (c.N + 1),
             "nu": [NU] * c.N + [0],
             "ng": [4] * c.N + [0],
-            "inf": 1e3,
-            "hpipm": {"mode": c.hpipm_mode, "iter_max": 50, "warm_start": 1,
-                      "res_g_max": c.qp_tol, "res_b_max": c.qp_tol, "res_d_max": c.qp_tol, "res_m_max": c.qp_tol},
+            "inf": inf,
+            "hpipm": hpipm,
             "error_on_fail": False,
         }
         self.qp = ca.conic("kmpc", "hpipm", {"h": H_sp, "a": A_sp}, opts)  # type: ignore[arg-type]  # casadi's stub wants one value type per dict
+        # the same HPIPM on the same numbers, called directly (env/qp_direct.py); None: conic solves
+        self.direct = DirectQP.build(self.qp_data, N=c.N, nx=NX, nu=NU, ng=4, mode=c.hpipm_mode,
+                                     iter_max=iter_max, warm_start=warm_start, tol=c.qp_tol, inf=inf)
         self.params = dict(DEFAULTS)
         self.stats = MPCStats()
         self.reset()
@@ -267,6 +273,13 @@ class MPC:
                     lam_a0=self.lam_a)
 
     def _iterate(self, X, U, x0):
+        if self.direct is not None:
+            w, status, _ = self.direct.solve(self._pack(X, U), x0, self._stage_data(X, x0), self._weights)
+            # HPIPM status 2 (minimum step length) ends at a usable point, as below; multipliers stay zero: HPIPM
+            # warm-starts from the primal plan only (conic's lam_x0 and lam_a0 never reach it either)
+            if status not in (0, 2) or not np.all(np.isfinite(w)):
+                return None
+            return self._unpack(w)
         try:
             sol = self.qp(**self.qp_inputs(X, U, x0))
         except RuntimeError:

@@ -61,6 +61,7 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     return {
         "track": track,
         "qp_data_path": paths.get("qp_data", "-"), "plant_path": paths.get("plant", "-"),
+        "qp_solver_path": qp_solver_path(roller),
         "mpc_solve_ms_median": round(float(np.median(all_ms)), 3),
         "mpc_solve_ms_p95": round(float(np.percentile(all_ms, 95)), 3),
         "mpc_solve_ms_max": round(float(np.max(all_ms)), 3),
@@ -79,8 +80,16 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     }
 
 
+def qp_solver_path(roller: Roller) -> str:
+    """How this roller's MPC reaches HPIPM: directly (env/qp_direct.py) or through CasADi's conic, and why."""
+    from robotxr1_cli.env.qp_direct import why_not
+
+    return "hpipm direct" if roller.mpc.direct is not None else f"hpipm conic ({why_not.get('hpipm', 'not built')})"
+
+
 def bench_vm_path(cfg: RolloutConfig) -> dict:
-    """One default rollout and the twin's check with the QP data and the plant on CasADi's virtual machine."""
+    """One default rollout and the twin's check with the QP data and the plant on CasADi's virtual machine and the
+    QP through CasADi's conic interface (the path before the compiled one)."""
     with codegen.switched_off():
         roller = Roller(cfg)
         roller.run({})
@@ -227,7 +236,8 @@ def bench_smooth_reward(tracks: tuple[str, ...], workers: int | None = None, pro
 
 # CasADi's QP solvers that ship inside its wheel, with settings for an exact-as-possible answer; HPIPM is the MPC's
 QP_SOLVERS: dict[str, dict] = {
-    "hpipm": {},  # the MPC's own instance and options
+    "hpipm": {},  # the MPC's own instance and options, through CasADi's conic
+    "hpipm-direct": {},  # the same HPIPM and options called directly (env/qp_direct.py), structures built once
     "osqp": {"osqp": {"eps_abs": 1e-8, "eps_rel": 1e-8, "verbose": False, "polish": True}, "warm_start_primal": True},
     "qpoases": {"printLevel": "none", "sparse": True},
     "proxqp": {"proxqp": {"eps_abs": 1e-9}},
@@ -257,6 +267,40 @@ def record_qps(cfg: RolloutConfig, param_sets: list[dict], per_set: int) -> tupl
     return roller, qps
 
 
+def _time_direct(mpc, qps: list[dict]) -> tuple[list[float], list[np.ndarray], int]:
+    """HPIPM called directly on each QP: the C call alone is timed, as in the MPC, where ``qp_data`` writes
+    straight into its buffers (here the recorded inputs are converted to arrays beforehand)."""
+    import ctypes
+
+    from robotxr1_cli.env.qp_direct import why_not
+    from robotxr1_cli.errors import BadConfig
+
+    d = mpc.direct
+    if d is None:
+        raise BadConfig(f"hpipm-direct is not available here: {why_not.get('hpipm', 'not built')}; "
+                        "drop --solver hpipm-direct")
+    dbl = ctypes.POINTER(ctypes.c_double)
+    ms, xs, fails = [], [], 0
+    for q in qps:
+        ins = [np.ascontiguousarray(np.asarray(ca_nonzeros(q[n]) if n in ("h", "a") else q[n], dtype=float).ravel())
+               for n in ("h", "g", "a", "lba", "uba", "lbx", "ubx", "x0")]
+        w, it = np.zeros(mpc.nw), ctypes.c_int(0)
+        args = [a.ctypes.data_as(dbl) for a in ins] + [w.ctypes.data_as(dbl), ctypes.byref(it)]
+        t = time.perf_counter()
+        status = d._lib.rxr_hpipm_solve(d._h, *args)
+        ms.append((time.perf_counter() - t) * 1e3)
+        fails += int(status not in (0, 2) or not np.all(np.isfinite(w)))
+        xs.append(w)
+    return ms, xs, fails
+
+
+def ca_nonzeros(m) -> np.ndarray:
+    """A CasADi matrix's nonzeros in its column-compressed order."""
+    import casadi as ca
+
+    return np.asarray(ca.DM(m).nonzeros(), dtype=float)
+
+
 def bench_qp(track: str = "grand_tour", solvers: tuple[str, ...] = tuple(QP_SOLVERS), per_set: int = 150,
              seed: int = 0) -> dict:
     """Each solver on the same QPs (the default's and the stress sets' first ``per_set`` from a rollout): time per QP
@@ -277,20 +321,23 @@ def bench_qp(track: str = "grand_tour", solvers: tuple[str, ...] = tuple(QP_SOLV
     rows: list[dict] = []
     medians: list[float] = []
     for name in ("hpipm",) + tuple(s for s in solvers if s != "hpipm"):
-        qp = mpc.qp if name == "hpipm" else ca.conic("bench_" + name, name, sparsity,
-                                                      QP_SOLVERS[name] | {"error_on_fail": False})
-        ms, xs, fails = [], [], 0
-        for q in qps:
-            t = time.perf_counter()
-            try:
-                sol = qp(**q)
-                ok = bool(qp.stats().get("success", True)) or qp.stats().get("return_status") == 2
-            except RuntimeError:
-                sol, ok = None, False
-            ms.append((time.perf_counter() - t) * 1e3)
-            x = np.asarray(sol["x"]).ravel() if sol is not None else np.full(mpc.nw, np.nan)
-            fails += int(not ok or not np.all(np.isfinite(x)))
-            xs.append(x)
+        if name == "hpipm-direct":
+            ms, xs, fails = _time_direct(mpc, qps)
+        else:
+            qp = mpc.qp if name == "hpipm" else ca.conic("bench_" + name, name, sparsity,
+                                                          QP_SOLVERS[name] | {"error_on_fail": False})
+            ms, xs, fails = [], [], 0
+            for q in qps:
+                t = time.perf_counter()
+                try:
+                    sol = qp(**q)
+                    ok = bool(qp.stats().get("success", True)) or qp.stats().get("return_status") == 2
+                except RuntimeError:
+                    sol, ok = None, False
+                ms.append((time.perf_counter() - t) * 1e3)
+                x = np.asarray(sol["x"]).ravel() if sol is not None else np.full(mpc.nw, np.nan)
+                fails += int(not ok or not np.all(np.isfinite(x)))
+                xs.append(x)
         if reference is None:
             reference = xs
         dx = np.array([np.max(np.abs(x - r)) for x, r in zip(xs, reference, strict=True)])

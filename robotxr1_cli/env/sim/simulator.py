@@ -67,7 +67,9 @@ class Simulator:
         self.vp = vehicle or load_vehicle(self.cfg.vehicle)
         self.chunks = int(round(1.0 / self.cfg.control_hz / CHUNK_S))
         self.steer_delay_steps = int(round(self.vp.steer_delay_s * self.cfg.control_hz))  # whole control periods
-        self.plant = _plant(self.vp, self.chunks)
+        plant = _plant(self.vp, self.chunks)
+        # the compiled path calls it on numpy buffers (no DM per call); RXR_CODEGEN=0 keeps the path before it
+        self.plant = codegen.Buffered(plant) if codegen.enabled() else plant
         half_l, half_w = self.vp.length / 2, self.vp.width / 2
         self._corners = np.array([[half_l, half_w], [half_l, -half_w], [-half_l, half_w], [-half_l, -half_w]])
         self.reset()
