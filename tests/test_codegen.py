@@ -139,3 +139,24 @@ def test_the_direct_call_refuses_a_qp_that_is_not_stagewise():
         index_maps(ca.Sparsity.diag(nw), a, N, nx, nu, ng, off)
     with pytest.raises(LayoutError, match="expected"):
         index_maps(ca.Sparsity.diag(nw + 1), a, N, nx, nu, ng, off)
+
+
+def test_bounds_that_cross_are_refused_before_hpipm_as_conic_refuses_them(monkeypatch):
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track="circle"))
+    direct = _direct_or_skip(roller)
+    roller.run({})
+    mpc = roller.mpc
+    X, U = mpc.X, mpc.U
+    x0 = X[0].copy()
+    stage = mpc._stage_data(X, x0)
+    stage[4] = stage[5] + 1.0  # every speed's lower bound above its upper one
+    _, status, iters = direct.solve(mpc._pack(X, U), x0, stage, mpc._weights)
+    assert (status, iters) == (-1, 0)
+    d = mpc.qp_data(mpc._pack(X, U), x0, stage, mpc._weights)
+    with pytest.raises(RuntimeError):
+        mpc.qp(h=d[0], g=d[1], a=d[2], lba=d[3], uba=d[4], lbx=d[5], ubx=d[6])
+    monkeypatch.setattr(mpc, "_stage_data", lambda X, x0: stage)
+    assert mpc._iterate(X, U, x0) is None  # the MPC falls back, on either path
+    mpc.direct = None
+    assert mpc._iterate(X, U, x0) is None

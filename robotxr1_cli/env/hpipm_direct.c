@@ -4,8 +4,9 @@
  * through CasADi's call machinery. This file takes the very same inputs (the sparse QP that `qp_data` writes:
  * H's and A's nonzeros, g, the bounds, the primal warm start) and gives HPIPM the very same numbers CasADi's
  * interface gives it: Q, R = H / 2, q, r = g / 2, A and B of each gap row block with its sign turned (their
- * x_{k+1} coefficient is 1), b = the gap rows' bound, C and D of the path rows, every bound clipped at +-inf,
- * the primal warm start, fresh (zeroed) solution and workspace memory. The index maps come from Python
+ * x_{k+1} coefficient is 1, which Python checks), b = the gap rows' bound, C and D of the path rows, lower
+ * bounds raised to -inf and upper bounds lowered to +inf, the primal warm start. The solution and workspace
+ * are created once and reused: with warm_start 1 HPIPM sets every multiplier and slack afresh on each solve. The index maps come from Python
  * (robotxr1_cli/env/qp_direct.py), which checks the layout before it builds them.
  *
  * Built by robotxr1_cli/env/codegen.py against the HPIPM and BLASFEO that ship inside CasADi's wheel.
@@ -145,7 +146,9 @@ rxr_hpipm *rxr_hpipm_new(int N, int nx, int nu, int ng, int nnz_h, int nnz_a, co
     return h;
 }
 
-static double clip(double v, double inf) { return v < -inf ? -inf : (v > inf ? inf : v); }
+/* As CasADi's interface does: a lower bound is raised to -inf at least, an upper bound lowered to +inf at most. */
+static double lower(double v, double inf) { return v < -inf ? -inf : v; }
+static double upper(double v, double inf) { return v > inf ? inf : v; }
 
 /* One QP: H's and A's nonzeros (CasADi's column-compressed order), g, lba, uba, lbx, ubx, the primal warm start
  * w0. Writes the solution into w; returns HPIPM's status (0 solved, 1 iteration limit, 2 minimum step, 3 NaN)
@@ -161,8 +164,8 @@ int rxr_hpipm_solve(rxr_hpipm *h, const double *H, const double *g, const double
         if (h->ba_gap[i]) {
             bl[d] = lba[i];                     /* b (lba == uba on a gap row) */
         } else {
-            bl[d] = clip(lba[i], h->inf);       /* lg; ug sits ng entries later */
-            bl[d + h->ng] = clip(uba[i], h->inf);
+            bl[d] = lower(lba[i], h->inf);      /* lg; ug sits ng entries later */
+            bl[d + h->ng] = upper(uba[i], h->inf);
         }
     }
     int off[O_END + 1];
@@ -175,13 +178,13 @@ int rxr_hpipm_solve(rxr_hpipm *h, const double *H, const double *g, const double
         if (h->w_isx[i]) {
             int e = j - off[O_x];
             st[off[O_q] + e] = 0.5 * g[i];
-            st[off[O_lbx] + e] = clip(lbx[i], h->inf);
-            st[off[O_ubx] + e] = clip(ubx[i], h->inf);
+            st[off[O_lbx] + e] = lower(lbx[i], h->inf);
+            st[off[O_ubx] + e] = upper(ubx[i], h->inf);
         } else {
             int e = j - off[O_u];
             st[off[O_r] + e] = 0.5 * g[i];
-            st[off[O_lbu] + e] = clip(lbx[i], h->inf);
-            st[off[O_ubu] + e] = clip(ubx[i], h->inf);
+            st[off[O_lbu] + e] = lower(lbx[i], h->inf);
+            st[off[O_ubu] + e] = upper(ubx[i], h->inf);
         }
     }
     d_ocp_qp_set_all(h->A, h->B, h->b, h->Q, h->S, h->R, h->q, h->r, h->idxbx, h->lbx, h->ubx, h->idxbu, h->lbu,

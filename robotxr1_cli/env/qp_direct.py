@@ -133,6 +133,10 @@ class DirectQP:
         self.ins = [np.zeros(qp_data.nnz_in(i)) for i in range(qp_data.n_in())]
         self.outs = [np.zeros(qp_data.nnz_out(i)) for i in range(qp_data.n_out())]
         bind(self._fb, self.ins, self.outs)
+        self._eval()  # the x_{k+1} coefficients are constants: the C side takes them to be 1, as they must be here
+        if not np.all(self.outs[2][m["identity"]] == 1.0):
+            raise LayoutError("a gap row's x_{k+1} coefficient is not 1")
+        self._sizes = [len(o) for o in self.outs] + [len(self.ins[0])]
         self.w = np.zeros(qp_data.nnz_in(0))
         self._iter = ctypes.c_int(0)
         self._args = [ptr(a, _D) for a in self.outs] + [ptr(self.ins[0], _D), ptr(self.w, _D), ctypes.byref(self._iter)]
@@ -162,8 +166,12 @@ class DirectQP:
         return self.outs
 
     def solve(self, w0: np.ndarray, x0: np.ndarray, stage: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int, int]:
-        """One QP around the plan ``w0``: (solution, HPIPM's status, iterations). The solution is a fresh array."""
-        self.qp_data(w0, x0, stage, weights)
+        """One QP around the plan ``w0``: (solution, HPIPM's status, iterations). The solution is a fresh array.
+        Status -1: a lower bound above its upper bound, which CasADi's conic refuses (it raises) before solving."""
+        _, _, _, lba, uba, lbx, ubx = self.qp_data(w0, x0, stage, weights)
+        if np.any(lbx > ubx) or np.any(lba > uba):
+            self.last_status = -1
+            return self.w.copy(), -1, 0
         status = self._lib.rxr_hpipm_solve(self._h, *self._args)
         self.last_status = status
         return self.w.copy(), status, self._iter.value
@@ -173,6 +181,8 @@ class DirectQP:
         outs = [np.ascontiguousarray(np.asarray(ca.DM(q[n]).nonzeros() if n in ("h", "a") else q[n], dtype=float)
                                      .ravel()) for n in ("h", "g", "a", "lba", "uba", "lbx", "ubx")]
         w0 = np.ascontiguousarray(np.asarray(q["x0"], dtype=float).ravel())
+        if [len(o) for o in outs] + [len(w0)] != self._sizes:
+            raise LayoutError(f"QP inputs of sizes {[len(o) for o in outs] + [len(w0)]}, expected {self._sizes}")
         w = np.zeros_like(w0)
         it = ctypes.c_int(0)
         args = [o.ctypes.data_as(_D) for o in outs] + [w0.ctypes.data_as(_D), w.ctypes.data_as(_D), ctypes.byref(it)]

@@ -258,12 +258,14 @@ def record_qps(cfg: RolloutConfig, param_sets: list[dict], per_set: int) -> tupl
         return solve_one(X, U, x0)
 
     mpc._iterate = recording  # type: ignore[method-assign]
+    direct, mpc.direct = mpc.direct, None  # through conic: its multipliers are the other solvers' dual warm start
     try:
         for i, p in enumerate(param_sets):
             limit[0] = (i + 1) * per_set
             roller.run(p)
     finally:
         del mpc._iterate
+        mpc.direct = direct
     return roller, qps
 
 
@@ -284,6 +286,8 @@ def _time_direct(mpc, qps: list[dict]) -> tuple[list[float], list[np.ndarray], i
     for q in qps:
         ins = [np.ascontiguousarray(np.asarray(ca_nonzeros(q[n]) if n in ("h", "a") else q[n], dtype=float).ravel())
                for n in ("h", "g", "a", "lba", "uba", "lbx", "ubx", "x0")]
+        if [len(a) for a in ins] != d._sizes:
+            raise BadConfig("a recorded QP has other sizes than this MPC's; record it with this MPC")
         w, it = np.zeros(mpc.nw), ctypes.c_int(0)
         args = [a.ctypes.data_as(dbl) for a in ins] + [w.ctypes.data_as(dbl), ctypes.byref(it)]
         t = time.perf_counter()
