@@ -156,7 +156,38 @@ def test_bounds_that_cross_are_refused_before_hpipm_as_conic_refuses_them(monkey
     d = mpc.qp_data(mpc._pack(X, U), x0, stage, mpc._weights)
     with pytest.raises(RuntimeError):
         mpc.qp(h=d[0], g=d[1], a=d[2], lba=d[3], uba=d[4], lbx=d[5], ubx=d[6])
-    monkeypatch.setattr(mpc, "_stage_data", lambda X, x0: stage)
+    def crossed(X, x0, out=None):
+        if out is None:
+            return stage
+        out[:] = stage
+        return out
+
+    monkeypatch.setattr(mpc, "_stage_data", crossed)
     assert mpc._iterate(X, U, x0) is None  # the MPC falls back, on either path
     mpc.direct = None
     assert mpc._iterate(X, U, x0) is None
+
+
+@pytest.mark.parametrize("track", ["grand_tour", "circle"])
+def test_the_c_projection_gives_the_numpy_projection_to_the_last_bit(track, monkeypatch):
+    from robotxr1_cli.env import projection
+    from robotxr1_cli.env.tracks import load_track
+
+    tr = load_track(track)
+    rng = np.random.default_rng(1)
+    monkeypatch.setenv(codegen.ENV, "1")
+    if not projection.available():
+        pytest.skip("no C compiler: numpy projects")
+    for trial in range(400):
+        guess = rng.uniform(-tr.length, 2 * tr.length)  # windows that wrap around the lap line included
+        s = guess + rng.uniform(0.0, 0.2, 5)
+        x, y = tr.frenet_to_cartesian(s, rng.uniform(-1.5, 1.5) + rng.uniform(-0.05, 0.05, 5))
+        if trial % 50 == 0:
+            x[2] = np.nan  # a blown-up plant: NaN out where numpy gives NaN
+        monkeypatch.setenv(codegen.ENV, "1")
+        c = tr.cartesian_to_frenet(x, y, s_guess=guess, window=3.0)
+        monkeypatch.setenv(codegen.ENV, "0")
+        py = tr.cartesian_to_frenet(x, y, s_guess=guess, window=3.0)
+        for a, b in zip(c, py):
+            assert np.array_equal(a, b, equal_nan=True), (trial, a, b)
+    assert np.isnan(c[0]).sum() == 0 and np.all((c[0] >= 0) & (c[0] < tr.length))

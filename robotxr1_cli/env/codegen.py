@@ -165,23 +165,25 @@ class Buffered:
         return tuple(o.reshape(sh, order="F").copy() for o, sh in zip(self._out, self._shape, strict=True))
 
 
-def c_library(name: str, source: Path, include: Path, libdir: Path, libs: tuple[str, ...],
-              cflags: tuple[str, ...] = ("-O2", "-fPIC", "-shared")) -> tuple[Path | None, str]:
-    """A C file of ours compiled into a shared library against ``libs`` in ``libdir`` (found there at run time
+def c_library(name: str, source: Path, include: Path | None = None, libdir: Path | None = None,
+              libs: tuple[str, ...] = (),
+              cflags: tuple[str, ...] = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")) -> tuple[Path | None, str]:
+    """A C file of ours compiled into a shared library (against ``libs`` in ``libdir``, found there at run time
     too), cached like the generated functions by a hash of the source, the compiler, the flags and CasADi's
-    version. Returns (path, "codegen"), or (None, why) without a compiler, with ``RXR_CODEGEN=0`` or when the
-    build fails."""
+    version. No contraction into fused multiply-adds: the C gives the same numbers as the Python it replaces.
+    Returns (path, "codegen"), or (None, why) without a compiler, with ``RXR_CODEGEN=0`` or when the build
+    fails."""
     if not enabled():
         return None, f"vm ({ENV}=0)"
     cc = compiler()
     if cc is None:
         return None, "vm (no C compiler)"
-    flags = (*cflags, f"-I{include}")
+    flags = (*cflags, *((f"-I{include}",) if include else ()))
     h = hashlib.sha256()
     for part in (source.read_text(), cc[1], " ".join(flags), str(libdir), " ".join(libs), ca.CasadiMeta.version()):
         h.update(part.encode())
     so = cache_dir() / f"{name}-{h.hexdigest()[:20]}.so"
-    link = (f"-L{libdir}", *(f"-l{lib}" for lib in libs), f"-Wl,-rpath,{libdir}", "-lm")
+    link = ((f"-L{libdir}", *(f"-l{lib}" for lib in libs), f"-Wl,-rpath,{libdir}") if libdir else ()) + ("-lm",)
     try:
         if not so.is_file():
             _build_locked(cc[0], so, lambda tmp: [str(source), *link], flags)

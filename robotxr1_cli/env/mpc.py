@@ -181,6 +181,7 @@ class MPC:
         # the same HPIPM on the same numbers, called directly (env/qp_direct.py); None: conic solves
         self.direct = DirectQP.build(self.qp_data, N=c.N, nx=NX, nu=NU, ng=4, mode=c.hpipm_mode,
                                      iter_max=iter_max, warm_start=warm_start, tol=c.qp_tol, inf=inf)
+        self._t = np.arange(c.N + 1) * c.dt  # each stage's time ahead [s]
         self.params = dict(DEFAULTS)
         self.stats = MPCStats()
         self.reset()
@@ -223,12 +224,14 @@ class MPC:
         X[:, 2] = 0.0
         return X, np.zeros((c.N, NU))
 
-    def _stage_data(self, X, x0):
-        c, p, tr = self.cfg, self.params, self.track
-        s = X[:, 0]
+    def _stage_data(self, X, x0, out=None):
+        """Each stage's curvature, reference speed, corridor (left, right) and speed bounds at the plan's s, as a
+        (6, N+1) array (written into ``out`` when given: the direct solver's input buffer)."""
+        p = self.params
+        kappa, vref, dl, dr = self.track.mpc_lookup(X[:, 0])
         margin = p["track_safety_margin"]
-        nl = tr.d_left_at(s) - margin
-        nr = tr.d_right_at(s) - margin
+        nl = dl - margin
+        nr = dr - margin
         narrow = nl + nr < 0.05  # a corridor narrower than nothing: keep its middle
         if narrow.any():
             mid = 0.5 * (nl - nr)
@@ -236,15 +239,20 @@ class MPC:
             nr = np.where(narrow, -mid + 0.025, nr)
         # speed bounds loosened to what is reachable from the current speed,
         # so a v_max below the current speed never makes the QP infeasible
-        t = np.arange(c.N + 1) * c.dt
+        t = self._t
         vub = np.maximum(p["v_max"], x0[3] + p["a_min"] * t)
         vlb = np.minimum(np.minimum(p["v_min"], x0[3] + p["a_max"] * t), vub)
-        vref = tr.vref_at(s)  # not clipped: v_min and v_max bound the state, the cost pulls toward the scaled raceline
-        return np.vstack([tr.kappa_at(s), vref, nl, nr, vlb, vub])
+        # vref is not clipped: v_min and v_max bound the state, the cost pulls toward the scaled raceline
+        rows = (kappa, vref, nl, nr, vlb, vub)
+        if out is None:
+            return np.vstack(rows)
+        for i, r in enumerate(rows):
+            out[i] = r
+        return out
 
-    def _pack(self, X, U):
+    def _pack(self, X, U, out=None):
         nz = NX + NU
-        w = np.empty(self.nw)
+        w = np.empty(self.nw) if out is None else out
         body = w[: self.cfg.N * nz].reshape(self.cfg.N, nz)
         body[:, :NX] = X[:-1]
         body[:, NX:] = U
@@ -274,7 +282,10 @@ class MPC:
 
     def _iterate(self, X, U, x0):
         if self.direct is not None:
-            w, status, _ = self.direct.solve(self._pack(X, U), x0, self._stage_data(X, x0), self._weights)
+            d = self.direct
+            self._pack(X, U, out=d.ins[0])
+            self._stage_data(X, x0, out=d.stage_view)
+            w, status, _ = d.solve_bound(x0, self._weights)
             # HPIPM status 2 (minimum step length) ends at a usable point, as below; multipliers stay zero: HPIPM
             # warm-starts from the primal plan only (conic's lam_x0 and lam_a0 never reach it either)
             if status not in (0, 2) or not np.all(np.isfinite(w)):

@@ -137,6 +137,8 @@ class DirectQP:
         if not np.all(self.outs[2][m["identity"]] == 1.0):
             raise LayoutError("a gap row's x_{k+1} coefficient is not 1")
         self._sizes = [len(o) for o in self.outs] + [len(self.ins[0])]
+        n_rows, n_cols = qp_data.size1_in(2), qp_data.size2_in(2)
+        self.stage_view = self.ins[2].reshape(n_cols, n_rows).T  # the stage data input as its (rows, N+1) matrix
         self.w = np.zeros(qp_data.nnz_in(0))
         self._iter = ctypes.c_int(0)
         self._args = [ptr(a, _D) for a in self.outs] + [ptr(self.ins[0], _D), ptr(self.w, _D), ctypes.byref(self._iter)]
@@ -168,7 +170,16 @@ class DirectQP:
     def solve(self, w0: np.ndarray, x0: np.ndarray, stage: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int, int]:
         """One QP around the plan ``w0``: (solution, HPIPM's status, iterations). The solution is a fresh array.
         Status -1: a lower bound above its upper bound, which CasADi's conic refuses (it raises) before solving."""
-        _, _, _, lba, uba, lbx, ubx = self.qp_data(w0, x0, stage, weights)
+        self.ins[0][:] = w0
+        self.stage_view[:] = stage
+        return self.solve_bound(x0, weights)
+
+    def solve_bound(self, x0: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """``solve`` with the plan and the stage data already written into ``ins[0]`` and ``stage_view``."""
+        self.ins[1][:] = x0
+        self.ins[3][:] = weights
+        self._eval()
+        _, _, _, lba, uba, lbx, ubx = self.outs
         if np.any(lbx > ubx) or np.any(lba > uba):
             self.last_status = -1
             return self.w.copy(), -1, 0

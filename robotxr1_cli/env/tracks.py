@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 from scipy.interpolate import CubicSpline
 
+from robotxr1_cli.env import projection
 from robotxr1_cli.errors import BadTrack, TrackNotFound
 from robotxr1_cli.files import atomic_path
 from robotxr1_cli.paths import rxr_home, track_search_path
@@ -57,6 +58,7 @@ class Track:
     centerline_length: float = 0.0
     source: str = ""
     speed_scaling: float = 1.0  # the race stack's velocity scaler: v_ref = speed_scaling * vx
+    _projector: projection.Projector | None = field(default=None, init=False, repr=False, compare=False)
     _as_lists: tuple[list[float], list[float], list[float]] | None = field(default=None, init=False, repr=False,
                                                                            compare=False)
 
@@ -119,6 +121,13 @@ class Track:
         """The MPC's reference speed: the raceline's speed profile times the track's speed scaling."""
         return self.speed_scaling * self._at(self.vx, s)
 
+    def mpc_lookup(self, s) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(curvature, reference speed, left and right wall distance) at each s: the four lookups the MPC makes per
+        solve, with s wrapped once (the same numbers as ``kappa_at``, ``vref_at``, ``d_left_at``, ``d_right_at``)."""
+        sm = np.mod(s, self.length)
+        return (np.interp(sm, self.s, self.kappa), self.speed_scaling * np.interp(sm, self.s, self.vx),
+                np.interp(sm, self.s, self.d_left), np.interp(sm, self.s, self.d_right))
+
     def d_left_at(self, s):
         return self._at(self.d_left, s)
 
@@ -156,6 +165,11 @@ class Track:
         x0 = x
         x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
         m = len(self.s) - 1  # the last grid point duplicates the first
+        if s_guess is not None and np.ndim(s_guess) == 0 and len(x) > 1 and len(x) == len(y) and projection.available():
+            # the simulator's case, in C (env/projection.py): the same numbers as below, to the last bit
+            if self._projector is None:
+                self._projector = projection.Projector(self.s, self.x, self.y, self.length)
+            return self._projector(x, y, float(s_guess), int(window / (self.length / m)) + 1)
         if s_guess is None:
             idx = np.arange(m)
             cand = np.broadcast_to(idx, (len(x), m))

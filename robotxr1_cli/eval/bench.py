@@ -52,11 +52,13 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     pool_wall = time.perf_counter() - t0
     twin = bench_twin(roller)
     paths = codegen.path_used()
-    vm = bench_vm_path(cfg) if compare and paths.get("qp_data") == "codegen" else None
+    vm = bench_vm_path(cfg, roller) if compare and paths.get("qp_data") == "codegen" else None
     side = {}
+    wall = res.wall_s
     if vm is not None:  # today's path (CasADi's virtual machine) beside the compiled one, in the same run
+        wall = vm.pop("fast_rollout_wall_s")
         side = {"vm_" + k: v for k, v in vm.items()} | {
-            "realtime_factor_ratio": round(vm["rollout_wall_s"] / res.wall_s, 2),
+            "realtime_factor_ratio": round(vm["rollout_wall_s"] / wall, 2),
             "twin_check_per_lap_ratio": round(twin["twin_check_s_per_lap"] / vm["twin_check_s_per_lap"], 2)}
     return {
         "track": track,
@@ -68,13 +70,13 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
         "mpc_solves": int(len(all_ms)),
         "solver_failures": int(failures),
         "rollout_sim_s": sim_s,
-        "rollout_wall_s": round(res.wall_s, 3),
-        "realtime_factor": round(sim_s / res.wall_s, 1),
+        "rollout_wall_s": round(wall, 3),
+        "realtime_factor": round(sim_s / wall, 1),
         "rollouts_per_s": round(n_pool / pool_wall, 2),
         "pool_rollouts": n_pool,
         "workers": workers,
         "upstream_rollout_wall_s": 25.0,
-        "speedup_vs_upstream": round(25.0 / res.wall_s, 1),
+        "speedup_vs_upstream": round(25.0 / wall, 1),
         **twin,
         **side,
     }
@@ -87,19 +89,35 @@ def qp_solver_path(roller: Roller) -> str:
     return "hpipm direct" if roller.mpc.direct is not None else f"hpipm conic ({why_not.get('hpipm', 'not built')})"
 
 
-def bench_vm_path(cfg: RolloutConfig) -> dict:
+def bench_vm_path(cfg: RolloutConfig, fast: Roller | None = None, repeats: int = 3) -> dict:
     """One default rollout and the twin's check with the QP data and the plant on CasADi's virtual machine and the
-    QP through CasADi's conic interface (the path before the compiled one)."""
+    QP through CasADi's conic interface (the path before the compiled one).
+
+    With ``fast`` (a roller on the compiled path), the two paths' rollouts take turns, ``repeats`` of each, and
+    each path's wall time is the median of its turns (``fast_rollout_wall_s`` for the compiled one), so a
+    machine that slows down for a while slows both alike."""
     with codegen.switched_off():
         roller = Roller(cfg)
         roller.run({})
-        res = roller.run({})
+    walls: list[float] = []
+    fast_walls: list[float] = []
+    for _ in range(repeats if fast is not None else 1):
+        if fast is not None:
+            fast_walls.append(fast.run({}).wall_s)
+        with codegen.switched_off():
+            res = roller.run({})
+        walls.append(res.wall_s)
+    with codegen.switched_off():
         ms = np.array(roller.mpc.stats.solve_ms)
         twin = bench_twin(roller)
     sim_s = cfg.settle_s + cfg.record_samples / 50.0
-    return {"mpc_solve_ms_median": round(float(np.median(ms)), 3), "mpc_solve_ms_p95": round(float(np.percentile(ms, 95)), 3),
-            "rollout_wall_s": round(res.wall_s, 3), "realtime_factor": round(sim_s / res.wall_s, 1),
-            "twin_check_s_per_lap": twin["twin_check_s_per_lap"]}
+    wall = float(np.median(walls))
+    out = {"mpc_solve_ms_median": round(float(np.median(ms)), 3), "mpc_solve_ms_p95": round(float(np.percentile(ms, 95)), 3),
+           "rollout_wall_s": round(wall, 3), "realtime_factor": round(sim_s / wall, 1),
+           "twin_check_s_per_lap": twin["twin_check_s_per_lap"]}
+    if fast is not None:
+        out["fast_rollout_wall_s"] = float(np.median(fast_walls))
+    return out
 
 
 def bench_twin(roller: Roller, repeats: int = 3) -> dict:
