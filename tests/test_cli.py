@@ -107,7 +107,8 @@ def test_bench_sim_json(tmp_path, grand_tour):
     b = json.loads(out.read_text())
     for k in ("mpc_solve_ms_median", "mpc_solve_ms_p95", "solver_failures", "realtime_factor", "rollout_wall_s", "rollouts_per_s", "workers"):
         assert k in b
-    assert b["realtime_factor"] == pytest.approx(25.0 / b["rollout_wall_s"], abs=0.051)  # printed to 0.1
+    rw = b["rollout_wall_s"]  # printed to 1 ms: 25 s over it moves by up to 25 * 0.0005 / rw^2, the factor by 0.05
+    assert b["realtime_factor"] == pytest.approx(25.0 / rw, abs=0.051 + 25.0 * 0.0005 / ((rw - 0.0005) * rw))
     assert b["qp_solver_path"] == "hpipm direct" or b["qp_solver_path"].startswith("hpipm conic (")
     assert b["twin_check_sim_s"] > 10 and b["twin_check_m"] > 76  # past the end of the next lap, or 30 s
     assert 0 < b["twin_check_s_per_lap"] <= b["twin_check_s"]
