@@ -40,7 +40,7 @@ def main(run: Path, out: Path, commit: str) -> None:
     if test:
         pi = test["per_instruction"]
         lines += ["", f"Test windows, once (step {choice['step']}, Q8_0): {test['windows']} windows, {test['cases']} cases",
-                  "", "| instruction | accuracy % | answered True / False | failures |", "|---|---|---|---|"]
+                  "", "| instruction | accuracy % | labels True / False | failures |", "|---|---|---|---|"]
         lines += [f"| {pi[k]['instruction']} | {pi[k]['accuracy_pct']:.1f} | {pi[k]['true']}/{pi[k]['false']} | "
                   f"{pi[k]['failures']} |" for k in ORDER if k in pi]
         lines.append(f"| **overall** | **{test['accuracy_pct']:.2f}** (always False {test['always_false_baseline_pct']:.2f}; "
