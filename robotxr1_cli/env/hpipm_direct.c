@@ -44,6 +44,7 @@ typedef struct {
     int **idxbx, **idxbu, **idxs;
     int *ix;        /* 0..max(nx, nu)-1, every stage's box index list */
     int *nxs, *nus, *nbxs, *nbus, *ngs, *nss;
+    int off[19];    /* one stage's block offsets (O_END + 1 entries, the last its size), made once */
 } rxr_hpipm;
 
 /* Offsets of one stage's blocks inside `blocks`; the same for every stage (stage N leaves its u parts unused). */
@@ -80,7 +81,7 @@ rxr_hpipm *rxr_hpipm_new(int N, int nx, int nu, int ng, int nnz_h, int nnz_a, co
                          const int *ba_gap, int mode, int iter_max, int warm_start, double tol, double inf) {
     rxr_hpipm *h = calloc(1, sizeof(rxr_hpipm));
     if (!h) return NULL;
-    int off[O_END + 1];
+    int *off = h->off;
     stage_offsets(nx, nu, ng, off);
     int per = off[O_END], S1 = N + 1;
     h->N = N; h->nx = nx; h->nu = nu; h->ng = ng; h->inf = inf;
@@ -168,8 +169,7 @@ int rxr_hpipm_solve(rxr_hpipm *h, const double *H, const double *g, const double
             bl[d + h->ng] = upper(uba[i], h->inf);
         }
     }
-    int off[O_END + 1];
-    stage_offsets(h->nx, h->nu, h->ng, off);
+    const int *off = h->off;
     int per = off[O_END];
     for (int i = 0; i < h->nw; i++) {
         int d = h->w_dst[i], k = d / per, j = d - k * per;

@@ -158,15 +158,6 @@ class DirectQP:
             why_not["hpipm"] = f"conic ({type(e).__name__}: {str(e)[:80]})"
             return None
 
-    def qp_data(self, w0: np.ndarray, x0: np.ndarray, stage: np.ndarray, weights: np.ndarray) -> list[np.ndarray]:
-        """Evaluate ``qp_data`` into the buffers; returns them (H's and A's nonzeros, g, lba, uba, lbx, ubx)."""
-        self.ins[0][:] = w0
-        self.ins[1][:] = x0
-        self.ins[2][:] = stage.ravel(order="F")
-        self.ins[3][:] = weights
-        self._eval()
-        return self.outs
-
     def solve(self, w0: np.ndarray, x0: np.ndarray, stage: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, int, int]:
         """One QP around the plan ``w0``: (solution, HPIPM's status, iterations). The solution is a fresh array.
         Status -1: a lower bound above its upper bound, which CasADi's conic refuses (it raises) before solving."""
@@ -187,18 +178,24 @@ class DirectQP:
         self.last_status = status
         return self.w.copy(), status, self._iter.value
 
+    def prepare(self, q: dict) -> tuple[list, np.ndarray, ctypes.c_int]:
+        """A QP given as ``conic``'s named inputs (``MPC.qp_inputs``) as the C call's arguments: (arguments,
+        the solution array it fills, its iteration counter). For tests and ``rxr bench qp``."""
+        ins = [np.ascontiguousarray(np.asarray(ca.DM(q[n]).nonzeros() if n in ("h", "a") else q[n], dtype=float)
+                                    .ravel()) for n in ("h", "g", "a", "lba", "uba", "lbx", "ubx", "x0")]
+        if [len(a) for a in ins] != self._sizes:
+            raise LayoutError(f"QP inputs of sizes {[len(a) for a in ins]}, expected {self._sizes}")
+        w, it = np.zeros(len(ins[-1])), ctypes.c_int(0)
+        return [a.ctypes.data_as(_D) for a in ins] + [w.ctypes.data_as(_D), ctypes.byref(it)], w, it
+
+    def call(self, args: list) -> int:
+        """HPIPM on prepared arguments; returns its status."""
+        return self._lib.rxr_hpipm_solve(self._h, *args)
+
     def solve_inputs(self, q: dict) -> tuple[np.ndarray, int, int]:
-        """The same call on a QP given as ``conic``'s named inputs (``MPC.qp_inputs``), for tests and benches."""
-        outs = [np.ascontiguousarray(np.asarray(ca.DM(q[n]).nonzeros() if n in ("h", "a") else q[n], dtype=float)
-                                     .ravel()) for n in ("h", "g", "a", "lba", "uba", "lbx", "ubx")]
-        w0 = np.ascontiguousarray(np.asarray(q["x0"], dtype=float).ravel())
-        if [len(o) for o in outs] + [len(w0)] != self._sizes:
-            raise LayoutError(f"QP inputs of sizes {[len(o) for o in outs] + [len(w0)]}, expected {self._sizes}")
-        w = np.zeros_like(w0)
-        it = ctypes.c_int(0)
-        args = [o.ctypes.data_as(_D) for o in outs] + [w0.ctypes.data_as(_D), w.ctypes.data_as(_D), ctypes.byref(it)]
-        status = self._lib.rxr_hpipm_solve(self._h, *args)
-        return w, status, it.value
+        """The same call on a QP given as ``conic``'s named inputs: (solution, status, iterations)."""
+        args, w, it = self.prepare(q)
+        return w, self.call(args), it.value
 
     def __del__(self):
         h, self._h = getattr(self, "_h", None), None

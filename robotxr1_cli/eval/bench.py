@@ -290,37 +290,25 @@ def record_qps(cfg: RolloutConfig, param_sets: list[dict], per_set: int) -> tupl
 def _time_direct(mpc, qps: list[dict]) -> tuple[list[float], list[np.ndarray], int]:
     """HPIPM called directly on each QP: the C call alone is timed, as in the MPC, where ``qp_data`` writes
     straight into its buffers (here the recorded inputs are converted to arrays beforehand)."""
-    import ctypes
-
-    from robotxr1_cli.env.qp_direct import why_not
+    from robotxr1_cli.env.qp_direct import LayoutError, why_not
     from robotxr1_cli.errors import BadConfig
 
     d = mpc.direct
     if d is None:
         raise BadConfig(f"hpipm-direct is not available here: {why_not.get('hpipm', 'not built')}; "
                         "drop --solver hpipm-direct")
-    dbl = ctypes.POINTER(ctypes.c_double)
     ms, xs, fails = [], [], 0
     for q in qps:
-        ins = [np.ascontiguousarray(np.asarray(ca_nonzeros(q[n]) if n in ("h", "a") else q[n], dtype=float).ravel())
-               for n in ("h", "g", "a", "lba", "uba", "lbx", "ubx", "x0")]
-        if [len(a) for a in ins] != d._sizes:
-            raise BadConfig("a recorded QP has other sizes than this MPC's; record it with this MPC")
-        w, it = np.zeros(mpc.nw), ctypes.c_int(0)
-        args = [a.ctypes.data_as(dbl) for a in ins] + [w.ctypes.data_as(dbl), ctypes.byref(it)]
+        try:
+            args, w, _ = d.prepare(q)
+        except LayoutError as e:
+            raise BadConfig(f"{e}: record the QPs with this MPC") from None
         t = time.perf_counter()
-        status = d._lib.rxr_hpipm_solve(d._h, *args)
+        status = d.call(args)
         ms.append((time.perf_counter() - t) * 1e3)
         fails += int(status not in (0, 2) or not np.all(np.isfinite(w)))
         xs.append(w)
     return ms, xs, fails
-
-
-def ca_nonzeros(m) -> np.ndarray:
-    """A CasADi matrix's nonzeros in its column-compressed order."""
-    import casadi as ca
-
-    return np.asarray(ca.DM(m).nonzeros(), dtype=float)
 
 
 def bench_qp(track: str = "grand_tour", solvers: tuple[str, ...] = tuple(QP_SOLVERS), per_set: int = 150,
