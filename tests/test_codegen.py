@@ -191,3 +191,37 @@ def test_the_c_projection_gives_the_numpy_projection_to_the_last_bit(track, monk
         for a, b in zip(c, py):
             assert np.array_equal(a, b, equal_nan=True), (trial, a, b)
     assert np.isnan(c[0]).sum() == 0 and np.all((c[0] >= 0) & (c[0] < tr.length))
+
+
+def test_two_threads_projecting_on_one_track_get_their_own_answers(monkeypatch):
+    """deploy-chat's twin projects on the cached track while the car's thread does: neither sees the other's points."""
+    import threading
+
+    from robotxr1_cli.env import projection
+    from robotxr1_cli.env.tracks import load_track
+
+    monkeypatch.setenv(codegen.ENV, "1")
+    if not projection.available():
+        pytest.skip("no C compiler: numpy projects")
+    tr = load_track("grand_tour")
+    cases = []
+    for k, guess in enumerate((10.0, 40.0)):  # two threads, two stretches of the lap far apart
+        s = guess + np.linspace(0.0, 0.2, 5)
+        x, y = tr.frenet_to_cartesian(s, np.full(5, 0.3 * k))
+        cases.append((x, y, guess, tr.cartesian_to_frenet(x, y, s_guess=guess)))
+    wrong = [0, 0]
+    start = threading.Barrier(2)
+
+    def work(i):
+        x, y, guess, want = cases[i]
+        start.wait()
+        for _ in range(20_000):
+            got = tr.cartesian_to_frenet(x, y, s_guess=guess)
+            wrong[i] += not (np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]))
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert wrong == [0, 0]

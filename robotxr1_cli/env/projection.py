@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+import threading
 from functools import lru_cache
 from pathlib import Path
 
@@ -41,16 +42,17 @@ def available() -> bool:
 
 
 class Projector:
-    """One track's raceline table held as C pointers, and one buffer for the points in and out at a fixed address,
-    so a call copies the few points and passes only numbers (numpy's pointer objects cost more than the work)."""
+    """One track's raceline table held as C pointers, and a buffer for the points in and out at a fixed address,
+    so a call copies the few points and passes only numbers (numpy's pointer objects cost more than the work).
+    The buffer is each thread's own: tracks are shared, and deploy-chat's twin projects while the car drives on
+    (ctypes lets go of the GIL during the call)."""
 
     def __init__(self, s: np.ndarray, x: np.ndarray, y: np.ndarray, length: float):
         self._t = [np.ascontiguousarray(a, dtype=np.float64) for a in (x, y, s)]
         self._p = [a.ctypes.data for a in self._t]
         self.m = len(s) - 1
         self.length = float(length)
-        self._io = np.empty((4, 0))
-        self._ptr: list[int] = []
+        self._local = threading.local()
 
     def __reduce__(self):  # pickled as its tables: the pointers are remade where it lands
         return (Projector, (self._t[2], self._t[0], self._t[1], self.length))
@@ -59,12 +61,13 @@ class Projector:
         lib = _lib()
         assert lib is not None
         n = len(x)
-        if self._io.shape[1] != n:  # rows: x, y, s out, n out
-            self._io = np.empty((4, n))
-            self._ptr = [self._io[i].ctypes.data for i in range(4)]
-        io = self._io
+        loc = self._local
+        io = getattr(loc, "io", None)
+        if io is None or io.shape[1] != n:  # rows: x, y, s out, n out
+            io = loc.io = np.empty((4, n))
+            loc.ptr = [io[i].ctypes.data for i in range(4)]
+        ptr = loc.ptr
         io[0] = x
         io[1] = y
-        lib.rxr_project(*self._p, self.m, self.length, self._ptr[0], self._ptr[1], n, guess, w, self._ptr[2],
-                        self._ptr[3])
+        lib.rxr_project(*self._p, self.m, self.length, ptr[0], ptr[1], n, guess, w, ptr[2], ptr[3])
         return io[2].copy(), io[3].copy()
