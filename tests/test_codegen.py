@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -225,3 +226,135 @@ def test_two_threads_projecting_on_one_track_get_their_own_answers(monkeypatch):
     for t in threads:
         t.join()
     assert wrong == [0, 0]
+
+
+WALL = {"qn": 0.0, "qalpha": 0.0, "v_min": 5.0}  # into the wall within seconds: the contact paths
+
+
+def _c_loop_or_skip(roller):
+    from robotxr1_cli.env.closed_loop import ClosedLoop, why_not
+
+    loop = ClosedLoop.of(roller.sim, roller.mpc)
+    if loop is None:
+        pytest.skip(f"the closed loop runs in Python here: {why_not.get('loop')}")
+    return loop
+
+
+def _python_loop(m):
+    from robotxr1_cli.env.closed_loop import ClosedLoop
+
+    m.setattr(ClosedLoop, "of", classmethod(lambda cls, sim, mpc: None))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("track,protocol", [("grand_tour", "paper"), ("circle", "paper"), ("grand_tour", "train"),
+                                            ("circle", "train")])
+def test_the_loop_in_c_drives_exactly_as_the_python_loop(track, protocol, monkeypatch):
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track=track, protocol=protocol))
+    _c_loop_or_skip(roller)
+    sets = [*PARAMS, WALL]
+    c = [roller.run(p, keep_trace=True) for p in sets]
+    with monkeypatch.context() as m:
+        _python_loop(m)
+        py = [roller.run(p, keep_trace=True) for p in sets]
+    for p, a, b in zip(sets, c, py):
+        assert (a.solves, a.solver_failures, a.crashed, a.crash_time, a.contacts, a.contact_s, a.laps, a.windows) == (
+            b.solves, b.solver_failures, b.crashed, b.crash_time, b.contacts, b.contact_s, b.laps, b.windows), p
+        assert np.array_equal(a.trace, b.trace), p  # every sample, to the last bit
+        assert a.metrics == b.metrics, p
+    assert c[-1].contacts > 0 and len({tuple(sorted(r.metrics.items())) for r in c}) == len(sets)
+
+
+def test_a_drive_in_c_hands_the_python_loop_the_exact_state(monkeypatch):
+    from robotxr1_cli.env.rollout import drive
+
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track="grand_tour"))
+    _c_loop_or_skip(roller)
+    ends = []
+    for split in (True, False):
+        roller.start({"v_max": 3.0})
+        with monkeypatch.context() as m:
+            if split:
+                drive(roller.sim, roller.mpc, 60, record_from=10)  # in C
+            _python_loop(m)
+            if split:
+                drive(roller.sim, roller.mpc, 60)
+            else:
+                drive(roller.sim, roller.mpc, 120, record_from=10)
+        sim, mpc = roller.sim, roller.mpc
+        ends.append((sim.trace(), sim.x.copy(), sim.s, sim.progress, sim.t_chunks, list(sim._steer_queue),
+                     mpc.X.copy(), mpc.U.copy(), mpc.stats.solves))
+    (ta, *a), (tb, *b) = ends
+    assert len(ta) == 275 and np.array_equal(ta, tb)  # 110 periods recorded at 50 Hz
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+
+
+def test_the_twins_check_in_c_gives_the_python_checks_verdicts(monkeypatch):
+    from robotxr1_cli.env.rollout import drive
+    from robotxr1_cli.env.twin import DigitalTwin, Intent
+
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track="grand_tour"))
+    roller.start()
+    drive(roller.sim, roller.mpc, 100)
+    cases = [({}, None), (WALL, None), ({}, True), ({"v_max": -1.5, "v_min": -2.0}, Intent("forward", 2.0)),
+             ({"v_max": 0.3, "v_min": 0.0}, True), ({"v_max": -1.5, "v_min": -2.0}, True)]
+    twin = DigitalTwin(roller.track)
+    _c_loop_or_skip(twin)
+    kinds = set()
+    for params, intent in cases:
+        a = twin.check_from(roller.sim, roller.mpc, params, intent)
+        with monkeypatch.context() as m:
+            _python_loop(m)
+            b = twin.check_from(roller.sim, roller.mpc, params, intent)
+        assert replace(a, check_s=0.0) == replace(b, check_s=0.0), (params, intent)
+        kinds.add(a.kind)
+    assert kinds == {"ok", "contact", "forward", "backward"}
+
+
+def test_odometry_noise_or_the_switch_keeps_the_python_loop(monkeypatch):
+    from robotxr1_cli.env.closed_loop import ClosedLoop
+    from robotxr1_cli.env.sim.simulator import SimConfig, Simulator
+
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track="circle"))
+    _c_loop_or_skip(roller)
+    noisy = Simulator(roller.track, SimConfig(odom_noise_std=0.02))
+    assert ClosedLoop.of(noisy, roller.mpc) is None  # numpy draws the noise
+    monkeypatch.setenv(codegen.ENV, "0")
+    assert ClosedLoop.of(roller.sim, roller.mpc) is None
+
+
+def test_failed_solves_fall_back_in_c_exactly_as_in_python(monkeypatch):
+    """A NaN weight fails every solve: the shifted plan for ten periods, then the brake; back on sane weights the
+    next solve starts cold with the warm-up iterations. Both loops, period by period, to the last bit."""
+    from robotxr1_cli.env.rollout import drive
+
+    monkeypatch.setenv(codegen.ENV, "1")
+    roller = Roller(RolloutConfig(track="grand_tour"))
+    _c_loop_or_skip(roller)
+    ends = []
+    for python in (False, True):
+        with monkeypatch.context() as m:
+            if python:
+                _python_loop(m)
+            sim, mpc = roller.sim, roller.mpc
+            roller.start()
+            drive(sim, mpc, 30)
+            mpc.set_params({"qv": float("nan")})
+            drive(sim, mpc, 15)
+            braked = mpc.X is None
+            mpc.set_params({})
+            drive(sim, mpc, 40)
+            st = mpc.stats
+            ends.append((sim.trace(), sim.x.copy(), mpc.X.copy(), st.solves, st.failures, st.fallbacks_brake, braked))
+    (ta, xa, Xa, *a), (tb, xb, Xb, *b) = ends
+    assert np.array_equal(ta, tb) and np.array_equal(xa, xb) and np.array_equal(Xa, Xb)
+    assert a == b
+    solves, failures, brakes, braked = a
+    # ten shifts, then the brake; back on sane weights the plan returns (mpc.X was copied above), until the car,
+    # slowed and off its line, meets a wall
+    assert failures >= 11 and brakes >= 1 and braked and solves > 1 + 30 + 15

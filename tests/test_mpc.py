@@ -32,7 +32,12 @@ def test_parameters_change_without_rebuild(oval):
     assert mpc.X[-1, 3] < 0.0  # and the plan ends driving backwards
 
 
-def test_forced_solver_failure_is_survived_and_counted(oval):
+def test_forced_solver_failure_is_survived_and_counted(oval, monkeypatch):
+    from robotxr1_cli.env.closed_loop import ClosedLoop
+
+    # the failures are injected into the Python solve, so the Python loop drives; tests/test_codegen.py checks that
+    # the loop in C falls back exactly as this one does
+    monkeypatch.setattr(ClosedLoop, "of", classmethod(lambda cls, sim, mpc: None))
     roller = Roller(RolloutConfig(track="oval", settle_s=1.0, record_samples=250))
     clean = roller.run({})
     # fail 3 solves mid-run (shifted plan), then 15 in a row (braking fallback)

@@ -31,6 +31,7 @@ CFLAGS = ("-O1", "-fPIC", "-shared")  # -O2 compiles the QP data four times slow
 ENV = "RXR_CODEGEN"
 _used: dict[str, str] = {}  # function name -> "codegen" or "vm (why)", for `rxr bench sim`
 _why: dict[int, str] = {}  # id of a function compiled() returned -> its path (a cached one is marked again)
+_so: dict[int, str] = {}  # id of a loaded compiled function -> its library (for ``entry``)
 
 
 def enabled() -> bool:
@@ -123,6 +124,7 @@ def _compiled(f: ca.Function) -> ca.Function:
         if not so.is_file():
             _build(f, cc[0], so)
         g = _load(f.name(), str(so))
+        _so[id(g)] = str(so)
     except (OSError, RuntimeError, subprocess.SubprocessError) as e:
         _used[f.name()] = f"vm (build failed: {str(e).splitlines()[0][:80] if str(e) else type(e).__name__})"
         return f
@@ -136,6 +138,33 @@ def bind(fb: ca.FunctionBuffer, ins: list, outs: list) -> None:
         fb.set_arg(i, memoryview(a))  # type: ignore[call-arg]  # the stub names a size the binding refuses
     for i, a in enumerate(outs):
         fb.set_res(i, memoryview(a))  # type: ignore[call-arg]
+
+
+def entry(g: ca.Function) -> tuple[int, list[int]] | None:
+    """The address of a compiled function's generated C entry point (``int name(const double** arg, double** res,
+    long long* iw, double* w, int mem)``) and its work sizes (arg, res, iw, w), for C of ours that calls it; None
+    for a function on CasADi's virtual machine, or a library whose integer or real type is not 64 bits."""
+    import ctypes
+
+    so = _so.get(id(g))
+    if so is None:
+        return None
+    try:
+        lib = ctypes.CDLL(so)
+        name = g.name()
+        fn, work = getattr(lib, name), getattr(lib, f"{name}_work")
+        int_size, real_size = getattr(lib, f"{name}_casadi_int_size"), getattr(lib, f"{name}_casadi_real_size")
+    except (OSError, AttributeError):
+        return None
+    int_size.restype = real_size.restype = ctypes.c_int
+    if int_size() != 8 or real_size() != 8:
+        return None
+    sz = [ctypes.c_longlong(0) for _ in range(4)]
+    work.argtypes = [ctypes.POINTER(ctypes.c_longlong)] * 4
+    work.restype = ctypes.c_int
+    if work(*(ctypes.byref(x) for x in sz)) != 0:
+        return None
+    return ctypes.cast(fn, ctypes.c_void_p).value or 0, [int(x.value) for x in sz]
 
 
 class Buffered:
@@ -167,10 +196,12 @@ class Buffered:
 
 def c_library(name: str, source: Path, include: Path | None = None, libdir: Path | None = None,
               libs: tuple[str, ...] = (),
-              cflags: tuple[str, ...] = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")) -> tuple[Path | None, str]:
+              cflags: tuple[str, ...] = ("-O2", "-ffp-contract=off", "-fPIC", "-shared"),
+              depends: tuple[Path, ...] = ()) -> tuple[Path | None, str]:
     """A C file of ours compiled into a shared library (against ``libs`` in ``libdir``, found there at run time
     too), cached like the generated functions by a hash of the source, the compiler, the flags and CasADi's
-    version. No contraction into fused multiply-adds: the C gives the same numbers as the Python it replaces.
+    version (and of ``depends``, the files it includes). No contraction into fused multiply-adds: the C gives the
+    same numbers as the Python it replaces.
     Returns (path, "codegen"), or (None, why) without a compiler, with ``RXR_CODEGEN=0`` or when the build
     fails."""
     if not enabled():
@@ -180,7 +211,8 @@ def c_library(name: str, source: Path, include: Path | None = None, libdir: Path
         return None, "vm (no C compiler)"
     flags = (*cflags, *((f"-I{include}",) if include else ()))
     h = hashlib.sha256()
-    for part in (source.read_text(), cc[1], " ".join(flags), str(libdir), " ".join(libs), ca.CasadiMeta.version()):
+    for part in (source.read_text(), *(d.read_text() for d in depends), cc[1], " ".join(flags), str(libdir),
+                 " ".join(libs), ca.CasadiMeta.version()):
         h.update(part.encode())
     so = cache_dir() / f"{name}-{h.hexdigest()[:20]}.so"
     link = ((f"-L{libdir}", *(f"-l{lib}" for lib in libs), f"-Wl,-rpath,{libdir}") if libdir else ()) + ("-lm",)

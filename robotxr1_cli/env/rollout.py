@@ -16,6 +16,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from robotxr1_cli.env.closed_loop import STEP_FALSE, ClosedLoop
 from robotxr1_cli.env.metrics import CRASH_PENALTY, NOTHING_RECORDED, metrics
 from robotxr1_cli.env.mpc import MPC, MPCConfig, MPCStats
 from robotxr1_cli.env.sim.simulator import COL, SAMPLE_HZ, SimConfig, Simulator
@@ -118,8 +119,12 @@ def start_mpc(mpc: MPC, state, params: dict | None) -> dict:
 def drive(sim: Simulator, mpc: MPC, steps: int, record_from: int = 0) -> float | None:
     """Close the loop for ``steps`` controller periods, recording from step ``record_from``.
 
-    Returns the simulated time of a wall collision, or None when the car stayed on the track.
+    Returns the simulated time of a wall collision, or None when the car stayed on the track. The periods run in
+    C where the loop is compiled (``env/closed_loop.py``), else here.
     """
+    loop = ClosedLoop.of(sim, mpc)
+    if loop is not None:
+        return sim.time if loop.drive(steps, record_from) == STEP_FALSE else None
     for k in range(steps):
         cmd = mpc.solve(sim.frenet_state())
         if not sim.step(cmd.speed, cmd.steer, cmd.accel, record=k >= record_from):
@@ -192,6 +197,10 @@ class Roller:
         p = self.start(params)
         two_laps = 2.0 * self.track.length
         max_steps = int(round(cfg.lap_timeout_s * sim.cfg.control_hz))
+        loop = ClosedLoop.of(sim, mpc)
+        if loop is not None:  # the same loop in C: it stops where this one breaks
+            loop.drive(max_steps, pre_p=two_laps, pre_t=cfg.reverse_s)
+            max_steps = 0
         for _ in range(max_steps):
             if sim.progress >= two_laps and sim.time >= cfg.reverse_s:
                 break

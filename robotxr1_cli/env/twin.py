@@ -32,6 +32,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from robotxr1_cli.env.behaviours import guess_behaviour
+from robotxr1_cli.env.closed_loop import AHEAD, ALL, BRAKE, STEP_FALSE, TIME, ClosedLoop
 from robotxr1_cli.env.mpc import MPC
 from robotxr1_cli.env.pool import adopt_env, default_workers, process_context, rxr_env
 from robotxr1_cli.env.rollout import Roller, RolloutConfig, make_mpc
@@ -158,6 +159,10 @@ class DigitalTwin:
         grace = float(np.hypot(sim.x[3], sim.x[4])) / cfg.brake + 1.0
         at_grace: float | None = None  # progress when the grace ran out
         verdict: tuple[str, str | None] | None = None
+        loop = ClosedLoop.of(sim, mpc)
+        if loop is not None:  # the same periods in C, stopping where the loop below stops
+            verdict, speed = self._drive_c(loop, steps, it, start_t, start_p, grace, ahead_m)
+            steps = 0
         for _ in range(steps):
             speed = float(np.hypot(sim.x[3], sim.x[4]))
             cmd = mpc.solve(sim.frenet_state())
@@ -206,6 +211,44 @@ class DigitalTwin:
         return Verdict(False, kind, reason or kind, ahead, s, speed, wall, driven_s=ahead, driven_m=driven_m,
                        check_s=check_s)
 
+
+    def _drive_c(self, loop: ClosedLoop, steps: int, it: Intent, start_t: float, start_p: float, grace: float,
+                 ahead_m: float) -> tuple[tuple[str, str | None] | None, float]:
+        """``check``'s drive in C: (verdict or None, the speed before the last period), every rule as in its loop."""
+        sim, mpc, cfg = self.sim, self.mpc, self.cfg
+        reverse, forward = it.goal == "reverse", it.goal == "forward"
+        at_grace: float | None = None
+        speed = 0.0
+        while steps > 0:
+            kw: dict = {"stop_on_brake": True, "t0": start_t, "p0": start_p, "ahead": ahead_m}
+            if (reverse or forward) and at_grace is None:
+                kw["post_t"] = grace
+            elif reverse and at_grace is not None:
+                kw["hi"] = at_grace + cfg.reverse_forward_m
+            elif forward and at_grace is not None:
+                kw["lo"] = at_grace - cfg.reverse_forward_m
+            why = loop.drive(steps, steps, **kw)
+            steps -= loop.steps_done
+            speed = loop.speed_before
+            if why == BRAKE:
+                return ("solver", f"the controller cannot solve with these parameters "
+                                  f"({mpc.stats.failures} failed solves in a row); it would brake to a stop"), speed
+            if why == STEP_FALSE:
+                if not np.all(np.isfinite(sim.x[:3])):
+                    return ("solver", "the simulation of these parameters becomes unstable"), speed
+                return ("contact", None), speed
+            driven = sim.progress - start_p
+            if why == TIME:
+                at_grace = max(driven, 0.0) if reverse else min(driven, 0.0)
+            if reverse and at_grace is not None and driven > at_grace + cfg.reverse_forward_m:
+                return ("forward", f"you asked to reverse, but with these parameters the car keeps driving "
+                                   f"forward ({driven:.1f} m in {sim.time - start_t:.1f} s)"), speed
+            if forward and at_grace is not None and driven < at_grace - cfg.reverse_forward_m:
+                return ("backward", f"you asked to drive forward, but with these parameters the car drives "
+                                    f"backwards ({-driven:.1f} m in {sim.time - start_t:.1f} s)"), speed
+            if why in (AHEAD, ALL) or abs(driven) >= ahead_m:
+                break
+        return None, speed
 
 def rejection_feedback(params: dict, reason: str) -> str:
     """What a model is told when the twin rejected its answer (deploy-chat --retry, eval-control --retry)."""

@@ -50,11 +50,11 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
     t0 = time.perf_counter()
     rollout_many(cfg, [({}, None)] * n_pool, workers)
     pool_wall = time.perf_counter() - t0
-    twin = bench_twin(roller)
     paths = codegen.path_used()
     vm = bench_vm_path(cfg, roller) if compare and paths.get("qp_data") == "codegen" else None
     side = {}
     wall = res.wall_s
+    twin = bench_twin(roller) if vm is None else vm.pop("fast_twin")
     if vm is not None:  # today's path (CasADi's virtual machine) beside the compiled one, in the same run
         wall = vm.pop("fast_rollout_wall_s")
         side = {"vm_" + k: v for k, v in vm.items()} | {
@@ -64,6 +64,7 @@ def bench_sim(track: str = "grand_tour", workers: int | None = None, pool_rollou
         "track": track,
         "qp_data_path": paths.get("qp_data", "-"), "plant_path": paths.get("plant", "-"),
         "qp_solver_path": qp_solver_path(roller),
+        "loop_path": loop_path(roller),
         "mpc_solve_ms_median": round(float(np.median(all_ms)), 3),
         "mpc_solve_ms_p95": round(float(np.percentile(all_ms, 95)), 3),
         "mpc_solve_ms_max": round(float(np.max(all_ms)), 3),
@@ -89,27 +90,43 @@ def qp_solver_path(roller: Roller) -> str:
     return "hpipm direct" if roller.mpc.direct is not None else f"hpipm conic ({why_not.get('hpipm', 'not built')})"
 
 
+def loop_path(roller: Roller) -> str:
+    """Where this roller's control periods run: in C (env/closed_loop.py) or in Python, and why."""
+    from robotxr1_cli.env.closed_loop import ClosedLoop, why_not
+
+    if ClosedLoop.of(roller.sim, roller.mpc) is not None:
+        return "c"
+    return why_not.get("loop", "python")
+
+
 def bench_vm_path(cfg: RolloutConfig, fast: Roller | None = None, repeats: int = 3) -> dict:
     """One default rollout and the twin's check with the QP data and the plant on CasADi's virtual machine and the
     QP through CasADi's conic interface (the path before the compiled one).
 
-    With ``fast`` (a roller on the compiled path), the two paths' rollouts take turns, ``repeats`` of each, and
-    each path's wall time is the median of its turns (``fast_rollout_wall_s`` for the compiled one), so a
-    machine that slows down for a while slows both alike."""
+    With ``fast`` (a roller on the compiled path), the two paths take turns, ``repeats`` of each: a rollout on
+    each, then the twin's checks on each. Each path's rollout wall time is the median of its turns
+    (``fast_rollout_wall_s`` for the compiled one), its twin figures those of its median turn per lap
+    (``fast_twin``), so a machine that slows down for a while slows both alike."""
     with codegen.switched_off():
         roller = Roller(cfg)
         roller.run({})
     walls: list[float] = []
     fast_walls: list[float] = []
+    twins: list[dict] = []
+    fast_twins: list[dict] = []
+    ms = np.zeros(1)
     for _ in range(repeats if fast is not None else 1):
         if fast is not None:
             fast_walls.append(fast.run({}).wall_s)
         with codegen.switched_off():
             res = roller.run({})
+            ms = np.array(roller.mpc.stats.solve_ms)
         walls.append(res.wall_s)
-    with codegen.switched_off():
-        ms = np.array(roller.mpc.stats.solve_ms)
-        twin = bench_twin(roller)
+        if fast is not None:
+            fast_twins.append(bench_twin(fast))
+        with codegen.switched_off():
+            twins.append(bench_twin(roller))
+    twin = _median_turn(twins)
     sim_s = cfg.settle_s + cfg.record_samples / 50.0
     wall = float(np.median(walls))
     out = {"mpc_solve_ms_median": round(float(np.median(ms)), 3), "mpc_solve_ms_p95": round(float(np.percentile(ms, 95)), 3),
@@ -117,7 +134,13 @@ def bench_vm_path(cfg: RolloutConfig, fast: Roller | None = None, repeats: int =
            "twin_check_s_per_lap": twin["twin_check_s_per_lap"]}
     if fast is not None:
         out["fast_rollout_wall_s"] = float(np.median(fast_walls))
+        out["fast_twin"] = _median_turn(fast_twins)
     return out
+
+
+def _median_turn(twins: list[dict]) -> dict:
+    """Of several ``bench_twin`` turns, the one with the median check time per lap."""
+    return sorted(twins, key=lambda t: t["twin_check_s_per_lap"])[len(twins) // 2]
 
 
 def bench_twin(roller: Roller, repeats: int = 3) -> dict:
