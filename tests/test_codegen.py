@@ -347,12 +347,14 @@ def test_failed_solves_fall_back_in_c_exactly_as_in_python(monkeypatch):
             mpc.set_params({"qv": float("nan")})
             drive(sim, mpc, 15)
             braked = mpc.X is None
+            u_braked = mpc.U.copy()  # a braking solve keeps the last shifted plan's inputs
             mpc.set_params({})
             drive(sim, mpc, 40)
             st = mpc.stats
-            ends.append((sim.trace(), sim.x.copy(), mpc.X.copy(), st.solves, st.failures, st.fallbacks_brake, braked))
-    (ta, xa, Xa, *a), (tb, xb, Xb, *b) = ends
-    assert np.array_equal(ta, tb) and np.array_equal(xa, xb) and np.array_equal(Xa, Xb)
+            ends.append((sim.trace(), sim.x.copy(), mpc.X.copy(), u_braked, st.solves, st.failures,
+                         st.fallbacks_brake, braked))
+    (ta, xa, Xa, ua, *a), (tb, xb, Xb, ub, *b) = ends
+    assert np.array_equal(ta, tb) and np.array_equal(xa, xb) and np.array_equal(Xa, Xb) and np.array_equal(ua, ub)
     assert a == b
     solves, failures, brakes, braked = a
     # ten shifts, then the brake; back on sane weights the plan returns (mpc.X was copied above), until the car,

@@ -35,7 +35,7 @@ typedef struct {
     double dt, accel_ff, margin, v_max, v_min, a_min, a_max;
     const double *t;             /* N + 1 stage times */
     double *X, *U, *Xw, *Uw;     /* the plan (N+1 x NX, N x NU, row-major) and a working copy */
-    long has_plan, shifts, solves, failures, brakes;
+    long has_plan, shifts, solves, failures, brakes, u_writes;  /* u_writes: times U was written this drive */
     /* qp_data and HPIPM */
     casadi_fn qp_data;
     long long *qp_iw;
@@ -191,6 +191,7 @@ static void mpc_solve(rxr_loop *c, double *x0, double *cmd) {
     if (ok) {
         memcpy(c->X, c->Xw, sizeof(double) * NX * (N + 1));
         memcpy(c->U, c->Uw, sizeof(double) * NU * N);
+        c->u_writes++;
         c->has_plan = 1;
         c->shifts = 0;
         if (c->X[0] > 2 * c->length)
@@ -208,6 +209,7 @@ static void mpc_solve(rxr_loop *c, double *x0, double *cmd) {
         shift(c, c->X, c->U, x0, c->Xw, c->Uw);
         memcpy(c->X, c->Xw, sizeof(double) * NX * (N + 1));
         memcpy(c->U, c->Uw, sizeof(double) * NU * N);
+        c->u_writes++;
     }
     if (c->ms_n < c->ms_cap) c->solve_ms[c->ms_n++] = now_ms() - t_start;
     long k = c->lookahead < N ? c->lookahead : N;

@@ -28,7 +28,7 @@ _DEPENDS = (_HERE / "hpipm_direct.c", _HERE / "track_project.c")
 ALL, STEP_FALSE, PRE, BRAKE, TIME, AHEAD, HI, LO = range(8)
 MAX_ARGS = 16  # the C side's argument arrays for a generated function
 _P, _L, _D = ctypes.c_void_p, ctypes.c_long, ctypes.c_double
-NX, NU = 5, 4  # closed_loop.c's state and input sizes: the MPC's (checked in build)
+NX, NU, N_STAGE, PX = 5, 4, 6, 7  # closed_loop.c's MPC state, input, stage data and plant state sizes (build checks)
 
 
 class _Ctx(ctypes.Structure):
@@ -39,7 +39,7 @@ class _Ctx(ctypes.Structure):
                 + [(n, _L) for n in ("N", "iterations", "warmup", "lookahead")]
                 + [(n, _D) for n in ("dt", "accel_ff", "margin", "v_max", "v_min", "a_min", "a_max")]
                 + [(n, _P) for n in ("t", "X", "U", "Xw", "Uw")]
-                + [(n, _L) for n in ("has_plan", "shifts", "solves", "failures", "brakes")]
+                + [(n, _L) for n in ("has_plan", "shifts", "solves", "failures", "brakes", "u_writes")]
                 + [(n, _P) for n in ("qp_data", "qp_iw", "qp_w", "w_in", "x0", "stage", "weights", "h", "g", "a",
                                      "lba", "uba", "lbx", "ubx", "w_sol")]
                 + [("nw", _L), ("na", _L), ("hp", _P), ("plant", _P), ("pl_iw", _P), ("pl_w", _P)]
@@ -148,9 +148,9 @@ class ClosedLoop:
         C = sim.chunks
         c.chunks, c.halt, c.sample_every, c.chunk_s = C, int(sim.cfg.contact == "halt"), SAMPLE_EVERY, CHUNK_S
         c.steer_d = sim.steer_delay_steps
-        self.x, self.steer_q = np.zeros(7), _f64(sim.steer_delay_steps)
+        self.x, self.steer_q = np.zeros(PX), _f64(sim.steer_delay_steps)
         c.x, c.steer_q = ptr(self.x), ptr(self.steer_q)
-        c.xs, c.imu = ptr(np.zeros(7 * C)), ptr(np.zeros(3 * C))
+        c.xs, c.imu = ptr(np.zeros(PX * C)), ptr(np.zeros(3 * C))
         c.px, c.py, c.ps, c.pn, c.pe, c.prog = (ptr(np.zeros(C)) for _ in range(6))
         c.corners = ptr(np.ascontiguousarray(sim._corners, dtype=np.float64))
         self.trace = np.zeros((0, len(COL)))
@@ -183,7 +183,14 @@ class ClosedLoop:
         if not isinstance(sim.plant, codegen.Buffered) or not projection.available():
             why_not["loop"] = "python (the plant or the projection is not compiled)"
             return None
-        qp, plant = codegen.entry(mpc.qp_data), codegen.entry(sim.plant.f)
+        q, f, C = mpc.qp_data, sim.plant.f, sim.chunks
+        sizes = ([q.n_in(), q.n_out(), q.nnz_in(0), q.nnz_in(1), q.nnz_in(2), f.n_in(), f.n_out(), f.nnz_in(0),
+                  f.nnz_in(1), f.nnz_out(0), f.nnz_out(1)])
+        want = [4, 7, mpc.cfg.N * (NX + NU) + NX, NX, N_STAGE * (mpc.cfg.N + 1), 2, 2, PX, 3, PX * C, 3 * C]
+        if sizes != want:  # the C side's fixed sizes
+            why_not["loop"] = f"python (qp_data or the plant has sizes {sizes}, the C loop {want})"
+            return None
+        qp, plant = codegen.entry(q), codegen.entry(f)
         if qp is None or plant is None or max(qp[1][:2] + plant[1][:2]) > MAX_ARGS:
             why_not["loop"] = "python (no generated entry point for qp_data or the plant)"
             return None
@@ -219,7 +226,7 @@ class ClosedLoop:
             c.has_plan = 1
             self.X[:] = mpc.X
             self.U[:] = mpc.U
-        c.shifts, c.solves, c.failures, c.brakes = mpc._shifts, 0, 0, 0
+        c.shifts, c.solves, c.failures, c.brakes, c.u_writes = mpc._shifts, 0, 0, 0, 0
         self.x[:] = sim.x
         if len(sim._steer_queue) != c.steer_d:
             raise ValueError("the simulator's steering queue has the wrong length")
@@ -245,7 +252,9 @@ class ClosedLoop:
             sim.samples[-1][COL["collision"]] = 1.0
         if c.trace_n:
             sim.samples.extend(np.array(self.trace[:c.trace_n]))
-        mpc.X, mpc.U = (self.X.copy(), self.U.copy()) if c.has_plan else (None, mpc.U)
+        mpc.X = self.X.copy() if c.has_plan else None
+        if c.u_writes:  # a braking solve leaves U as the last success or shift left it, as in Python
+            mpc.U = self.U.copy()
         mpc._shifts = c.shifts
         st = mpc.stats
         st.solves += c.solves

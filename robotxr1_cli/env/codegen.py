@@ -31,7 +31,7 @@ CFLAGS = ("-O1", "-fPIC", "-shared")  # -O2 compiles the QP data four times slow
 ENV = "RXR_CODEGEN"
 _used: dict[str, str] = {}  # function name -> "codegen" or "vm (why)", for `rxr bench sim`
 _why: dict[int, str] = {}  # id of a function compiled() returned -> its path (a cached one is marked again)
-_so: dict[int, str] = {}  # id of a loaded compiled function -> its library (for ``entry``)
+_so: dict[int, tuple[ca.Function, str]] = {}  # id of a loaded compiled function -> it and its library (``entry``)
 
 
 def enabled() -> bool:
@@ -124,7 +124,7 @@ def _compiled(f: ca.Function) -> ca.Function:
         if not so.is_file():
             _build(f, cc[0], so)
         g = _load(f.name(), str(so))
-        _so[id(g)] = str(so)
+        _so[id(g)] = (g, str(so))  # held here, so its id is never another function's
     except (OSError, RuntimeError, subprocess.SubprocessError) as e:
         _used[f.name()] = f"vm (build failed: {str(e).splitlines()[0][:80] if str(e) else type(e).__name__})"
         return f
@@ -146,9 +146,10 @@ def entry(g: ca.Function) -> tuple[int, list[int]] | None:
     for a function on CasADi's virtual machine, or a library whose integer or real type is not 64 bits."""
     import ctypes
 
-    so = _so.get(id(g))
-    if so is None:
+    got = _so.get(id(g))
+    if got is None or got[0] is not g:
         return None
+    so = got[1]
     try:
         lib = ctypes.CDLL(so)
         name = g.name()
