@@ -64,7 +64,11 @@ def main(run: Path, out: Path, commit: str, command: str = "bash docs/results/sm
     gains = [p["gain"] for p in pairs]
     spread = statistics.stdev(grpo) if len(grpo) > 1 else None
     helps = None if spread is None else statistics.mean(grpo) - statistics.mean(sft) > 2 * spread
-    headline = (f"SmolLM2-135M paper recipe, {len(sft)} SFT seeds x 1 GRPO seed, B' % (f32): SFT {ms(sft)} -> "
+    per_sft = sorted({sum(p["sft_seed"] == r["sft_seed"] for p in pairs) for r in rows if r["model"] == "sft"})
+    g_text = "-".join(str(n) for n in (per_sft[0], per_sft[-1]) if per_sft) if per_sft and per_sft[0] != per_sft[-1] \
+        else str(per_sft[0] if per_sft else 0)
+    headline = (f"SmolLM2-135M paper recipe, {len(sft)} SFT seeds x {g_text} GRPO seeds each ({len(grpo)} SFT+GRPO "
+                f"models), B' % (f32): SFT {ms(sft)} -> "
                 f"SFT+GRPO {ms(grpo)}; paired gain {ms(gains)}; beats SFT by twice the spread: "
                 f"{'yes' if helps else 'no' if helps is not None else '-'}")
     (out / "evals").mkdir(parents=True, exist_ok=True)
