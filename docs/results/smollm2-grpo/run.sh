@@ -34,12 +34,16 @@ bprime() {  # bprime MODEL_FOLDER NAME: the f32 GGUF's answers to B' (answer gra
 log "data: the paper's 150 GPT-4o answers (upstream), rag-k $RAGK"
 t $RXR generate-sft-dataset --role mpc --teacher upstream --rag-k "$RAGK" --output "$OUT/sft_upstream.jsonl" > /dev/null
 for seed in $SEEDS; do
-  if [ ! -s "$OUT/sft-s$seed.f32.json" ]; then
+  todo=0
+  for g in $GSEEDS; do [ -s "$OUT/$PREFIX-s$seed-g$g.f32.json" ] || todo=1; done
+  if [ ! -s "$OUT/sft-s$seed/merged/config.json" ] && { [ $todo = 1 ] || [ ! -s "$OUT/sft-s$seed.f32.json" ]; }; then
+    # trained again when its folder is gone (another machine, a cleaned run) and a GRPO run still needs it
     log "SFT seed $seed: LoRA r16, lr 1e-3, $STEPS steps of $BATCH conversations, fp32"
     t $RXR sft --model smollm2-135m --dataset "$OUT/sft_upstream.jsonl" --max-steps "$STEPS" --batch-size "$BATCH" \
       --grad-accum 1 --no-bf16 --seed "$seed" --save-steps 1000 --merge --out "$OUT/sft-s$seed" > "$OUT/sft-s$seed.txt"
-    bprime "$OUT/sft-s$seed/merged" "sft-s$seed"
   fi
+  # B' of the SFT model; delete its json to measure a retrained one again (a check that it is the same model)
+  [ -s "$OUT/sft-s$seed.f32.json" ] || bprime "$OUT/sft-s$seed/merged" "sft-s$seed"
   for g in $GSEEDS; do
     name="$PREFIX-s$seed-g$g"
     [ -s "$OUT/$name.f32.json" ] && continue

@@ -16,6 +16,19 @@ import sys
 from pathlib import Path
 
 PENALTY = 69.0  # an error at or above it is the no-lap penalty (69.69)
+_TWIN_CACHE: dict = {}  # the twin's verdicts, shared across models (equal answers are checked once)
+
+
+def reverse_twin(ev: dict) -> str:
+    """How many reverse prompts' answers the digital twin accepts as reversing, checked from the paper protocol's
+    start on the evaluation's track (the check deploy-chat makes before a reverse answer reaches the car)."""
+    from robotxr1_cli.env.rollout import RolloutConfig
+    from robotxr1_cli.env.twin import Intent, check_from_start
+
+    answers = [p.get("params") for p in ev["behaviours"]["reverse"]["prompts"]]
+    verdicts = check_from_start(RolloutConfig(track=ev["track"], protocol="paper"),
+                                [(a, Intent("reverse")) for a in answers], workers=1, cache=_TWIN_CACHE)
+    return f"{sum(bool(v and v.ok) for v in verdicts)}/{len(answers)}"
 
 
 def row(path: Path) -> dict:
@@ -36,6 +49,7 @@ def row(path: Path) -> dict:
         "distinct_sets": len(set(sets)),
         "sets_answering_two_behaviours": sum(len(v) > 1 for v in behaviours_of.values()),
         "reverse_with_negative_v_max": f"{sum((p.get('params') or {}).get('v_max', 0) < 0 for p in reverse)}/{len(reverse)}",
+        "reverse_twin_accepts": reverse_twin(ev),
         "seconds": ev.get("wall_seconds"),
     }
 
@@ -77,29 +91,27 @@ def main(run: Path, out: Path, commit: str, command: str = "bash docs/results/sm
     summary = {"commit": commit, "command": command, "protocol": "paper",
                "headline": headline, "rows": rows, "pairs": pairs, "sft_mean_sd": ms(sft), "grpo_mean_sd": ms(grpo),
                "gain_mean_sd": ms(gains), "closed_loop_helps": helps,
-               "seconds": _seconds(run / "log.txt")}
+               "seconds": _seconds(run / "log.txt")}  # the timed commands' sum (runs may span days)
     (out / "smollm2-grpo.json").write_text(json.dumps(summary, indent=1) + "\n")
     head = ("| model | improvement % | centerline | speed | reverse | smooth | extraction failures | wall hits | "
             "answers better than the default (of 20) | answers scored the no-lap penalty | distinct parameter sets | "
-            "sets answering two behaviours | reverse prompts answered with v_max < 0 |")
-    lines = [head, "|" + "---|" * 13]
+            "sets answering two behaviours | reverse prompts answered with v_max < 0 | reverse answers the twin accepts |")
+    lines = [head, "|" + "---|" * 14]
     for r in rows:
         pb = r["per_behaviour"]
         lines.append(f"| {r['name']} | {r['improvement']:+.1f} | " + " | ".join(f"{pb[b]:+.1f}" for b in
                      ("centerline", "speed", "reverse", "smooth")) + f" | {r['extraction_failures']} | {r['wall_hits']}"
                      f" | {r['answers_better_than_default']} | {r['answers_without_a_lap']} | {r['distinct_sets']} | "
-                     f"{r['sets_answering_two_behaviours']} | {r['reverse_with_negative_v_max']} |")
+                     f"{r['sets_answering_two_behaviours']} | {r['reverse_with_negative_v_max']} | "
+                     f"{r['reverse_twin_accepts']} |")
     (out / "table.md").write_text("\n".join(lines) + "\n\n" + headline + "\n")
     print("\n".join(lines) + "\n\n" + headline)
 
 
 def _seconds(log: Path) -> int | None:
-    """Wall seconds from the first to the last line of run.sh's log (HH:MM:SS stamps, one day)."""
-    stamps = re.findall(r"^\[(\d\d):(\d\d):(\d\d)\]", log.read_text(), re.M) if log.is_file() else []
-    if len(stamps) < 2:
-        return None
-    sec = [int(h) * 3600 + int(m) * 60 + int(s) for h, m, s in stamps]
-    return (sec[-1] - sec[0]) % 86400
+    """The sum of the timed commands' seconds in run.sh's log (its "  N s: command" lines)."""
+    times = re.findall(r"^\[[\d:]+\]\s+(\d+) s: ", log.read_text(), re.M) if log.is_file() else []
+    return sum(int(t) for t in times) if times else None
 
 
 if __name__ == "__main__":
