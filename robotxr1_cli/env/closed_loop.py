@@ -136,7 +136,7 @@ class ClosedLoop:
         ip = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_int))  # noqa: E731
         dp = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         d = mpc.direct
-        hp = lib.rxr_hpipm_new(mc.N, NX, NU, 4, len(maps["h_dst"]), len(maps["a_dst"]), ip(maps["h_dst"]),
+        hp = lib.rxr_hpipm_new(mc.N, NX, NU, d.ng, len(maps["h_dst"]), len(maps["a_dst"]), ip(maps["h_dst"]),
                                ip(maps["a_dst"]), dp(maps["a_sgn"]), ip(maps["w_dst"]), ip(maps["w_isx"]),
                                ip(maps["ba_dst"]), ip(maps["ba_gap"]), *d.options)
         if not hp:
@@ -177,8 +177,9 @@ class ClosedLoop:
         from robotxr1_cli.env import mpc as mpc_module
 
         if (mpc.direct is None or sim.track is not mpc.track or sim.cfg.odom_noise_std > 0
-                or (mpc_module.NX, mpc_module.NU) != (NX, NU)):
-            why_not["loop"] = "python (no direct HPIPM call, another track, or odometry noise)"
+                or (mpc_module.NX, mpc_module.NU) != (NX, NU) or mpc.cfg.N < 1 or mpc.cfg.speed_lookahead < 0):
+            why_not["loop"] = ("python (no direct HPIPM call, another track, odometry noise, or a horizon or "
+                               "lookahead the C loop does not take)")
             return None
         if not isinstance(sim.plant, codegen.Buffered) or not projection.available():
             why_not["loop"] = "python (the plant or the projection is not compiled)"

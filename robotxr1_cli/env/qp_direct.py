@@ -129,6 +129,7 @@ class DirectQP:
                                     MODES[mode], iter_max, warm_start, tol, inf)
         if not self._h:
             raise MemoryError("HPIPM's structures could not be allocated")
+        self.ng = ng  # path rows per stage (the closed loop's HPIPM is built with the same)
         self.options = (MODES[mode], iter_max, warm_start, tol, inf)  # rxr_hpipm_new's last five arguments
         self._fb, self._eval = qp_data.buffer()
         self.ins = [np.zeros(qp_data.nnz_in(i)) for i in range(qp_data.n_in())]
