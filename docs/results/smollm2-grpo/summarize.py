@@ -78,9 +78,9 @@ def main(run: Path, out: Path, commit: str, command: str = "bash docs/results/sm
     gains = [p["gain"] for p in pairs]
     spread = statistics.stdev(grpo) if len(grpo) > 1 else None
     helps = None if spread is None else statistics.mean(grpo) - statistics.mean(sft) > 2 * spread
-    per_sft = sorted({sum(p["sft_seed"] == r["sft_seed"] for p in pairs) for r in rows if r["model"] == "sft"})
-    g_text = "-".join(str(n) for n in (per_sft[0], per_sft[-1]) if per_sft) if per_sft and per_sft[0] != per_sft[-1] \
-        else str(per_sft[0] if per_sft else 0)
+    per_sft = [sum(p["sft_seed"] == r["sft_seed"] for p in pairs) for r in rows if r["model"] == "sft"]
+    lo, hi = min(per_sft, default=0), max(per_sft, default=0)
+    g_text = str(lo) if lo == hi else f"{lo}-{hi}"
     headline = (f"SmolLM2-135M paper recipe, {len(sft)} SFT seeds x {g_text} GRPO seeds each ({len(grpo)} SFT+GRPO "
                 f"models), B' % (f32): SFT {ms(sft)} -> "
                 f"SFT+GRPO {ms(grpo)}; paired gain {ms(gains)}; beats SFT by twice the spread: "
