@@ -11,8 +11,8 @@ RXR=${RXR:-.venv/bin/rxr}
 PY=${PY:-.venv/bin/python}
 TRACK=mixed-100
 mkdir -p "$OUT"
-$PY -c "import sys; from pathlib import Path; from robotxr1_cli.recipes.pipeline import check_set, VALIDATION_SEED
-check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$OUT/validation_$TRACK.json" "$TRACK"
+source "$(dirname "$0")/../smollm2-lib.sh"
+validation_set "$OUT/validation_$TRACK.json" "$TRACK"
 for folder in "$RUN"/sft-s* "$RUN"/grpo-s* "$RUN"/rxr-s*; do
   [ -d "$folder/merged" ] || continue
   name=$(basename "$folder")

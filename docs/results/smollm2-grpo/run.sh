@@ -23,8 +23,7 @@ case "$RECIPE" in
 esac
 RAGK=${RAGK:-0}  # memories in every prompt (0: none; the paper's 5 double a step's tokens)
 mkdir -p "$OUT"
-log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
-t() { local s=$SECONDS; "$@"; log "  $(( SECONDS - s )) s: ${*:1:3}"; }
+source "$(dirname "$0")/../smollm2-lib.sh"
 bprime() {  # bprime MODEL_FOLDER NAME: the f32 GGUF's answers to B' (answer grammar), the paper's protocol
   t $RXR quantize --model "$1" --type f32 --output "$OUT/$2.f32.gguf" --force > "$OUT/$2.f32.quantize.txt"
   t $RXR eval-control --model "$OUT/$2.f32.gguf" --track grand_tour --max-new-tokens 256 --rag-k "$RAGK" \

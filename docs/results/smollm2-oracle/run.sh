@@ -24,19 +24,11 @@ STEPS=${STEPS:-40}
 BATCH=2
 TRACK=mixed-100
 mkdir -p "$OUT"
-log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
-t() { local s=$SECONDS; "$@"; log "  $(( SECONDS - s )) s: ${*:1:3}"; }
-answers() {  # answers NAME QUANT TRACK-ARGS...: the GGUF's answers (answer grammar, 256 tokens, no memories)
-  local name=$1 quant=$2; shift 2
-  t $RXR eval-control --model "$OUT/$name.$quant.gguf" --max-new-tokens 256 --rag-k 0 "$@" \
-    --json "$OUT/$name.$SET.$quant.json" --completions "$OUT/$name.$SET.$quant.completions.jsonl" \
-    > "$OUT/$name.$SET.$quant.txt"
-}
+source "$(dirname "$0")/../smollm2-lib.sh"
 log "data: the oval oracle's answers (datasets/oracle/oval.json), 100 phrasings a behaviour, rag-k 0"
 t $RXR generate-sft-dataset --role mpc --teacher oracle:datasets/oracle/oval.json --track oval --rag-k 0 \
   --output "$OUT/sft_oracle_oval.jsonl" > /dev/null
-$PY -c "import sys; from pathlib import Path; from robotxr1_cli.recipes.pipeline import check_set, VALIDATION_SEED
-check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$OUT/validation_$TRACK.json" "$TRACK"
+validation_set "$OUT/validation_$TRACK.json" "$TRACK"
 for seed in $SEEDS; do
   name="oracle-s$seed"
   [ -s "$OUT/$name.bprime.q5_k_m.json" ] && continue

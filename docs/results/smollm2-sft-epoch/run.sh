@@ -16,18 +16,10 @@ STEPS=${STEPS:-75}
 BATCH=2
 TRACK=mixed-100
 mkdir -p "$OUT"
-log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
-t() { local s=$SECONDS; "$@"; log "  $(( SECONDS - s )) s: ${*:1:3}"; }
-answers() {  # answers NAME QUANT TRACK-ARGS...: the GGUF's answers (answer grammar, 256 tokens, no memories)
-  local name=$1 quant=$2; shift 2
-  t $RXR eval-control --model "$OUT/$name.$quant.gguf" --max-new-tokens 256 --rag-k 0 "$@" \
-    --json "$OUT/$name.$SET.$quant.json" --completions "$OUT/$name.$SET.$quant.completions.jsonl" \
-    > "$OUT/$name.$SET.$quant.txt"
-}
+source "$(dirname "$0")/../smollm2-lib.sh"
 log "data: the paper's 150 GPT-4o answers (upstream), rag-k 0; validation set: 5 phrasings a behaviour, seed 2000"
 t $RXR generate-sft-dataset --role mpc --teacher upstream --rag-k 0 --output "$OUT/sft_upstream.jsonl" > /dev/null
-$PY -c "import sys; from pathlib import Path; from robotxr1_cli.recipes.pipeline import check_set, VALIDATION_SEED
-check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$OUT/validation_$TRACK.json" "$TRACK"
+validation_set "$OUT/validation_$TRACK.json" "$TRACK"
 for seed in $SEEDS; do
   name="sft-s$seed"
   [ -s "$OUT/$name.val.f32.json" ] && continue

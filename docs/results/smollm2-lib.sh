@@ -1,0 +1,18 @@
+# Shell helpers shared by the SmolLM2 result scripts (source it after setting OUT, RXR and PY).
+# log MSG: a timestamped line on stdout and in $OUT/log.txt
+log() { echo "[$(date -u +%H:%M:%S)] $*" | tee -a "$OUT/log.txt"; }
+# t CMD...: run CMD and log its seconds (summarize.py sums these lines)
+t() { local s=$SECONDS; "$@"; log "  $(( SECONDS - s )) s: ${*:1:3}"; }
+# answers NAME QUANT TRACK-ARGS...: $OUT/NAME.QUANT.gguf's answers (answer grammar, 256 tokens, no memories),
+# written as $OUT/NAME.$SET.QUANT.{json,completions.jsonl,txt}
+answers() {
+  local name=$1 quant=$2; shift 2
+  t $RXR eval-control --model "$OUT/$name.$quant.gguf" --max-new-tokens 256 --rag-k 0 "$@" \
+    --json "$OUT/$name.$SET.$quant.json" --completions "$OUT/$name.$SET.$quant.completions.jsonl" \
+    > "$OUT/$name.$SET.$quant.txt"
+}
+# validation_set FILE TRACK: the tiny pipeline's validation set (5 generated phrasings a behaviour, its seed) on TRACK
+validation_set() {
+  $PY -c "import sys; from pathlib import Path; from robotxr1_cli.recipes.pipeline import check_set, VALIDATION_SEED
+check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$1" "$2"
+}
