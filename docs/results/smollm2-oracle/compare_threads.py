@@ -11,6 +11,7 @@ OUT/smollm2-oracle-threads1.json (for rxr results-index) and OUT/evals (the 1-th
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import json
 import shutil
@@ -39,6 +40,10 @@ def losses(folder: Path) -> list[float]:
             if line.strip() and "loss" in json.loads(line)]
 
 
+def same_bytes(a: Path, b: Path) -> bool:
+    return hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest()
+
+
 def main(two: Path, one: Path, out: Path, commit: str) -> None:
     lines = ["| seed | evaluation | 2 threads % | 1 thread % | difference | answers that differ | wall hits (1 thread) "
              "| extraction failures (1 thread) | sets answering two behaviours (1 thread) | reverse answers the twin "
@@ -46,6 +51,7 @@ def main(two: Path, one: Path, out: Path, commit: str) -> None:
     figures: dict[str, dict[str, list[float]]] = {label: {"2": [], "1": []} for label, _ in EVALS}
     rows: dict[tuple[int, str], dict] = {}
     loss_diff: dict[int, float] = {}
+    identical: dict[int, dict[str, bool]] = {}
     for s in SEEDS:
         for label, key in EVALS:
             name = f"oracle-s{s}.{key}"
@@ -61,10 +67,15 @@ def main(two: Path, one: Path, out: Path, commit: str) -> None:
                          f"{b['reverse_twin_accepts']} |")
         la, lb = losses(two / f"oracle-s{s}"), losses(one / f"oracle-s{s}")
         loss_diff[s] = max(abs(x - y) for x, y in zip(la, lb, strict=True))
+        identical[s] = {w: same_bytes(two / f"oracle-s{s}" / w, one / f"oracle-s{s}" / w)
+                        for w in ("adapter_model.safetensors", "merged/model.safetensors")}
     lines += ["", "Mean ± sd over SFT seeds 0, 1, 2 (2 threads → 1 thread): " +
               "; ".join(f"{label} {ms(v['2'])} → {ms(v['1'])} %" for label, v in figures.items()) + ".", "",
               "Largest SFT loss difference over the 150 logged steps: " +
-              ", ".join(f"seed {s} {d:.1e}" for s, d in loss_diff.items()) + "."]
+              ", ".join(f"seed {s} {d:.1e}" for s, d in loss_diff.items()) + ".", "",
+              "Trained weights byte for byte the same with 1 and 2 threads (LoRA adapter; merged model): " +
+              ", ".join(f"seed {s} " + "; ".join("yes" if v else "no" for v in w.values()) for s, w in identical.items())
+              + "."]
     f32, q5 = rows[(SHIPPED_SEED, "bprime.f32")], rows[(SHIPPED_SEED, "bprime.q5_k_m")]
     rev_ok, rev_n = (int(x) for x in f32["reverse_twin_accepts"].split("/"))
     checks = {
@@ -96,7 +107,7 @@ def main(two: Path, one: Path, out: Path, commit: str) -> None:
     summary = {"commit": commit, "command": "bash docs/results/smollm2-oracle/run-threads1.sh", "protocol": "paper",
                "headline": headline, "driver_bar_met": met,
                "checks": {k: {"met": ok, "value": v} for k, (ok, v) in checks.items()},
-               "figures": figures, "sft_loss_max_difference": loss_diff,
+               "figures": figures, "sft_loss_max_difference": loss_diff, "weights_identical": identical,
                "one_thread": [{"seed": s, "evaluation": k} | r for (s, k), r in rows.items()],
                "seconds": _grpo._seconds(one / "log.txt")}
     (out / "smollm2-oracle-threads1.json").write_text(json.dumps(summary, indent=1) + "\n")
