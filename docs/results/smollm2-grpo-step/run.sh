@@ -10,6 +10,7 @@ RXR=${RXR:-.venv/bin/rxr}
 STEPS=${STEPS:-4}
 ADAPTER=robotxr1_cli/drivers/smollm2-135m-driver
 mkdir -p "$OUT"
+exec > >(tee -a "$OUT/log.txt")  # the timestamps give the run's wall time (summarize.py)
 for prec in fp32 bf16; do
   [ -s "$OUT/$prec/metrics.jsonl" ] && [ "$(wc -l < "$OUT/$prec/metrics.jsonl")" -ge "$STEPS" ] && continue
   flag=--no-bf16; [ $prec = bf16 ] && flag=--bf16

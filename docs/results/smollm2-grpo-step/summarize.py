@@ -13,6 +13,16 @@ KEYS = ("step_seconds", "generation_seconds", "rollout_seconds", "update_seconds
 EXTRA = ("frac_reward_zero_std", "rewards/r_drive/mean")
 
 
+def wall_seconds(log: Path) -> int | None:
+    """Seconds from the first to the last [HH:MM:SS] stamp of a log (runs side by side: the wall, not their sum)."""
+    stamps = [line[1:9] for line in log.read_text().splitlines() if line.startswith("[") and line[9:10] == "]"]
+    if len(stamps) < 2:
+        return None
+    h0, m0, s0 = map(int, stamps[0].split(":"))
+    h1, m1, s1 = map(int, stamps[-1].split(":"))
+    return ((h1 - h0) * 3600 + (m1 - m0) * 60 + (s1 - s0)) % 86400
+
+
 def split(folder: Path) -> dict[str, float]:
     rows = [json.loads(line) for line in (folder / "metrics.jsonl").read_text().splitlines() if line.strip()]
     rows = [r for r in rows if "step_seconds" in r][1:]  # the first step warms up
@@ -46,7 +56,8 @@ def main(run: Path, out: Path | None = None, commit: str = "") -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "table.md").write_text("\n".join(lines) + "\n")
         summary = {"commit": commit, "command": "bash docs/results/smollm2-grpo-step/run.sh", "headline": headline,
-                   "split": s, "fp32_over_bf16": r}
+                   "split": s, "fp32_over_bf16": r,
+                   "seconds": wall_seconds(run / "log.txt") if (run / "log.txt").is_file() else None}
         (out / "smollm2-grpo-step.json").write_text(json.dumps(summary, indent=1) + "\n")
 
 

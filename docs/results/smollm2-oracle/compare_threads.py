@@ -31,6 +31,16 @@ SHIPPED_SEED = 2
 BAR = 41.5  # the paper's Qwen2.5-1.5B after SFT+GRPO on B'
 
 
+def wall_seconds(log: Path) -> int | None:
+    """Seconds from the first to the last [HH:MM:SS] stamp of a log (runs side by side: the wall, not their sum)."""
+    stamps = [line[1:9] for line in log.read_text().splitlines() if line.startswith("[") and line[9:10] == "]"]
+    if len(stamps) < 2:
+        return None
+    h0, m0, s0 = map(int, stamps[0].split(":"))
+    h1, m1, s1 = map(int, stamps[-1].split(":"))
+    return ((h1 - h0) * 3600 + (m1 - m0) * 60 + (s1 - s0)) % 86400
+
+
 def completions(path: Path) -> list[str]:
     return [json.loads(line)["completion"] for line in path.read_text().splitlines() if line.strip()]
 
@@ -109,7 +119,7 @@ def main(two: Path, one: Path, out: Path, commit: str) -> None:
                "checks": {k: {"met": ok, "value": v} for k, (ok, v) in checks.items()},
                "figures": figures, "sft_loss_max_difference": loss_diff, "weights_identical": identical,
                "one_thread": [{"seed": s, "evaluation": k} | r for (s, k), r in rows.items()],
-               "seconds": _grpo._seconds(one / "log.txt")}
+               "seconds": wall_seconds(one / "log.txt")}  # three seeds side by side: the wall
     (out / "smollm2-oracle-threads1.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
