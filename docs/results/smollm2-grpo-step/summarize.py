@@ -4,23 +4,20 @@ OUT/smollm2-grpo-step.json for rxr results-index)"""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import statistics
 import sys
 from pathlib import Path
 
+_spec = importlib.util.spec_from_file_location("grpo_summary", Path(__file__).resolve().parent.parent / "smollm2-grpo" / "summarize.py")
+assert _spec and _spec.loader
+_grpo = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_grpo)
+wall_seconds = _grpo.wall_seconds
+
 KEYS = ("step_seconds", "generation_seconds", "rollout_seconds", "update_seconds", "completion_length")
 EXTRA = ("frac_reward_zero_std", "rewards/r_drive/mean")
-
-
-def wall_seconds(log: Path) -> int | None:
-    """Seconds from the first to the last [HH:MM:SS] stamp of a log (runs side by side: the wall, not their sum)."""
-    stamps = [line[1:9] for line in log.read_text().splitlines() if line.startswith("[") and line[9:10] == "]"]
-    if len(stamps) < 2:
-        return None
-    h0, m0, s0 = map(int, stamps[0].split(":"))
-    h1, m1, s1 = map(int, stamps[-1].split(":"))
-    return ((h1 - h0) * 3600 + (m1 - m0) * 60 + (s1 - s0)) % 86400
 
 
 def split(folder: Path) -> dict[str, float]:

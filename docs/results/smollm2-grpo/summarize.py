@@ -54,6 +54,16 @@ def row(path: Path) -> dict:
     }
 
 
+def wall_seconds(log: Path) -> int | None:
+    """Seconds from the first to the last [HH:MM:SS] stamp of a log (runs side by side: the wall, not their sum)."""
+    stamps = [line[1:9] for line in log.read_text().splitlines() if line.startswith("[") and line[9:10] == "]"]
+    if len(stamps) < 2:
+        return None
+    h0, m0, s0 = map(int, stamps[0].split(":"))
+    h1, m1, s1 = map(int, stamps[-1].split(":"))
+    return ((h1 - h0) * 3600 + (m1 - m0) * 60 + (s1 - s0)) % 86400
+
+
 def ms(xs: list[float]) -> str:
     if not xs:
         return "-"

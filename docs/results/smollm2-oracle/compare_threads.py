@@ -23,22 +23,12 @@ _spec = importlib.util.spec_from_file_location("grpo_summary", HERE.parent / "sm
 assert _spec and _spec.loader
 _grpo = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_grpo)
-row, ms = _grpo.row, _grpo.ms
+row, ms, wall_seconds = _grpo.row, _grpo.ms, _grpo.wall_seconds
 SEEDS = (0, 1, 2)
 BP = "B' f32"
 EVALS = (("validation f32", "val.f32"), (BP, "bprime.f32"), ("B' Q5_K_M", "bprime.q5_k_m"))
 SHIPPED_SEED = 2
 BAR = 41.5  # the paper's Qwen2.5-1.5B after SFT+GRPO on B'
-
-
-def wall_seconds(log: Path) -> int | None:
-    """Seconds from the first to the last [HH:MM:SS] stamp of a log (runs side by side: the wall, not their sum)."""
-    stamps = [line[1:9] for line in log.read_text().splitlines() if line.startswith("[") and line[9:10] == "]"]
-    if len(stamps) < 2:
-        return None
-    h0, m0, s0 = map(int, stamps[0].split(":"))
-    h1, m1, s1 = map(int, stamps[-1].split(":"))
-    return ((h1 - h0) * 3600 + (m1 - m0) * 60 + (s1 - s0)) % 86400
 
 
 def completions(path: Path) -> list[str]:
