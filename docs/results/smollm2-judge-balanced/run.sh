@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# A second decision judge on SmolLM2-135M-Instruct (issue 34): balanced rows, then a calibration stage on the natural
+# rows, the two-stage design that took rxr's tiny judge to 89.00 %. The first SmolLM2 judge (docs/results/smollm2-judge,
+# natural rows only, 300 steps) read 2 of 8 instructions and answered the six rare-True ones always False: 84.38 % on
+# validation, 85.50 % on the test windows, under the bar of 86.82 %. Everything below was fixed before the run:
+#   data       the shipped 800 training windows x 8 instructions, 'rules' answers, 2 memories in each prompt (the
+#              prompt the judge is evaluated with): 6,400 natural rows; stage 1 repeats each instruction's minority
+#              label until True and False are as frequent (robotxr1_cli.datagen.sft.balance_labels: 10,736 rows)
+#   stage 1    LoRA r16, lr 1e-3 (the smollm2 profile), 4 conversations a step, 300 steps on the balanced rows, seed 0
+#   stage 2    from stage 1's final adapter: lr 2e-4, 100 steps on the natural rows, seed 0 (calibration: the label
+#              prior back, as the tiny judge's second stage)
+#   precision  bf16 autocast: on this CPU (AMD EPYC, avx512_bf16) it is the faster of the two
+#   judging    Q8_0 GGUF through llama.cpp, the answer grammar, greedy, 96 new tokens, 2 workers (as the first judge)
+#   candidates stage 1 at steps 100, 200, 300; stage 2 at steps 50, 100. Each is judged on the 48 validation windows
+#              driven on mixed-100 (seed 3000, never trained on; the first judge's windows)
+#   choice     the highest validation accuracy; a tie goes to the earlier candidate in the order above; the chosen one
+#              judges the 200 test windows once, and the test decides nothing
+# A step is about 20 s here with glibc's allocator told to keep freed memory (the env below: it halves a step's time
+# on this machine, docs/training.md), a validation about 11 minutes, the test about 50: the run spans sessions. Run it
+# again and it goes on: each SFT stage from its last checkpoint, every finished evaluation kept.
+# Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
+set -euo pipefail
+OUT=${1:-runs/smollm2-judge-balanced}
+RXR=${RXR:-.venv/bin/rxr}
+PY=${PY:-.venv/bin/python}
+QUANT=q8_0
+export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000
+mkdir -p "$OUT"
+source "$(dirname "$0")/../smollm2-lib.sh"
+judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS
+  [ -s "$OUT/$2.json" ] && return 0
+  t $RXR quantize --model smollm2-135m --adapter "$1" --type "$QUANT" --output "$OUT/$2.gguf" --no-check --force \
+    > "$OUT/$2.quantize.txt"
+  t $RXR eval-decision --model "$OUT/$2.gguf" --dataset "$3" --rag-k 2 --max-new-tokens 96 --workers 2 \
+    --json "$OUT/$2.json.tmp" --completions "$OUT/$2.completions.jsonl" > "$OUT/$2.txt"
+  mv "$OUT/$2.json.tmp" "$OUT/$2.json"
+  rm -f "$OUT/$2.gguf"
+}
+stage() {  # stage DIR STEPS ROWS LR [--adapter A]: one SFT stage, resumed from its last checkpoint when there is one
+  local dir=$1 steps=$2 rows=$3 lr=$4; shift 4
+  [ -s "$OUT/$dir/adapter_config.json" ] && return 0
+  local resume=""
+  ls -d "$OUT/$dir"/checkpoints/checkpoint-* > /dev/null 2>&1 && resume="--resume"
+  log "SFT $dir: $steps steps of 4 conversations on $(basename "$rows"), lr $lr, bf16 ${resume:+(resumed)}"
+  t $RXR sft --model smollm2-135m --dataset "$rows" --max-steps "$steps" --batch-size 4 --grad-accum 1 \
+    --learning-rate "$lr" --bf16 --seed 0 --save-steps 50 $resume --config "$OUT/sft-config.yaml" "$@" \
+    --out "$OUT/$dir" > "$OUT/$dir.txt"
+}
+if [ ! -s "$OUT/balanced.jsonl" ]; then
+  log "data: 800 training windows x 8 instructions, rules answers, rag-k 2; balanced copy; validation on mixed-100"
+  t $RXR generate-sft-dataset --role decision --teacher rules --rag-k 2 --output "$OUT/rows.jsonl" > /dev/null
+  $PY - "$OUT" <<'PY'
+import json, os, sys
+from robotxr1_cli.datagen.sft import balance_labels
+out = sys.argv[1]
+rows = [json.loads(line) for line in open(f"{out}/rows.jsonl")]
+with open(f"{out}/balanced.jsonl.tmp", "w") as f:
+    f.writelines(json.dumps(r) + "\n" for r in balance_labels(rows))
+os.replace(f"{out}/balanced.jsonl.tmp", f"{out}/balanced.jsonl")
+PY
+  t $RXR generate-decision-dataset --out "$OUT/validation" --track mixed-100 --train-per-style 0 --test-per-style 6 \
+    --seed 3000 > /dev/null
+fi
+printf 'keep_checkpoints: 0\n' > "$OUT/sft-config.yaml"  # every checkpoint stays: each candidate is one
+stage balanced 300 "$OUT/balanced.jsonl" 1e-3
+[ "${STOP_AFTER:-}" = stage1 ] && exit 0
+stage calibrated 100 "$OUT/rows.jsonl" 2e-4 --adapter "$OUT/balanced"
+[ "${STOP_AFTER:-}" = train ] && exit 0
+CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced/checkpoints/checkpoint-200
+balanced-300:balanced calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
+for c in $CANDIDATES; do
+  log "validation: ${c%%:*}"
+  judge "$OUT/${c#*:}" "val-${c%%:*}" "$OUT/validation/test.jsonl"
+done
+[ "${STOP_AFTER:-}" = validate ] && exit 0
+best=$($PY - "$OUT" $CANDIDATES <<'PY'
+import json, sys
+out, names = sys.argv[1], [c.split(":")[0] for c in sys.argv[2:]]
+rows = [(json.load(open(f"{out}/val-{n}.json"))["accuracy_pct"], -i, n) for i, n in enumerate(names)]
+acc, _, name = max(rows)  # a tie goes to the earlier candidate
+json.dump({"rule": "highest validation accuracy, a tie to the earlier candidate", "candidate": name,
+           "validation_pct": acc, "validation": {n: a for a, _, n in rows}}, open(f"{out}/choice.json", "w"), indent=1)
+print(name)
+PY
+)
+log "chosen on validation: $best; the test windows, once"
+for c in $CANDIDATES; do [ "${c%%:*}" = "$best" ] && judge "$OUT/${c#*:}" "test-$best" datasets/decision/test.jsonl; done
+log "done"
