@@ -335,3 +335,35 @@ def test_activation_checkpointing_is_off_on_a_cpu_unless_asked_and_changes_no_nu
         run_sft(run)
         losses[on] = [r["loss"] for r in _rows(out / "metrics.jsonl")]
     assert len(losses[True]) == 2 and losses[True] == pytest.approx(losses[False], rel=1e-5)
+
+
+_FAULTS = """
+import resource, sys
+import numpy as np
+if sys.argv[1] == "keep":
+    from robotxr1_cli.train.runtime import keep_freed_memory
+    assert keep_freed_memory()
+faults = []
+for _ in range(6):
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    block = np.ones(8_000_000)  # 64 MB, above glibc's largest mmap threshold (32 MiB)
+    del block
+    faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+print(sum(faults[1:]))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_keep_freed_memory_stops_page_faulting_large_blocks_in_again(monkeypatch):
+    """A CPU trainer's big blocks (logits and their gradients) come back from malloc's heap after the first step:
+    five more 64 MB blocks fault almost no page in, where glibc's default maps and faults in each one afresh."""
+    monkeypatch.delenv("RXR_MALLOC", raising=False)
+    run = lambda mode: int(subprocess.run([sys.executable, "-c", _FAULTS, mode], capture_output=True, text=True,
+                                          check=True).stdout)
+    default, kept = run("system"), run("keep")
+    assert default >= 5 * 32  # each block faulted in again: 32 pages of 2 MiB at the least (numpy asks for huge pages)
+    assert kept < default / 20
+    monkeypatch.setenv("RXR_MALLOC", "system")
+    from robotxr1_cli.train.runtime import keep_freed_memory
+
+    assert keep_freed_memory() is False

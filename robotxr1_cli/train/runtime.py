@@ -14,11 +14,13 @@ tokenizer; ``merged/`` with ``--merge``.
 
 from __future__ import annotations
 
+import ctypes
 import importlib.util
 import json
 import logging
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -156,10 +158,35 @@ def log_name(name: str, rank: int | None = None) -> str:
     return f"{stem}.rank{rank}{dot}{ext}"
 
 
+# mallopt(3) parameters (glibc's malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
+
+
+def keep_freed_memory() -> bool:
+    """Tell glibc's malloc to serve every block from its heap and keep what is freed; True when it took effect.
+
+    By default glibc maps each block above 32 MiB afresh and unmaps it on free, so every CPU training step
+    page-faults its logits (tokens x 49,152 floats for SmolLM2) and their gradients in again: on a 2-core EPYC that
+    was about half of an SFT step's time (docs/training.md). Kept memory is reused by the next step instead. The
+    process keeps its peak heap until it exits. ``RXR_MALLOC=system`` leaves malloc as it is; other platforms and
+    C libraries are left alone (False)."""
+    if os.environ.get("RXR_MALLOC", "") == "system" or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # musl and others: no glibc mallopt
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
+
+
 def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str | None, Path]:
     """(device, checkpoint to resume, run folder): the hardware checks, the resume rule, and the logs cut back
     to the resumed step (a resumed run logs the later steps again). Each rank has its own logs (``log_name``)."""
     device = check_hardware(cfg)
+    if device == "cpu":
+        keep_freed_memory()
     resume = checkpoint_to_resume(cfg)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
