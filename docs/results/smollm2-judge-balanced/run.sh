@@ -6,18 +6,19 @@
 #   data       the shipped 800 training windows x 8 instructions, 'rules' answers, 2 memories in each prompt (the
 #              prompt the judge is evaluated with): 6,400 natural rows; stage 1 repeats each instruction's minority
 #              label until True and False are as frequent (robotxr1_cli.datagen.sft.balance_labels: 10,736 rows)
-#   stage 1    LoRA r16, lr 1e-3 (the smollm2 profile), 4 conversations a step, 300 steps on the balanced rows, seed 0
+#   stage 1    LoRA r16, lr 1e-3 (the smollm2 profile), 4 conversations a step, 200 steps on the balanced rows, seed 0
 #   stage 2    from stage 1's final adapter: lr 2e-4, 100 steps on the natural rows, seed 0 (calibration: the label
 #              prior back, as the tiny judge's second stage)
 #   precision  bf16 autocast: on this CPU (AMD EPYC, avx512_bf16) it is the faster of the two
 #   judging    Q8_0 GGUF through llama.cpp, the answer grammar, greedy, 96 new tokens, 2 workers (as the first judge)
-#   candidates stage 1 at steps 100, 200, 300; stage 2 at steps 50, 100. Each is judged on the 48 validation windows
+#   candidates stage 1 at steps 100, 200; stage 2 at steps 50, 100. Each is judged on the 48 validation windows
 #              driven on mixed-100 (seed 3000, never trained on; the first judge's windows)
 #   choice     the highest validation accuracy; a tie goes to the earlier candidate in the order above; the chosen one
 #              judges the 200 test windows once, and the test decides nothing
-# A step is about 20 s here with glibc's allocator told to keep freed memory (the env below: it halves a step's time
-# on this machine, docs/training.md), a validation about 11 minutes, the test about 50: the run spans sessions. Run it
-# again and it goes on: each SFT stage from its last checkpoint, every finished evaluation kept.
+# Stage 1 was first launched with 300 steps; at step 12 (no checkpoint, nothing judged) the steps took about 29 s, so
+# it was restarted with 200 to fit the budget: about 2.4 hours of SFT, a validation about 11 minutes, the test about 50.
+# glibc's allocator keeps freed memory (the env below, and rxr's trainers since 9f6452d; docs/training.md). The run
+# spans sessions: run it again and it goes on, each SFT stage from its last checkpoint, every finished evaluation kept.
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 set -euo pipefail
 OUT=${1:-runs/smollm2-judge-balanced}
@@ -62,12 +63,11 @@ PY
     --seed 3000 > /dev/null
 fi
 printf 'keep_checkpoints: 0\n' > "$OUT/sft-config.yaml"  # every checkpoint stays: each candidate is one
-stage balanced 300 "$OUT/balanced.jsonl" 1e-3
+stage balanced 200 "$OUT/balanced.jsonl" 1e-3
 [ "${STOP_AFTER:-}" = stage1 ] && exit 0
 stage calibrated 100 "$OUT/rows.jsonl" 2e-4 --adapter "$OUT/balanced"
 [ "${STOP_AFTER:-}" = train ] && exit 0
-CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced/checkpoints/checkpoint-200
-balanced-300:balanced calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
+CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
 for c in $CANDIDATES; do
   log "validation: ${c%%:*}"
   judge "$OUT/${c#*:}" "val-${c%%:*}" "$OUT/validation/test.jsonl"
