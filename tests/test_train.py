@@ -344,12 +344,12 @@ if sys.argv[1] == "keep":
     from robotxr1_cli.train.runtime import keep_freed_memory
     assert keep_freed_memory()
 faults = []
-for _ in range(6):
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    block = np.ones(8_000_000)  # 64 MB, above glibc's largest mmap threshold (32 MiB)
+for n in [8_000_000] * 6 + [320_000_000] * 2:  # 64 MB, above glibc's largest mmap threshold (32 MiB); then 2.56 GB,
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt  # above the largest trim threshold an int can set
+    block = np.ones(n)
     del block
     faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
-print(sum(faults[1:]))
+print(sum(faults[1:6]), faults[7])
 """
 
 
@@ -358,11 +358,12 @@ def test_keep_freed_memory_stops_page_faulting_large_blocks_in_again(monkeypatch
     """A CPU trainer's big blocks (logits and their gradients) come back from malloc's heap after the first step:
     five more 64 MB blocks fault almost no page in, where glibc's default maps and faults in each one afresh."""
     monkeypatch.delenv("RXR_MALLOC", raising=False)
-    run = lambda mode: int(subprocess.run([sys.executable, "-c", _FAULTS, mode], capture_output=True, text=True,
-                                          check=True).stdout)
-    default, kept = run("system"), run("keep")
+    run = lambda mode: [int(x) for x in subprocess.run([sys.executable, "-c", _FAULTS, mode], capture_output=True,
+                                                       text=True, check=True).stdout.split()]
+    (default, default_big), (kept, kept_big) = run("system"), run("keep")
     assert default >= 5 * 32  # each block faulted in again: 32 pages of 2 MiB at the least (numpy asks for huge pages)
     assert kept < default / 20
+    assert default_big >= 1220 and kept_big < default_big / 20  # the big block's second time: 1,220 huge pages
     monkeypatch.setenv("RXR_MALLOC", "system")
     from robotxr1_cli.train.runtime import keep_freed_memory
 

@@ -178,7 +178,9 @@ def keep_freed_memory() -> bool:
     except (OSError, AttributeError):  # musl and others: no glibc mallopt
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, 2**31 - 1))
+    # a trim threshold of -1 becomes SIZE_MAX (never trim): the largest int, 2 GiB, let a step's freed top go back
+    # to the kernel and page-fault in again (steps 1.7x slower)
+    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, -1))
 
 
 def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str | None, Path]:

@@ -17,7 +17,9 @@
 #              judges the 200 test windows once, and the test decides nothing
 # Stage 1 was first launched with 300 steps; at step 12 (no checkpoint, nothing judged) the steps took about 29 s, so
 # it was restarted with 200 to fit the budget: about 2.4 hours of SFT, a validation about 11 minutes, the test about 50.
-# glibc's allocator keeps freed memory (the env below, and rxr's trainers since 9f6452d; docs/training.md). The run
+# Restarted once more at step 6 (again before any checkpoint), once rxr's trainers stopped glibc trimming the freed
+# heap (the first version set the trim threshold to 2 GiB, and steps took 40-50 s): glibc's allocator keeps freed
+# memory (the env below, and rxr's trainers; docs/training.md). The run
 # spans sessions: run it again and it goes on, each SFT stage from its last checkpoint, every finished evaluation kept.
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 set -euo pipefail
