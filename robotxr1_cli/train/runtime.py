@@ -19,6 +19,7 @@ import importlib.util
 import json
 import logging
 import os
+import platform
 import shutil
 import sys
 import time
@@ -163,32 +164,38 @@ _M_TRIM_THRESHOLD, _M_MMAP_MAX = -1, -4
 
 
 def keep_freed_memory() -> bool:
-    """Tell glibc's malloc to serve every block from its heap and keep what is freed; True when it took effect.
+    """Tell glibc's malloc to serve the main thread's blocks from its heap and keep what is freed; True when it
+    took effect.
 
     By default glibc maps each block above 32 MiB afresh and unmaps it on free, so every CPU training step
-    page-faults its logits (tokens x 49,152 floats for SmolLM2) and their gradients in again: on a 2-core EPYC that
+    page-faulted its logits (tokens x 49,152 floats for SmolLM2) and their gradients in again: on a 2-core EPYC that
     was about half of an SFT step's time (docs/training.md). Kept memory is reused by the next step instead. The
-    process keeps its peak heap until it exits. ``RXR_MALLOC=system`` leaves malloc as it is; other platforms and
-    C libraries are left alone (False)."""
+    setting is process-wide and stays: the process keeps its peak heap until it exits, and that peak can be higher
+    than glibc's default gives, since blocks of varying size now share one heap. Blocks above 64 MiB that another
+    thread asks for are still mapped and unmapped (glibc's per-thread heaps cannot hold them); torch's autograd and
+    the trainer loop run on the main thread. ``RXR_MALLOC=system`` leaves malloc as it is; other C libraries and
+    platforms are left alone (False)."""
     if os.environ.get("RXR_MALLOC", "") == "system" or not sys.platform.startswith("linux"):
         return False
+    if platform.libc_ver()[0] != "glibc" or "LD_PRELOAD" in os.environ:  # musl, or jemalloc/tcmalloc preloaded
+        return False
     try:
-        libc = ctypes.CDLL("libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # musl and others: no glibc mallopt
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     # a trim threshold of -1 becomes SIZE_MAX (never trim): the largest int, 2 GiB, let a step's freed top go back
     # to the kernel and page-fault in again (steps 1.7x slower)
-    return bool(mallopt(_M_MMAP_MAX, 0)) and bool(mallopt(_M_TRIM_THRESHOLD, -1))
+    no_mmap = mallopt(_M_MMAP_MAX, 0)
+    return bool(mallopt(_M_TRIM_THRESHOLD, -1)) and bool(no_mmap)
 
 
 def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str | None, Path]:
     """(device, checkpoint to resume, run folder): the hardware checks, the resume rule, and the logs cut back
     to the resumed step (a resumed run logs the later steps again). Each rank has its own logs (``log_name``)."""
     device = check_hardware(cfg)
-    if device == "cpu":
-        keep_freed_memory()
+    if device == "cpu" and keep_freed_memory():
+        logging.getLogger(__name__).info("malloc keeps freed memory (RXR_MALLOC=system: glibc's default)")
     resume = checkpoint_to_resume(cfg)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
