@@ -355,10 +355,9 @@ print(sum(faults[1:6]), faults[7])
 
 @pytest.mark.skipif(not sys.platform.startswith("linux") or __import__("platform").libc_ver()[0] != "glibc",
                     reason="glibc's mallopt")
-def test_keep_freed_memory_stops_page_faulting_large_blocks_in_again(monkeypatch):
+def test_keep_freed_memory_stops_page_faulting_large_blocks_in_again():
     """A CPU trainer's big blocks (logits and their gradients) come back from malloc's heap after the first step:
     five more 64 MB blocks fault almost no page in, where glibc's default maps and faults in each one afresh."""
-    monkeypatch.delenv("RXR_MALLOC", raising=False)
     env = {k: v for k, v in os.environ.items()  # the allocator as glibc sets it up by default
            if not k.startswith("MALLOC_") and k not in ("GLIBC_TUNABLES", "LD_PRELOAD", "RXR_MALLOC")}
     run = lambda mode: [int(x) for x in subprocess.run([sys.executable, "-c", _FAULTS, mode], capture_output=True,
@@ -367,7 +366,3 @@ def test_keep_freed_memory_stops_page_faulting_large_blocks_in_again(monkeypatch
     assert default >= 5 * 30  # each block (61 MiB) faulted in again: 30 huge pages at the least (numpy asks for them)
     assert kept < default / 20
     assert default_big >= 1220 and kept_big < default_big / 20  # the big block's second time: 1,220 huge pages
-    monkeypatch.setenv("RXR_MALLOC", "system")
-    from robotxr1_cli.train.runtime import keep_freed_memory
-
-    assert keep_freed_memory() is False

@@ -170,12 +170,12 @@ def keep_freed_memory() -> bool:
     By default glibc maps each block above 32 MiB afresh and unmaps it on free, so every CPU training step
     page-faulted its logits (tokens x 49,152 floats for SmolLM2) and their gradients in again: on a 2-core EPYC that
     was about half of an SFT step's time (docs/training.md). Kept memory is reused by the next step instead. The
-    setting is process-wide and stays: the process keeps its peak heap until it exits, and that peak can be higher
-    than glibc's default gives, since blocks of varying size now share one heap. Blocks above 64 MiB that another
-    thread asks for are still mapped and unmapped (glibc's per-thread heaps cannot hold them); torch's autograd and
-    the trainer loop run on the main thread. ``RXR_MALLOC=system`` leaves malloc as it is; other C libraries and
-    platforms are left alone (False)."""
-    if os.environ.get("RXR_MALLOC", "") == "system" or not sys.platform.startswith("linux"):
+    setting is process-wide and stays: the process keeps its peak heap until it exits, and that peak is higher than
+    glibc's default gives, since blocks of varying size now share one heap (18.4 GB resident in a 200-step judge
+    SFT of SmolLM2), so the trainers call it only when ``RXR_MALLOC=keep`` asks (``start_run``). Blocks above 64 MiB
+    that another thread asks for are still mapped and unmapped (glibc's per-thread heaps cannot hold them); torch's
+    autograd and the trainer loop run on the main thread. Other C libraries and platforms are left alone (False)."""
+    if not sys.platform.startswith("linux"):
         return False
     if platform.libc_ver()[0] != "glibc" or "LD_PRELOAD" in os.environ:  # musl, or jemalloc/tcmalloc preloaded
         return False
@@ -194,8 +194,8 @@ def start_run(cfg, logs: tuple[str, ...] = ("metrics.jsonl",)) -> tuple[str, str
     """(device, checkpoint to resume, run folder): the hardware checks, the resume rule, and the logs cut back
     to the resumed step (a resumed run logs the later steps again). Each rank has its own logs (``log_name``)."""
     device = check_hardware(cfg)
-    if device == "cpu" and keep_freed_memory():
-        logging.getLogger(__name__).info("malloc keeps freed memory (RXR_MALLOC=system: glibc's default)")
+    if device == "cpu" and os.environ.get("RXR_MALLOC", "") == "keep" and keep_freed_memory():
+        logging.getLogger(__name__).info("RXR_MALLOC=keep: malloc keeps freed memory")
     resume = checkpoint_to_resume(cfg)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

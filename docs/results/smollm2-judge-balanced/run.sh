@@ -27,7 +27,7 @@ OUT=${1:-runs/smollm2-judge-balanced}
 RXR=${RXR:-.venv/bin/rxr}
 PY=${PY:-.venv/bin/python}
 QUANT=q8_0
-export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000
+export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # 18 GB resident, of 24 here
 mkdir -p "$OUT"
 source "$(dirname "$0")/../smollm2-lib.sh"
 judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS
