@@ -170,9 +170,9 @@ def keep_freed_memory() -> bool:
     By default glibc maps each block above 32 MiB afresh and unmaps it on free, so every CPU training step
     page-faulted its logits (tokens x 49,152 floats for SmolLM2) and their gradients in again: on a 2-core EPYC that
     was about half of an SFT step's time (docs/training.md). Kept memory is reused by the next step instead. The
-    setting is process-wide and stays: the process keeps its peak heap until it exits, and that peak is higher than
-    glibc's default gives, since blocks of varying size now share one heap (18.4 GB resident in a 200-step judge
-    SFT of SmolLM2), so the trainers call it only when ``RXR_MALLOC=keep`` asks (``start_run``). Blocks above 64 MiB
+    setting is process-wide and stays: the process keeps its peak heap until it exits, and with it a judge SFT of
+    SmolLM2 held 21.8 GB resident after 101 steps, 9.8 GB a minute after a restart (glibc's default: not measured), so
+    the trainers call it only when ``RXR_MALLOC=keep`` asks (``start_run``). Blocks above 64 MiB
     that another thread asks for are still mapped and unmapped (glibc's per-thread heaps cannot hold them); torch's
     autograd and the trainer loop run on the main thread. Other C libraries and platforms are left alone (False)."""
     if not sys.platform.startswith("linux"):

@@ -19,7 +19,9 @@
 # it was restarted with 200 to fit the budget: about 2.4 hours of SFT, a validation about 11 minutes, the test about 50.
 # Restarted once more at step 6 (again before any checkpoint), once rxr's trainers stopped glibc trimming the freed
 # heap (the first version set the trim threshold to 2 GiB, and steps took 40-50 s): glibc's allocator keeps freed
-# memory (the env below, and rxr's trainers; docs/training.md). The run
+# memory (the env below, and rxr's trainers with RXR_MALLOC=keep; docs/training.md). Its heap grows step after step
+# (21.8 GB resident of this machine's 24 after 101 steps, 9.8 GB a minute after a resume), so the run is stopped by hand after
+# each checkpoint-100 and started again, which resumes it with a fresh heap (log.txt says when). The run
 # spans sessions: run it again and it goes on, each SFT stage from its last checkpoint, every finished evaluation kept.
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 set -euo pipefail
@@ -27,7 +29,7 @@ OUT=${1:-runs/smollm2-judge-balanced}
 RXR=${RXR:-.venv/bin/rxr}
 PY=${PY:-.venv/bin/python}
 QUANT=q8_0
-export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # 18 GB resident, of 24 here
+export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # see below
 mkdir -p "$OUT"
 source "$(dirname "$0")/../smollm2-lib.sh"
 judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS
