@@ -20,8 +20,8 @@
 # Restarted once more at step 6 (again before any checkpoint), once rxr's trainers stopped glibc trimming the freed
 # heap (the first version set the trim threshold to 2 GiB, and steps took 40-50 s): glibc's allocator keeps freed
 # memory (the env below, and rxr's trainers with RXR_MALLOC=keep; docs/training.md). Its heap grows step after step
-# (21.8 GB resident of this machine's 24 after 101 steps, 9.8 GB a minute after a resume), so the run is stopped by hand after
-# each checkpoint-100 and started again, which resumes it with a fresh heap (log.txt says when). The run
+# (21.8 GB resident of this machine's 24 after 101 steps, 9.8 GB a minute after a resume), so the run is stopped by
+# hand after each checkpoint-100 and started again, which resumes it with a fresh heap (log.txt says when). The run
 # spans sessions: run it again and it goes on, each SFT stage from its last checkpoint, every finished evaluation kept.
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 set -euo pipefail
@@ -71,7 +71,8 @@ stage balanced 200 "$OUT/balanced.jsonl" 1e-3
 [ "${STOP_AFTER:-}" = stage1 ] && exit 0
 stage calibrated 100 "$OUT/rows.jsonl" 2e-4 --adapter "$OUT/balanced"
 [ "${STOP_AFTER:-}" = train ] && exit 0
-CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
+CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced
+calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
 for c in $CANDIDATES; do
   log "validation: ${c%%:*}"
   judge "$OUT/${c#*:}" "val-${c%%:*}" "$OUT/validation/test.jsonl"
