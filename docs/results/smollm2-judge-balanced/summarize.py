@@ -9,20 +9,21 @@ OUT/table.md and the evaluations under OUT/evals. An unfinished run gives what i
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import shutil
 import sys
 from pathlib import Path
 
-PAPER = 86.82  # the done-when's bar for the judge (issue 34)
+_spec = importlib.util.spec_from_file_location("judge_summary", Path(__file__).parent.parent / "smollm2-judge" /
+                                               "summarize.py")
+assert _spec and _spec.loader
+_first = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_first)
+PAPER, ORDER, load, test_rows = _first.PAPER, _first.ORDER, _first.load, _first.test_rows  # the first judge's
 FIRST = {"validation_pct": 84.38, "test_pct": 85.50}  # docs/results/smollm2-judge: natural rows only, step 200
 CANDIDATES = ("balanced-100", "balanced-200", "calibrated-50", "calibrated-100")  # run.sh's order (ties: earlier)
-ORDER = ("stopped", "reversing", "forward", "oscillating", "left_wall", "centerline", "fast", "raceline")
 KEYS = ("accuracy_pct", "always_false_baseline_pct", "extraction_failures", "windows", "cases", "wall_seconds")
-
-
-def load(p: Path) -> dict | None:
-    return json.loads(p.read_text()) if p.is_file() else None
 
 
 def said_true(path: Path) -> dict[str, int]:
@@ -57,13 +58,7 @@ def main(run: Path, out: Path, commit: str) -> None:
                 f"True {trues[n].get(text, 0)}/{vals[n]['per_instruction'][k]['true']} "
                 f"({vals[n]['per_instruction'][k]['accuracy_pct']:.1f} %)" for n in names) + " |")
     if test:
-        pi = test["per_instruction"]
-        lines += ["", f"Test windows, once ({choice['candidate']}, Q8_0): {test['windows']} windows, {test['cases']} cases",
-                  "", "| instruction | accuracy % | labels True / False | failures |", "|---|---|---|---|"]
-        lines += [f"| {pi[k]['instruction']} | {pi[k]['accuracy_pct']:.1f} | {pi[k]['true']}/{pi[k]['false']} | "
-                  f"{pi[k]['failures']} |" for k in ORDER if k in pi]
-        lines.append(f"| **overall** | **{test['accuracy_pct']:.2f}** (always False {test['always_false_baseline_pct']:.2f}; "
-                     f"the bar {PAPER}) | | {test['extraction_failures']} |")
+        lines += test_rows(test, choice["candidate"])
         headline = (f"SmolLM2-135M judge (LoRA SFT, balanced then calibrated, Q8_0): test {test['accuracy_pct']:.2f} % on "
                     f"{test['windows']} windows (bar {PAPER}, always False {test['always_false_baseline_pct']:.2f}), "
                     f"{choice['candidate']} chosen on validation ({choice['validation_pct']:.2f} %)")

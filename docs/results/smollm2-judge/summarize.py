@@ -22,6 +22,18 @@ def load(p: Path) -> dict | None:
     return json.loads(p.read_text()) if p.is_file() else None
 
 
+def test_rows(test: dict, label: str) -> list[str]:
+    """The test evaluation's Markdown table (per instruction, then overall), headed with the chosen LABEL."""
+    pi = test["per_instruction"]
+    lines = ["", f"Test windows, once ({label}, Q8_0): {test['windows']} windows, {test['cases']} cases",
+             "", "| instruction | accuracy % | labels True / False | failures |", "|---|---|---|---|"]
+    lines += [f"| {pi[k]['instruction']} | {pi[k]['accuracy_pct']:.1f} | {pi[k]['true']}/{pi[k]['false']} | "
+              f"{pi[k]['failures']} |" for k in ORDER if k in pi]
+    lines.append(f"| **overall** | **{test['accuracy_pct']:.2f}** (always False {test['always_false_baseline_pct']:.2f}; "
+                 f"the bar {PAPER}) | | {test['extraction_failures']} |")
+    return lines
+
+
 def main(run: Path, out: Path, commit: str) -> None:
     vals = sorted(((int(m.group(1)), json.loads(p.read_text())) for p in run.glob("val-*.json")
                    if (m := re.fullmatch(r"val-(\d+)\.json", p.name))), key=lambda r: r[0])
@@ -38,13 +50,7 @@ def main(run: Path, out: Path, commit: str) -> None:
         lines.append(f"| {step}{mark} | {r['accuracy_pct']:.2f} | {r['always_false_baseline_pct']:.2f} | "
                      f"{r['extraction_failures']} | {r['wall_seconds']:.0f} |")
     if test:
-        pi = test["per_instruction"]
-        lines += ["", f"Test windows, once (step {choice['step']}, Q8_0): {test['windows']} windows, {test['cases']} cases",
-                  "", "| instruction | accuracy % | labels True / False | failures |", "|---|---|---|---|"]
-        lines += [f"| {pi[k]['instruction']} | {pi[k]['accuracy_pct']:.1f} | {pi[k]['true']}/{pi[k]['false']} | "
-                  f"{pi[k]['failures']} |" for k in ORDER if k in pi]
-        lines.append(f"| **overall** | **{test['accuracy_pct']:.2f}** (always False {test['always_false_baseline_pct']:.2f}; "
-                     f"the bar {PAPER}) | | {test['extraction_failures']} |")
+        lines += test_rows(test, f"step {choice['step']}")
         headline = (f"SmolLM2-135M judge (LoRA SFT, Q8_0): test {test['accuracy_pct']:.2f} % on {test['windows']} windows "
                     f"(bar {PAPER}, always False {test['always_false_baseline_pct']:.2f}), step {choice['step']} chosen on "
                     f"validation ({choice['validation_pct']:.2f} %)")
