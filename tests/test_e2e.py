@@ -298,6 +298,20 @@ def test_generate_decision_dataset(rxr, work):
 
 
 @LLM
+@covers("generate-decision-dataset")
+def test_generate_decision_dataset_writes_a_family_track_on_first_use(rxr, work):
+    # A fresh machine has no mixed-7 yet: the command generates it into $RXR_HOME/tracks, as eval-control does
+    # (a result script once stopped here on a new machine). Only the test split: one window a style.
+    assert not (rxr.home / "tracks" / "mixed-7").exists()
+    rxr("generate-decision-dataset", "--out", work / "decision-mixed", "--track", "mixed-7", "--train-per-style", "0",
+        "--test-per-style", "1")
+    test = jsonl(work / "decision-mixed" / "test.jsonl")
+    assert (rxr.home / "tracks" / "mixed-7" / "global_waypoints.json").is_file()
+    # one window a style; on mixed-7 the oscillating style finds no window (the card says so), the other seven do
+    assert len(test) == len({w["style"] for w in test}) >= 7 and {w["track"] for w in test} == {"mixed-7"}
+
+
+@LLM
 @covers("generate-sft-dataset")
 def test_generate_sft_dataset_both_roles(rxr, work):
     rxr("generate-sft-dataset", "--role", "mpc", "--teacher", "memories", "--per-behaviour", "3", "--rag-k", "0",

@@ -41,7 +41,10 @@ def generate_decision_dataset(
     if train_per_style < 0 or test_per_style < 1:
         raise BadConfig("--train-per-style must be >= 0 and --test-per-style >= 1")
     tracks = list(track) if track else _default_tracks()
+    from robotxr1_cli.env.families import ensure
     from robotxr1_cli.env.tracks import load_track
+
+    ensure(tracks)  # a generated family's track (mixed-100) is written on first use, as eval-control does
 
     for t in tracks:
         load_track(t)  # fail fast

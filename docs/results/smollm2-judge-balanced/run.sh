@@ -9,7 +9,7 @@
 #   stage 1    LoRA r16, lr 1e-3 (the smollm2 profile), 4 conversations a step, 200 steps on the balanced rows, seed 0
 #   stage 2    from stage 1's final adapter: lr 2e-4, 100 steps on the natural rows, seed 0 (calibration: the label
 #              prior back, as the tiny judge's second stage)
-#   precision  bf16 autocast: on this CPU (AMD EPYC, avx512_bf16) it is the faster of the two
+#   precision  bf16 autocast: on this CPU (AMD EPYC, avx512_bf16) it is the faster of the two (see the note below)
 #   judging    Q8_0 GGUF through llama.cpp, the answer grammar, greedy, 96 new tokens, 2 workers (as the first judge)
 #   candidates stage 1 at steps 100, 200; stage 2 at steps 50, 100. Each is judged on the 48 validation windows
 #              driven on mixed-100 (seed 3000, never trained on; the first judge's windows)
@@ -23,6 +23,13 @@
 # (21.8 GB resident of this machine's 24 after 101 steps, 9.8 GB a minute after a resume), so the run is stopped by
 # hand after each checkpoint-100 and started again, which resumes it with a fresh heap (log.txt says when). The run
 # spans sessions: run it again and it goes on, each SFT stage from its last checkpoint, every finished evaluation kept.
+# A new session on 2026-12-23 found a new machine: runs/ had not survived, and its CPU (AMD EPYC, family 25 model 1, AVX2,
+# no avx512_bf16) multiplies bf16 matrices 4.8x slower than fp32 (a 2800x576 by 576x1536 product: 437 against 92 ms).
+# So the run started again from step 0, before anything of it was judged, with the precision taken from the CPU:
+# bf16 where it has avx512_bf16 or amx_bf16, fp32 elsewhere (log.txt says which). balanced-100's validation from the
+# first machine (bf16) is kept in the report as that machine's; this run's candidates are judged afresh. The validation
+# track mixed-100 is now generated on first use (generate-decision-dataset did not, and the old machine had it).
+# Each stage's candidates are judged on validation as soon as that stage ends (the choice still waits for all four).
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 set -euo pipefail
 OUT=${1:-runs/smollm2-judge-balanced}
@@ -31,6 +38,7 @@ PY=${PY:-.venv/bin/python}
 QUANT=q8_0
 export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # see below
 mkdir -p "$OUT"
+if grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo 2>/dev/null; then PREC=bf16; else PREC=fp32; fi
 source "$(dirname "$0")/../smollm2-lib.sh"
 judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS
   [ -s "$OUT/$2.json" ] && return 0
@@ -46,9 +54,9 @@ stage() {  # stage DIR STEPS ROWS LR [--adapter A]: one SFT stage, resumed from 
   [ -s "$OUT/$dir/adapter_config.json" ] && return 0
   local resume=""
   ls -d "$OUT/$dir"/checkpoints/checkpoint-* > /dev/null 2>&1 && resume="--resume"
-  log "SFT $dir: $steps steps of 4 conversations on $(basename "$rows"), lr $lr, bf16 ${resume:+(resumed)}"
+  log "SFT $dir: $steps steps of 4 conversations on $(basename "$rows"), lr $lr, $PREC ${resume:+(resumed)}"
   t $RXR sft --model smollm2-135m --dataset "$rows" --max-steps "$steps" --batch-size 4 --grad-accum 1 \
-    --learning-rate "$lr" --bf16 --seed 0 --save-steps 50 $resume --config "$OUT/sft-config.yaml" "$@" \
+    --learning-rate "$lr" "--$([ $PREC = bf16 ] || printf no-)bf16" --seed 0 --save-steps 50 $resume --config "$OUT/sft-config.yaml" "$@" \
     --out "$OUT/$dir" > "$OUT/$dir.txt"
 }
 if [ ! -s "$OUT/balanced.jsonl" ]; then
@@ -63,20 +71,33 @@ with open(f"{out}/balanced.jsonl.tmp", "w") as f:
     f.writelines(json.dumps(r) + "\n" for r in balance_labels(rows))
 os.replace(f"{out}/balanced.jsonl.tmp", f"{out}/balanced.jsonl")
 PY
+fi
+if [ ! -s "$OUT/validation/test.jsonl" ]; then
   t $RXR generate-decision-dataset --out "$OUT/validation" --track mixed-100 --train-per-style 0 --test-per-style 6 \
     --seed 3000 > /dev/null
 fi
 printf 'keep_checkpoints: 0\n' > "$OUT/sft-config.yaml"  # every checkpoint stays: each candidate is one
+HERE=$(dirname "$0")
+# A run that spans sessions on machines that keep nothing: stage 1's final adapter and the finished validations are
+# committed beside this script (stage1-adapter/, evals/), and a new machine starts from them.
+if [ ! -s "$OUT/balanced/adapter_config.json" ] && [ -s "$HERE/stage1-adapter/adapter_config.json" ]; then
+  mkdir -p "$OUT/balanced"; cp "$HERE"/stage1-adapter/* "$OUT/balanced/"
+  log "stage 1's final adapter taken from $HERE/stage1-adapter (trained in an earlier session)"
+fi
+for f in "$HERE"/evals/val-*.json "$HERE"/evals/val-*.completions.jsonl; do [ -s "$f" ] && [ ! -s "$OUT/$(basename "$f")" ] && cp "$f" "$OUT/"; done
 stage balanced 200 "$OUT/balanced.jsonl" 1e-3
-[ "${STOP_AFTER:-}" = stage1 ] && exit 0
-stage calibrated 100 "$OUT/rows.jsonl" 2e-4 --adapter "$OUT/balanced"
-[ "${STOP_AFTER:-}" = train ] && exit 0
 CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced
 calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
-for c in $CANDIDATES; do
-  log "validation: ${c%%:*}"
-  judge "$OUT/${c#*:}" "val-${c%%:*}" "$OUT/validation/test.jsonl"
-done
+validate() {  # validate STAGE: judge that stage's candidates on the validation windows
+  for c in $CANDIDATES; do
+    case ${c%%:*} in "$1"-*) log "validation: ${c%%:*}"; judge "$OUT/${c#*:}" "val-${c%%:*}" "$OUT/validation/test.jsonl" ;; esac
+  done
+}
+validate balanced
+[ "${STOP_AFTER:-}" = stage1 ] && { log "stopped after stage 1 and its validations (STOP_AFTER=stage1)"; exit 0; }
+stage calibrated 100 "$OUT/rows.jsonl" 2e-4 --adapter "$OUT/balanced"
+[ "${STOP_AFTER:-}" = train ] && exit 0
+validate calibrated
 [ "${STOP_AFTER:-}" = validate ] && exit 0
 best=$($PY - "$OUT" $CANDIDATES <<'PY'
 import json, sys

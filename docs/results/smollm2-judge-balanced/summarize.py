@@ -70,7 +70,8 @@ def main(run: Path, out: Path, commit: str) -> None:
     (out / "table.md").write_text("\n".join(lines) + "\n")
     evals = out / "evals"
     evals.mkdir(exist_ok=True)
-    for p in [*run.glob("val-*.json"), *run.glob("test-*.json"), run / "choice.json", run / "log.txt"]:
+    for p in [*run.glob("val-*.json"), *run.glob("val-*.completions.jsonl"), *run.glob("test-*.json"),
+              run / "choice.json", run / "log.txt"]:
         if p.is_file():
             shutil.copyfile(p, evals / p.name)
     for stage in ("balanced", "calibrated"):
