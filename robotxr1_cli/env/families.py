@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from robotxr1_cli.env.trackgen import OvalSpec, waypoints_of, write_generated
-from robotxr1_cli.env.tracks import WAYPOINTS_FILE, find_track_file, user_tracks_dir
-from robotxr1_cli.errors import BadConfig, TrackNotFound
+from robotxr1_cli.env.tracks import WAYPOINTS_FILE, find_existing_track_file, user_tracks_dir
+from robotxr1_cli.errors import BadConfig
 
 
 @dataclass(frozen=True)
@@ -226,12 +226,10 @@ def ensure(names, dest: Path | None = None) -> list[Path]:
         parsed = parse_name(name)
         if parsed is None:
             continue
-        try:
-            found = find_track_file(name)
-            if found.resolve() != (root / name / WAYPOINTS_FILE).resolve() or _is_current(found, *parsed):
-                continue
-        except TrackNotFound:
-            pass
+        found = find_existing_track_file(name)
+        if found is not None and (found.resolve() != (root / name / WAYPOINTS_FILE).resolve()
+                                  or _is_current(found, *parsed)):
+            continue
         written.append(write_generated(generate(*parsed), root / name))
     return written
 
