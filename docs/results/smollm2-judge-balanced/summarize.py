@@ -71,6 +71,7 @@ def main(run: Path, out: Path, commit: str) -> None:
     evals = out / "evals"
     evals.mkdir(exist_ok=True)
     for p in [*run.glob("val-*.json"), *run.glob("val-*.completions.jsonl"), *run.glob("test-*.json"),
+              *run.glob("test-*.completions.jsonl"),
               run / "choice.json", run / "log.txt"]:
         if p.is_file():
             shutil.copyfile(p, evals / p.name)
