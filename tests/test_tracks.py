@@ -282,18 +282,3 @@ def test_a_family_track_an_older_generator_wrote_is_drawn_again(tmp_path, monkey
     stale["map_info_str"]["data"] = stale["map_info_str"]["data"].replace("rxr family v1", "rxr family v0")
     f.write_text(json.dumps(stale))
     assert ensure(["sweepers-0"]) == [f] and f.read_text() == good
-
-
-def test_any_lookup_of_a_family_track_writes_it_and_an_unknown_name_still_fails(tmp_path, monkeypatch):
-    from robotxr1_cli.env.families import generate
-    from robotxr1_cli.env.tracks import find_track_file
-
-    monkeypatch.setenv("RXR_HOME", str(tmp_path))
-    f = find_track_file("sweepers-4")  # no ensure() first: the lookup itself draws it
-    assert f == tmp_path / "tracks" / "sweepers-4" / "global_waypoints.json"
-    assert json.loads(f.read_text()) == json.loads(json.dumps(generate("sweepers", 4)))
-    assert load_track("sweepers-4").length > 25
-    for name in ("sweepers", "nofamily-3", "sweepers-x"):
-        with pytest.raises(TrackNotFound, match=f"track '{name}' not found"):
-            find_track_file(name)
-    assert sorted(p.name for p in (tmp_path / "tracks").iterdir()) == ["sweepers-4"]  # nothing else written

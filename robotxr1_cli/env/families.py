@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from robotxr1_cli.env.trackgen import OvalSpec, waypoints_of, write_generated
-from robotxr1_cli.env.tracks import WAYPOINTS_FILE, find_existing_track_file, user_tracks_dir
-from robotxr1_cli.errors import BadConfig
+from robotxr1_cli.env.tracks import WAYPOINTS_FILE, find_track_file, user_tracks_dir
+from robotxr1_cli.errors import BadConfig, TrackNotFound
 
 
 @dataclass(frozen=True)
@@ -226,10 +226,12 @@ def ensure(names, dest: Path | None = None) -> list[Path]:
         parsed = parse_name(name)
         if parsed is None:
             continue
-        found = find_existing_track_file(name)
-        if found is not None and (found.resolve() != (root / name / WAYPOINTS_FILE).resolve()
-                                  or _is_current(found, *parsed)):
-            continue
+        try:
+            found = find_track_file(name)
+            if found.resolve() != (root / name / WAYPOINTS_FILE).resolve() or _is_current(found, *parsed):
+                continue
+        except TrackNotFound:
+            pass
         written.append(write_generated(generate(*parsed), root / name))
     return written
 

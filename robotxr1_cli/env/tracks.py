@@ -341,32 +341,17 @@ def _search(extra=None) -> list[Path]:
     return path
 
 
-def find_existing_track_file(name: str, extra=None) -> Path | None:
-    """The waypoints file of a named track already on the search path (or a JSON path given as the name), else None."""
+def find_track_file(name: str, extra=None) -> Path:
+    """The waypoints file of a named track (first match on the search path), or a JSON path given as the name.
+
+    TrackNotFound names the known tracks and how to import or generate one.
+    """
     if name.endswith(".json") and Path(name).is_file():
         return Path(name)
     for folder in _search(extra):
         f = folder / name / WAYPOINTS_FILE
         if f.is_file():
             return f
-    return None
-
-
-def find_track_file(name: str, extra=None) -> Path:
-    """The waypoints file of a named track (first match on the search path), or a JSON path given as the name.
-
-    A generated family's track (``mixed-100``) that is not on the search path yet is drawn and written into the
-    user's tracks folder on first use, so every command takes one. TrackNotFound names the known tracks and how to
-    import or generate one.
-    """
-    found = find_existing_track_file(name, extra)
-    if found is not None:
-        return found
-    from robotxr1_cli.env import families  # families draws with this module's helpers: imported here, not at the top
-
-    parsed = families.parse_name(name)
-    if parsed is not None:
-        return families.write_generated(families.generate(*parsed), user_tracks_dir() / name)
     known = ", ".join(sorted(list_tracks(extra))) or "none"
     raise TrackNotFound(
         f"track '{name}' not found (known: {known}); import it with "
