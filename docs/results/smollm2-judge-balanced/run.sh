@@ -39,16 +39,7 @@ QUANT=q8_0
 export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # see below
 mkdir -p "$OUT"
 if grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo 2>/dev/null; then PREC=bf16; else PREC=fp32; fi
-source "$(dirname "$0")/../smollm2-lib.sh"
-judge() {  # judge ADAPTER NAME WINDOWS: NAME.json, the accuracy of the adapter's GGUF on WINDOWS
-  [ -s "$OUT/$2.json" ] && return 0
-  t $RXR quantize --model smollm2-135m --adapter "$1" --type "$QUANT" --output "$OUT/$2.gguf" --no-check --force \
-    > "$OUT/$2.quantize.txt"
-  t $RXR eval-decision --model "$OUT/$2.gguf" --dataset "$3" --rag-k 2 --max-new-tokens 96 --workers 2 \
-    --json "$OUT/$2.json.tmp" --completions "$OUT/$2.completions.jsonl" > "$OUT/$2.txt"
-  mv "$OUT/$2.json.tmp" "$OUT/$2.json"
-  rm -f "$OUT/$2.gguf"
-}
+source "$(dirname "$0")/../smollm2-lib.sh"  # log, t, judge
 stage() {  # stage DIR STEPS ROWS LR [--adapter A]: one SFT stage, resumed from its last checkpoint when there is one
   local dir=$1 steps=$2 rows=$3 lr=$4; shift 4
   [ -s "$OUT/$dir/adapter_config.json" ] && return 0
@@ -84,7 +75,8 @@ if [ ! -s "$OUT/balanced/adapter_config.json" ] && [ -s "$HERE/stage1-adapter/ad
   mkdir -p "$OUT/balanced"; cp "$HERE"/stage1-adapter/* "$OUT/balanced/"
   log "stage 1's final adapter taken from $HERE/stage1-adapter (trained in an earlier session)"
 fi
-for f in "$HERE"/evals/val-*.json "$HERE"/evals/val-*.completions.jsonl; do [ -s "$f" ] && [ ! -s "$OUT/$(basename "$f")" ] && cp "$f" "$OUT/"; done
+# REUSE (a glob, default every one) names the committed validations a run takes; run-threads1.sh takes stage 1's only
+for f in "$HERE"/evals/val-${REUSE:-*}.json "$HERE"/evals/val-${REUSE:-*}.completions.jsonl; do [ -s "$f" ] && [ ! -s "$OUT/$(basename "$f")" ] && cp "$f" "$OUT/"; done
 stage balanced 200 "$OUT/balanced.jsonl" 1e-3
 CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced
 calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"
