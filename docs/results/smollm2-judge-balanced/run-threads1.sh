@@ -15,12 +15,21 @@ HERE=$(dirname "$0")
 RXR=${RXR:-.venv/bin/rxr}
 PY=${PY:-.venv/bin/python}
 QUANT=q8_0
-export RXR_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 REUSE='balanced-*'
+# PREC=fp32: the first run's precision (its CPU had no avx512_bf16), whatever this CPU has
+export RXR_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 REUSE='balanced-*' PREC=fp32
 mkdir -p "$OUT"
 source "$HERE/../smollm2-lib.sh"
-log "RXR_THREADS=1: stage 2 from $HERE/stage1-adapter, $(grep -m1 -o 'model name.*' /proc/cpuinfo)"
+log "RXR_THREADS=1, $PREC: stage 2 from $HERE/stage1-adapter; CPU family $(grep -m1 -oP 'cpu family\s*: \K\d+' /proc/cpuinfo) model $(grep -m1 -oP '^model\s*: \K\d+' /proc/cpuinfo), avx512_bf16: $(grep -qw avx512_bf16 /proc/cpuinfo && echo yes || echo no)"
 STOP_AFTER=train bash "$HERE/run.sh" "$OUT" > "$OUT/train.out" 2>&1 &
 train=$!
+# While steps 1-50 train on one core: the shipped adapter (the first run's calibrated-50) quantized and judged on
+# validation on this machine, to tell what the machine changes in the merge, the GGUF and llama.cpp's answers (the
+# first run: GGUF sha256 958ddfec..., 87.24 %) from what training with one thread changes
+until [ -e "$OUT/calibrated.txt" ] || ! kill -0 $train 2> /dev/null; do sleep 10; done  # stage 2 has started
+if [ -s "$OUT/validation/test.jsonl" ]; then
+  log "validation: the shipped judge-adapter, on this machine, beside steps 1-50"
+  judge "$HERE/judge-adapter" val-shipped-calibrated-50 "$OUT/validation/test.jsonl"
+fi
 ck="$OUT/calibrated/checkpoints/checkpoint-50"
 until [ -s "$ck/rng_state.pth" ] || ! kill -0 $train 2> /dev/null; do sleep 20; done
 if [ -s "$ck/rng_state.pth" ]; then

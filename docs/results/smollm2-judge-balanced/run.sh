@@ -38,7 +38,9 @@ PY=${PY:-.venv/bin/python}
 QUANT=q8_0
 export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # see below
 mkdir -p "$OUT"
-if grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo 2>/dev/null; then PREC=bf16; else PREC=fp32; fi
+# PREC (bf16 or fp32) fixes the precision; unset, it is taken from the CPU
+if [ -n "${PREC:-}" ]; then :; elif grep -qwE 'avx512_bf16|amx_bf16' /proc/cpuinfo 2>/dev/null; then PREC=bf16; else PREC=fp32; fi
+case $PREC in bf16|fp32) ;; *) echo "PREC must be bf16 or fp32, not '$PREC'" >&2; exit 2;; esac
 source "$(dirname "$0")/../smollm2-lib.sh"  # log, t, judge
 stage() {  # stage DIR STEPS ROWS LR [--adapter A]: one SFT stage, resumed from its last checkpoint when there is one
   local dir=$1 steps=$2 rows=$3 lr=$4; shift 4
