@@ -1,10 +1,11 @@
 """The balanced-then-calibrated SmolLM2 judge (run.sh): each candidate's validation row, what its answers say per
 instruction, the choice, the test row.
-Usage: python docs/results/smollm2-judge-balanced/summarize.py RUN OUT COMMIT
+Usage: python docs/results/smollm2-judge-balanced/summarize.py RUN OUT COMMIT [COMMAND [LABEL]]
 
 RUN: run.sh's folder (val-NAME.json and .completions.jsonl, choice.json, test-NAME.json, balanced/ and calibrated/
 metrics.jsonl, log.txt). Writes OUT/smollm2-judge-balanced.json (commit, command, headline: rxr results-index),
-OUT/table.md and the evaluations under OUT/evals. An unfinished run gives what it has, and says so.
+OUT/table.md and the evaluations under OUT/evals. An unfinished run gives what it has, and says so. COMMAND (run.sh's
+by default) is the command the JSON names; LABEL, when given, opens the headline (another run of the same recipe).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def said_true(path: Path) -> dict[str, int]:
     return counts
 
 
-def main(run: Path, out: Path, commit: str) -> None:
+def main(run: Path, out: Path, commit: str, command: str = "", label: str = "") -> None:
     vals = {n: r for n in CANDIDATES if (r := load(run / f"val-{n}.json"))}
     choice = load(run / "choice.json")
     test = load(run / f"test-{choice['candidate']}.json") if choice else None
@@ -78,7 +79,10 @@ def main(run: Path, out: Path, commit: str) -> None:
     for stage in ("balanced", "calibrated"):
         if (run / stage / "metrics.jsonl").is_file():
             shutil.copyfile(run / stage / "metrics.jsonl", evals / f"{stage}-metrics.jsonl")
-    res = {"commit": commit, "command": "bash docs/results/smollm2-judge-balanced/run.sh runs/smollm2-judge-balanced",
+    if label:
+        headline = f"{label}: {headline}"
+    command = command or "bash docs/results/smollm2-judge-balanced/run.sh runs/smollm2-judge-balanced"
+    res = {"commit": commit, "command": command,
            "headline": headline, "bar_pct": PAPER, "first_judge": FIRST, "choice": choice,
            "validation": {n: {k: r[k] for k in KEYS} for n, r in vals.items()},
            "test": test and {**{k: test[k] for k in KEYS}, "per_instruction": test["per_instruction"]}}
@@ -89,4 +93,4 @@ def main(run: Path, out: Path, commit: str) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3])
+    main(Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], *sys.argv[4:6])

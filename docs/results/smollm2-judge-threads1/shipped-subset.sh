@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The shipped judge adapter (the first run's calibrated-50) on 25 of the 200 shipped test windows (eval-decision's
+# --limit: spread evenly; 200 cases), on this machine, with one worker of one thread: the same GGUF on the same
+# windows, so any answer that differs from the first run's test completions comes from llama.cpp on this CPU (or from
+# the order the cases run in, which llama.cpp's prompt-prefix reuse makes part of the numerics), not from the windows
+# or the training. Run beside run-threads1.sh's stage 2 (it takes the second core).
+# Usage: bash docs/results/smollm2-judge-threads1/shipped-subset.sh [OUT]
+set -euo pipefail
+OUT=${1:-runs/smollm2-judge-threads1}
+RXR=${RXR:-.venv/bin/rxr}
+QUANT=q8_0
+export RXR_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+mkdir -p "$OUT"
+source "$(dirname "$0")/../smollm2-lib.sh"
+name=test25-shipped-calibrated-50
+[ -s "$OUT/$name.json" ] && exit 0
+log "the shipped judge-adapter on 25 test windows, 1 worker"
+t $RXR quantize --model smollm2-135m --adapter docs/results/smollm2-judge-balanced/judge-adapter --type $QUANT \
+  --output "$OUT/$name.gguf" --no-check --force > "$OUT/$name.quantize.txt"
+(cd "$OUT" && sha256sum "$name.gguf" > "$name.gguf.sha256")
+t $RXR eval-decision --model "$OUT/$name.gguf" --dataset datasets/decision/test.jsonl --limit 25 --rag-k 2 \
+  --max-new-tokens 96 --workers 1 --json "$OUT/$name.json.tmp" --completions "$OUT/$name.completions.jsonl" \
+  > "$OUT/$name.txt"
+mv "$OUT/$name.json.tmp" "$OUT/$name.json"
+rm -f "$OUT/$name.gguf"
