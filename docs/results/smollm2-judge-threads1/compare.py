@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 PAIRS = {"val-shipped-calibrated-50": "val-calibrated-50",  # the first run's adapter judged on the rerun's machine
-         "test25-shipped-calibrated-50": "test-calibrated-50"}
+         "test25-shipped-calibrated-50": "test-calibrated-50", "test25r-shipped-calibrated-50": "test-calibrated-50"}
 
 
 def answers(path: Path) -> dict[tuple[str, str], bool | None]:
