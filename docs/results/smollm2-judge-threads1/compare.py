@@ -6,7 +6,8 @@ FIRST and RERUN: folders with NAME.json and NAME.completions.jsonl (eval-decisio
 first run's committed evals/ and the rerun's folder. Each NAME found in both is compared, on the cases the rerun
 judged (a rerun on fewer windows is compared on those); PAIRS sets a rerun's evaluation beside a first-run one of
 another name. Accuracies are counted here from the windows' labels (the test windows: datasets/decision/test.jsonl;
-validation: RERUN/validation/test.jsonl, whose labels are the first run's). Evaluations copied from the first run
+validation: RERUN/validation/test.jsonl, or the committed copy RERUN/validation-windows.jsonl; their labels are
+the first run's). Evaluations copied from the first run
 (byte for byte the same completions) are left out.
 """
 
@@ -54,7 +55,8 @@ def main(first: Path, rerun: Path) -> None:
         if not b.keys() <= a.keys():
             raise SystemExit(f"{name}: the rerun judged cases the first run did not; compare the same windows")
         report = json.loads((rerun / f"{name}.json").read_text())
-        windows = Path("datasets/decision/test.jsonl") if name.startswith("test") else rerun / "validation" / "test.jsonl"
+        windows = (Path("datasets/decision/test.jsonl") if name.startswith("test") else
+                   next(p for p in (rerun / "validation" / "test.jsonl", rerun / "validation-windows.jsonl") if p.is_file()))
         lab = labels(windows, report)
         acc = [100 * sum(r[k] is lab[k] for k in b) / len(b) for r in (a, b)]
         changed = [k for k in b if a[k] != b[k]]
