@@ -16,16 +16,19 @@ validation_set() {
   $PY -c "import sys; from pathlib import Path; from robotxr1_cli.recipes.pipeline import check_set, VALIDATION_SEED
 check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$1" "$2"
 }
-# judge ADAPTER NAME WINDOWS: $OUT/NAME.json, the decision accuracy of the adapter's $QUANT GGUF on WINDOWS (answer
-# grammar, 96 tokens, 2 memories, 2 workers); kept when it exists, the GGUF removed after (its sha256 kept in
-# $OUT/NAME.gguf.sha256, so that GGUFs made on different machines can be compared)
+# judge ADAPTER NAME WINDOWS [EVAL-ARGS...]: $OUT/NAME.json, the decision accuracy of the adapter's $QUANT GGUF on
+# WINDOWS (answer grammar, 96 tokens, 2 memories, $WORKERS workers, default 2; EVAL-ARGS go to eval-decision, e.g.
+# --limit 25); kept when it exists, the GGUF removed after (its sha256 kept in $OUT/NAME.gguf.sha256, so that GGUFs
+# made on different machines can be compared)
 judge() {
   [ -s "$OUT/$2.json" ] && return 0
-  t $RXR quantize --model smollm2-135m --adapter "$1" --type "$QUANT" --output "$OUT/$2.gguf" --no-check --force \
-    > "$OUT/$2.quantize.txt"
-  (cd "$OUT" && sha256sum "$2.gguf" > "$2.gguf.sha256")
-  t $RXR eval-decision --model "$OUT/$2.gguf" --dataset "$3" --rag-k 2 --max-new-tokens 96 --workers 2 \
-    --json "$OUT/$2.json.tmp" --completions "$OUT/$2.completions.jsonl" > "$OUT/$2.txt"
-  mv "$OUT/$2.json.tmp" "$OUT/$2.json"
-  rm -f "$OUT/$2.gguf"
+  local adapter=$1 name=$2 windows=$3; shift 3
+  t $RXR quantize --model smollm2-135m --adapter "$adapter" --type "$QUANT" --output "$OUT/$name.gguf" --no-check \
+    --force > "$OUT/$name.quantize.txt"
+  (cd "$OUT" && sha256sum "$name.gguf" > "$name.gguf.sha256")
+  t $RXR eval-decision --model "$OUT/$name.gguf" --dataset "$windows" --rag-k 2 --max-new-tokens 96 \
+    --workers "${WORKERS:-2}" "$@" --json "$OUT/$name.json.tmp" --completions "$OUT/$name.completions.jsonl" \
+    > "$OUT/$name.txt"
+  mv "$OUT/$name.json.tmp" "$OUT/$name.json"
+  rm -f "$OUT/$name.gguf"
 }

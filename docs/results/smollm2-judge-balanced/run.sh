@@ -31,11 +31,16 @@
 # track mixed-100 is now generated on first use (generate-decision-dataset did not, and the old machine had it).
 # Each stage's candidates are judged on validation as soon as that stage ends (the choice still waits for all four).
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
+# SEED (default 0) seeds both SFT stages; FROM (default this folder) is where a run takes a committed stage1-adapter/
+# and evals/ from (the second seed's run, docs/results/smollm2-judge-seed1/run.sh, names its own folder).
 set -euo pipefail
 OUT=${1:-runs/smollm2-judge-balanced}
 RXR=${RXR:-.venv/bin/rxr}
 PY=${PY:-.venv/bin/python}
 QUANT=q8_0
+SEED=${SEED:-0}
+HERE=$(dirname "$0")
+FROM=${FROM:-$HERE}
 export MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=1000000000000 RXR_MALLOC=keep  # see below
 mkdir -p "$OUT"
 # PREC (bf16 or fp32) fixes the precision; unset, it is taken from the CPU
@@ -47,9 +52,9 @@ stage() {  # stage DIR STEPS ROWS LR [--adapter A]: one SFT stage, resumed from 
   [ -s "$OUT/$dir/adapter_config.json" ] && return 0
   local resume=""
   ls -d "$OUT/$dir"/checkpoints/checkpoint-* > /dev/null 2>&1 && resume="--resume"
-  log "SFT $dir: $steps steps of 4 conversations on $(basename "$rows"), lr $lr, $PREC ${resume:+(resumed)}"
+  log "SFT $dir: seed $SEED, $steps steps of 4 conversations on $(basename "$rows"), lr $lr, $PREC ${resume:+(resumed)}"
   t $RXR sft --model smollm2-135m --dataset "$rows" --max-steps "$steps" --batch-size 4 --grad-accum 1 \
-    --learning-rate "$lr" "--$([ $PREC = bf16 ] || printf no-)bf16" --seed 0 --save-steps 50 $resume --config "$OUT/sft-config.yaml" "$@" \
+    --learning-rate "$lr" "--$([ $PREC = bf16 ] || printf no-)bf16" --seed "$SEED" --save-steps 50 $resume --config "$OUT/sft-config.yaml" "$@" \
     --out "$OUT/$dir" > "$OUT/$dir.txt"
 }
 if [ ! -s "$OUT/balanced.jsonl" ]; then
@@ -70,15 +75,14 @@ if [ ! -s "$OUT/validation/test.jsonl" ]; then
     --seed 3000 > /dev/null
 fi
 printf 'keep_checkpoints: 0\n' > "$OUT/sft-config.yaml"  # every checkpoint stays: each candidate is one
-HERE=$(dirname "$0")
 # A run that spans sessions on machines that keep nothing: stage 1's final adapter and the finished validations are
 # committed beside this script (stage1-adapter/, evals/), and a new machine starts from them.
-if [ ! -s "$OUT/balanced/adapter_config.json" ] && [ -s "$HERE/stage1-adapter/adapter_config.json" ]; then
-  mkdir -p "$OUT/balanced"; cp "$HERE"/stage1-adapter/* "$OUT/balanced/"
-  log "stage 1's final adapter taken from $HERE/stage1-adapter (trained in an earlier session)"
+if [ ! -s "$OUT/balanced/adapter_config.json" ] && [ -s "$FROM/stage1-adapter/adapter_config.json" ]; then
+  mkdir -p "$OUT/balanced"; cp "$FROM"/stage1-adapter/* "$OUT/balanced/"
+  log "stage 1's final adapter taken from $FROM/stage1-adapter (trained in an earlier session)"
 fi
 # REUSE (a glob, default every one) names the committed validations a run takes; run-threads1.sh takes stage 1's only
-for f in "$HERE"/evals/val-${REUSE:-*}.json "$HERE"/evals/val-${REUSE:-*}.completions.jsonl; do [ -s "$f" ] && [ ! -s "$OUT/$(basename "$f")" ] && cp "$f" "$OUT/"; done
+for f in "$FROM"/evals/val-${REUSE:-*}.json "$FROM"/evals/val-${REUSE:-*}.completions.jsonl; do [ -s "$f" ] && [ ! -s "$OUT/$(basename "$f")" ] && cp "$f" "$OUT/"; done
 stage balanced 200 "$OUT/balanced.jsonl" 1e-3
 CANDIDATES="balanced-100:balanced/checkpoints/checkpoint-100 balanced-200:balanced
 calibrated-50:calibrated/checkpoints/checkpoint-50 calibrated-100:calibrated"

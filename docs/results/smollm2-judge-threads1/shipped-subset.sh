@@ -14,15 +14,8 @@ mkdir -p "$OUT"
 source "$(dirname "$0")/../smollm2-lib.sh"
 name=test25-shipped-calibrated-50
 if [ ! -s "$OUT/$name.json" ]; then
-log "the shipped judge-adapter on 25 test windows, 1 worker"
-t $RXR quantize --model smollm2-135m --adapter docs/results/smollm2-judge-balanced/judge-adapter --type $QUANT \
-  --output "$OUT/$name.gguf" --no-check --force > "$OUT/$name.quantize.txt"
-(cd "$OUT" && sha256sum "$name.gguf" > "$name.gguf.sha256")
-t $RXR eval-decision --model "$OUT/$name.gguf" --dataset datasets/decision/test.jsonl --limit 25 --rag-k 2 \
-  --max-new-tokens 96 --workers 1 --json "$OUT/$name.json.tmp" --completions "$OUT/$name.completions.jsonl" \
-  > "$OUT/$name.txt"
-mv "$OUT/$name.json.tmp" "$OUT/$name.json"
-rm -f "$OUT/$name.gguf"
+  log "the shipped judge-adapter on 25 test windows, 1 worker"
+  WORKERS=1 judge docs/results/smollm2-judge-balanced/judge-adapter $name datasets/decision/test.jsonl --limit 25
 fi
 # The same 25 windows in the reverse order, on this machine again: whether the order of the cases alone (through
 # llama.cpp's prompt-prefix reuse) moves an answer
@@ -36,10 +29,4 @@ windows = {w["id"]: line for line in open("datasets/decision/test.jsonl") if (w 
 open(f"{out}/test25-reversed.jsonl", "w").writelines(windows[i] for i in reversed(ids))
 PY
 log "the shipped judge-adapter on the same 25 test windows, reversed, 1 worker"
-t $RXR quantize --model smollm2-135m --adapter docs/results/smollm2-judge-balanced/judge-adapter --type $QUANT \
-  --output "$OUT/$name.gguf" --no-check --force > "$OUT/$name.quantize.txt"
-t $RXR eval-decision --model "$OUT/$name.gguf" --dataset "$OUT/test25-reversed.jsonl" --rag-k 2 \
-  --max-new-tokens 96 --workers 1 --json "$OUT/$name.json.tmp" --completions "$OUT/$name.completions.jsonl" \
-  > "$OUT/$name.txt"
-mv "$OUT/$name.json.tmp" "$OUT/$name.json"
-rm -f "$OUT/$name.gguf"
+WORKERS=1 judge docs/results/smollm2-judge-balanced/judge-adapter $name "$OUT/test25-reversed.jsonl"
