@@ -15,24 +15,18 @@ export SEED=1 PREC=fp32 FROM=$HERE
 mkdir -p "$OUT"
 source "$HERE/../smollm2-lib.sh"
 log "seed $SEED, $PREC, torch threads ${RXR_THREADS:-all}; CPU family $(grep -m1 -oP 'cpu family\s*: \K\d+' /proc/cpuinfo) model $(grep -m1 -oP '^model\s*: \K\d+' /proc/cpuinfo), avx512_bf16: $(grep -qw avx512_bf16 /proc/cpuinfo && echo yes || echo no)"
-restarted() { [ -e "$OUT/$1.restarted-100" ]; }
+ck="$OUT/balanced/checkpoints/checkpoint-100/rng_state.pth" mark="$OUT/balanced.restarted-100"
 while :; do
   setsid bash "$HERE/../smollm2-judge-balanced/run.sh" "$OUT" >> "$OUT/run.out" 2>&1 &
   pid=$!
-  stopped=""
   while kill -0 $pid 2> /dev/null; do
-    for s in balanced; do
-      if [ -s "$OUT/$s/checkpoints/checkpoint-100/rng_state.pth" ] && [ ! -s "$OUT/$s/adapter_config.json" ] \
-        && ! restarted $s; then
-        sleep 30  # the checkpoint's last files
-        log "$s: checkpoint-100 written; the run stopped and started again (a fresh heap)"
-        kill -- -$pid 2> /dev/null || true; wait $pid 2> /dev/null || true
-        touch "$OUT/$s.restarted-100"; stopped=1
-      fi
-    done
-    [ -n "$stopped" ] && break
+    if [ -s "$ck" ] && [ ! -s "$OUT/balanced/adapter_config.json" ] && [ ! -e "$mark" ]; then
+      sleep 30  # the checkpoint's last files
+      log "balanced: checkpoint-100 written; the run stopped and started again (a fresh heap)"
+      kill -- -$pid 2> /dev/null || true; wait $pid 2> /dev/null || true
+      touch "$mark"; continue 2
+    fi
     sleep 20
   done
-  [ -n "$stopped" ] && continue
   wait $pid; exit $?
 done
