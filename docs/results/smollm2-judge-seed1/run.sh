@@ -8,10 +8,11 @@
 # starts it again, which resumes from that checkpoint (stage 2 has 100 steps and runs through).
 # The run spans sessions: this folder takes stage1-adapter/ and evals/ once they are committed (FROM, see run.sh).
 # Usage: bash docs/results/smollm2-judge-seed1/run.sh [OUT]     STOP_AFTER=stage1|train|validate, as run.sh
+# SEED and FROM may be set by a later seed's wrapper (smollm2-judge-seed2/run.sh); unset, this is seed 1's run.
 set -euo pipefail
-OUT=${1:-runs/smollm2-judge-seed1}
 HERE=$(dirname "$0")
-export SEED=1 PREC=fp32 FROM=$HERE
+export SEED=${SEED:-1} PREC=fp32 FROM=${FROM:-$HERE}
+OUT=${1:-runs/smollm2-judge-seed$SEED}
 mkdir -p "$OUT"
 source "$HERE/../smollm2-lib.sh"
 log "seed $SEED, $PREC, torch threads ${RXR_THREADS:-all}; CPU family $(grep -m1 -oP 'cpu family\s*: \K\d+' /proc/cpuinfo) model $(grep -m1 -oP '^model\s*: \K\d+' /proc/cpuinfo), avx512_bf16: $(grep -qw avx512_bf16 /proc/cpuinfo && echo yes || echo no)"
