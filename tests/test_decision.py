@@ -172,3 +172,101 @@ def test_parallel_judges_die_with_their_killed_owner(tiny_q5, kill_owner_and_che
         "time.sleep(120)\n"
     )
     kill_owner_and_check_workers(script)
+
+
+# ---------------------------------------------------------------- the reasoning audit (eval.reasoning)
+
+THRESHOLDS = {"mean_s_speed": (0.1, -0.1, 0.0, 3.0), "mean_d_speed": (0.1, -0.1), "max_abs_d": (0.3,),
+              "mean_d_left": (0.4,), "max_wall_asym": (0.3,), "mean_d": (0.3, -0.3)}
+
+
+def _shipped_windows():
+    from robotxr1_cli.datagen.labels import read_windows
+    from robotxr1_cli.paths import TEST_WINDOWS
+
+    return read_windows(TEST_WINDOWS)
+
+
+@pytest.mark.parametrize("style", ["rules", "columns", "compare"])
+def test_the_audit_reads_back_what_explain_states(style):
+    """Every shipped test window x instruction: the numbers read out of explain()'s text are the window's to the
+    printed 0.01, and the rule on them gives the label except where that rounding crosses a threshold."""
+    from robotxr1_cli.datagen.labels import INSTRUCTIONS, decide, explain, facts
+    from robotxr1_cli.eval.reasoning import stated
+
+    edges = 0
+    for w in _shipped_windows():
+        truth = facts(w)
+        for key in INSTRUCTIONS:
+            text, label = explain(w, key, style)
+            v = stated(key, text)
+            assert v is not None, text
+            for name, x in v.items():
+                assert (x == truth[name]) if isinstance(truth[name], (bool, int)) else abs(x - truth[name]) <= 0.0051
+            if decide(key, v) != label:  # only a rounding across a threshold may flip it
+                edges += 1
+                assert any(abs(truth[n] - t) <= 0.005 for n in v if n in THRESHOLDS for t in THRESHOLDS[n]), text
+    assert edges <= 4  # of 1,600 cases
+
+
+def test_compare_reasoning_writes_each_numbers_side_and_the_verdict():
+    from robotxr1_cli.datagen.labels import INSTRUCTIONS, explain
+    from robotxr1_cli.datagen.sft import decision_answer
+    from robotxr1_cli.llm.parsing import parse_decision
+
+    text, lab = explain(win(s_speed=3.4), "fast", "compare")
+    assert lab and "3.40 m/s (> 3)" in text and text.endswith(", so the rule holds.")
+    text, lab = explain(win(s_speed=0.05, d_speed=0.2), "stopped", "compare")
+    assert not lab and "0.05 m/s (magnitude < 0.1)" in text and "0.20 m/s (magnitude >= 0.1)" in text
+    assert text.endswith(", so the rule does not hold.")
+    for w in _shipped_windows()[::10]:
+        for key in INSTRUCTIONS:
+            rules, lab_r = explain(w, key)
+            comp, lab_c = explain(w, key, "compare")
+            assert lab_r == lab_c and comp.endswith(", so the rule holds." if lab_c else ", so the rule does not hold.")
+            assert "(" in comp and comp != rules and parse_decision(decision_answer(w, key, "compare")).answer is lab_c
+
+
+def _records(windows, answer, style="rules", edit=lambda text: text):
+    from robotxr1_cli.datagen.labels import INSTRUCTIONS
+    from robotxr1_cli.datagen.sft import decision_answer
+
+    return [{"instruction": text, "window_id": w["id"], "completion": edit(decision_answer(w, key, style)),
+             "answer": answer(w, key)} for w in windows for key, text in INSTRUCTIONS.items()]
+
+
+def test_the_audit_tells_a_base_rate_judge_from_one_that_misreads():
+    from robotxr1_cli.eval.reasoning import audit
+
+    ws = _shipped_windows()
+    faithful = audit(ws, _records(ws, lambda w, k: w["labels"][k], "compare"))["overall"]
+    assert faithful["parsed_pct"] == 100 and faithful["numbers_right_pct"] == 100
+    assert faithful["implied_right_pct"] > 99.5 and faithful["answer_right_pct"] == 100
+    assert faithful["follows_pct"] == faithful["implied_right_pct"]  # where rounding flips the rule, neither holds
+    # the right reasoning, then always False: it reads the window and answers the base rate
+    rep = audit(ws, _records(ws, lambda w, k: False))
+    for key, c in rep["per_instruction"].items():
+        false_pct = round(100 * sum(not w["labels"][key] for w in ws) / len(ws), 2)
+        assert c["answer_right_pct"] == false_pct and c["numbers_right_pct"] == 100
+        assert abs(c["follows_pct"] - false_pct) <= 1.0 and c["implied_right_pct"] > 98
+    # numbers off by a metre (every stated decimal moved): numbers wrong, the answer still the label
+    import re
+
+    shifted = audit(ws, _records(ws, lambda w, k: w["labels"][k],
+                                 edit=lambda t: re.sub(r"(-?\d+\.\d+)", lambda m: f"{float(m[1]) + 1:.2f}", t)))
+    assert shifted["overall"]["numbers_right_pct"] == 0 and shifted["overall"]["answer_right_pct"] == 100
+    # no rules sentence at all (another reasoning): nothing parsed, accuracy still counted
+    bare = audit(ws[:4], _records(ws[:4], lambda w, k: True, "rule-only"))["overall"]
+    assert bare["parsed"] == 0 and bare["numbers_right_pct"] is None and bare["cases"] == 32
+
+
+def test_the_audit_refuses_completions_of_other_windows_or_instructions():
+    from robotxr1_cli.errors import BadData
+    from robotxr1_cli.eval.reasoning import audit
+
+    ws = _shipped_windows()
+    recs = _records(ws[:2], lambda w, k: True)
+    with pytest.raises(BadData, match="not in the windows file"):
+        audit(ws[2:], recs)
+    with pytest.raises(BadData, match="none of the eight decision instructions"):
+        audit(ws, [{**recs[0], "instruction": "Do a barrel roll"}])

@@ -263,6 +263,28 @@ def test_results_index_lists_every_published_run(rxr, user):
     assert bad.returncode != 0 and "not a folder" in bad.stdout + bad.stderr
 
 
+@ENV
+@covers("audit-judge")
+def test_audit_judge_reads_a_published_judges_completions(rxr, user):
+    """The first SmolLM2 judge's test completions (published): the audit's table, its JSON, and the same accuracy
+    as the run's own eval-decision report."""
+    ev = REPO / "docs" / "results" / "smollm2-judge-balanced" / "evals"
+    js = user / "audit.json"
+    r = rxr("audit-judge", ev / "test-calibrated-50.completions.jsonl", "--json", js)
+    rep, run = json.loads(js.read_text()), json.loads((ev / "test-calibrated-50.json").read_text())
+    o = rep["overall"]
+    assert o["cases"] == run["cases"] == 1600 and o["answer_right_pct"] == pytest.approx(run["accuracy_pct"], abs=0.01)
+    assert o["parsed_pct"] == 100 and o["implied_right_pct"] > o["answer_right_pct"] + 5  # it answers off its reasoning
+    assert "Reasoning audit" in r.stdout and "follows" in r.stdout
+    bad = rxr("audit-judge", ev / "test-calibrated-50.completions.jsonl", "--dataset", ev / "val-calibrated-50.json",
+              ok=False)
+    assert bad.returncode == 1 and "error:" in bad.stderr
+    none = user / "empty.jsonl"
+    none.write_text("")
+    bad = rxr("audit-judge", none, ok=False)
+    assert bad.returncode == 1 and "holds no completions" in bad.stderr
+
+
 # ------------------------------------------------ the paper's pipeline on the tiny model, chained
 
 def LLM(fn):
@@ -387,6 +409,8 @@ def test_eval_decision_with_the_trained_judge(rxr, work):
         "--json", js, "--max-new-tokens", "32", "--rag-k", "0", "--workers", "2")  # two processes, a thread each
     rep = json.loads(js.read_text())
     assert rep["cases"] == 64 and 0 <= rep["accuracy_pct"] <= 100
+    assert rep["reasoning"]["overall"]["cases"] == 64  # the reasoning audit of its completions
+    assert rep["reasoning"]["overall"]["answer_right_pct"] == pytest.approx(rep["accuracy_pct"], abs=0.01)
 
 
 @LLM

@@ -17,7 +17,7 @@ validation_set() {
 check_set(Path(sys.argv[1]), 5, sys.argv[2], seed=VALIDATION_SEED)" "$1" "$2"
 }
 # judge ADAPTER NAME WINDOWS [EVAL-ARGS...]: $OUT/NAME.json, the decision accuracy of the adapter's $QUANT GGUF on
-# WINDOWS (answer grammar, 96 tokens, 2 memories, $WORKERS workers, default 2; EVAL-ARGS go to eval-decision, e.g.
+# WINDOWS (answer grammar, $JUDGE_TOKENS new tokens, default 96, 2 memories, $WORKERS workers, default 2; EVAL-ARGS go to eval-decision, e.g.
 # --limit 25); kept when it exists, the GGUF removed after (its sha256 kept in $OUT/NAME.gguf.sha256, so that GGUFs
 # made on different machines can be compared)
 judge() {
@@ -26,7 +26,7 @@ judge() {
   t $RXR quantize --model smollm2-135m --adapter "$adapter" --type "$QUANT" --output "$OUT/$name.gguf" --no-check \
     --force > "$OUT/$name.quantize.txt"
   (cd "$OUT" && sha256sum "$name.gguf" > "$name.gguf.sha256")
-  t $RXR eval-decision --model "$OUT/$name.gguf" --dataset "$windows" --rag-k 2 --max-new-tokens 96 \
+  t $RXR eval-decision --model "$OUT/$name.gguf" --dataset "$windows" --rag-k 2 --max-new-tokens "${JUDGE_TOKENS:-96}" \
     --workers "${WORKERS:-2}" "$@" --json "$OUT/$name.json.tmp" --completions "$OUT/$name.completions.jsonl" \
     > "$OUT/$name.txt"
   mv "$OUT/$name.json.tmp" "$OUT/$name.json"

@@ -127,17 +127,24 @@ def generate_sft_dataset(
     track: str = typer.Option("grand_tour", "--track", help="mpc: whose oracle cache to use, and the track for --verify."),
     windows: Path = typer.Option(TRAIN_WINDOWS, "--windows-file", help="decision: labelled windows (generate-decision-dataset; default: the shipped datasets/decision/train.jsonl).", show_default=False),
     limit: int = typer.Option(None, "--limit", help="decision: use N windows spread over the file."),
+    reasoning: str = typer.Option("rules", "--reasoning", help="decision, rules teacher: how the answers reason: "
+                                  "rules (the numbers each rule computes), columns (the table values it reads first), "
+                                  "rule-only (no number) or compare (rules with each number's side of its threshold "
+                                  "after it, and whether the rule holds). See docs/training.md."),
     verify: bool = typer.Option(False, "--keep-verified", help="openai teacher: keep MPC answers whose rollout beats the default / decision answers that match the rule label."),
     rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, timeout: float = lo.TIMEOUT,
     seed: int = typer.Option(0, "--seed"),
 ):
     """SFT data in the paper's answer format, from the simulator-grounded oracle, the label rules, or a distilled model."""
-    from robotxr1_cli.datagen.labels import read_windows
+    from robotxr1_cli.datagen.labels import REASONING, read_windows
     from robotxr1_cli.datagen.sft import DISTIL_PREFIXES, build_decision, build_mpc, resolve_teacher, write_card
     from robotxr1_cli.datagen.upstream import UpstreamSet, decision_rows, mpc_rows
+    from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.files import write_jsonl
     from robotxr1_cli.sources import OracleParams
 
+    if reasoning not in REASONING:
+        raise BadConfig(f"--reasoning '{reasoning}': use one of {', '.join(REASONING)}")
     t, teacher = resolve_teacher(role, teacher, track, rag_k, rag_dir, timeout)
     if isinstance(t, OracleParams):
         say_oracle(t)
@@ -153,7 +160,8 @@ def generate_sft_dataset(
     else:
         ws = read_windows(windows, limit)
         with progress_bar("writing answers", total=len(ws) * 8) as bar:
-            rows, card = build_decision(ws, t, rag_k, rag_dir, seed, progress=bar.advance_to, verify=verify)
+            rows, card = build_decision(ws, t, rag_k, rag_dir, seed, progress=bar.advance_to, verify=verify,
+                                        reasoning=reasoning)
     card = card | {"teacher": teacher, "file": out.name}
     write_jsonl(out, rows)
     md = write_card(out, card)

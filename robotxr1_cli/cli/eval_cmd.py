@@ -242,9 +242,62 @@ def eval_decision(
     console.print(f"[bold]overall accuracy: {rep['accuracy_pct']:.2f} %[/]   (always answering False: "
                   f"{rep['always_false_baseline_pct']:.2f} %)   extraction failures: {rep['extraction_failures']}"
                   f"   wall: {rep['wall_seconds']:.1f} s")
+    from robotxr1_cli.eval.reasoning import audit
+
+    rep["reasoning"] = audit(windows, judge.records)
+    _audit_line(rep["reasoning"]["overall"])
     if json_out:
         write_json(json_out, rep)
         console.print(f"wrote {json_out}")
     path = completions or Path("runs/eval_decision") / f"{lo.model_slug(model)}.completions.jsonl"
     write_records(path, judge.records)
     console.print(f"wrote {path} ({len(judge.records)} completions)")
+
+
+def _audit_line(o: dict) -> None:
+    """One line of the reasoning audit (robotxr1_cli.eval.reasoning) under an accuracy table."""
+    if not o["parsed"]:
+        console.print("reasoning audit: no completion states the rules' numbers (the 'rules' reasoning), "
+                      "so there is nothing to audit")
+        return
+    console.print(f"reasoning audit ({o['parsed_pct']:.1f} % of completions state the rule's numbers): numbers "
+                  f"right {o['numbers_right_pct']:.1f} %, the rule on them right {o['implied_right_pct']:.1f} %, "
+                  f"the answer follows them {o['follows_pct']:.1f} %   (details: rxr audit-judge)")
+
+
+def audit_judge(
+    completions: Path = typer.Argument(..., help="Completions JSONL written by `rxr eval-decision --completions`."),
+    dataset: Path = typer.Option(TEST_WINDOWS, "--dataset", help="The windows JSONL the completions were judged on "
+                                 "(default: the shipped datasets/decision/test.jsonl).", show_default=False),
+    json_out: Path = typer.Option(None, "--json", help="Write the audit as JSON."),
+):
+    """Does the judge's answer follow from its own reasoning? Reads the numbers each completion states (the 'rules'
+    reasoning: a mean, a largest value, a sign count, whether the car moves), checks them against the window, applies
+    the instruction's rule to them and compares that verdict with the answer, per instruction."""
+    from rich.table import Table
+
+    from robotxr1_cli.datagen.labels import read_windows
+    from robotxr1_cli.errors import BadData
+    from robotxr1_cli.eval.reasoning import audit
+    from robotxr1_cli.files import read_jsonl, write_json
+
+    records = read_jsonl(completions)
+    if not records:
+        raise BadData(f"{completions} holds no completions; pass a file from `rxr eval-decision --completions`")
+    rep = audit(read_windows(dataset), records)
+    t = Table(title=f"Reasoning audit: {completions.name} on {dataset.name} ({rep['overall']['cases']} cases)")
+    cols = ("instruction", "cases", "parsed %", "numbers ok %", "implied ok %", "follows %", "right %")
+    for c in cols:
+        t.add_column(c, justify="left" if c == "instruction" else "right")
+    fmt = lambda x: "-" if x is None else f"{x:.1f}"  # noqa: E731
+    for c in (*rep["per_instruction"].values(), {**rep["overall"], "instruction": "all"}):
+        t.add_row(c["instruction"], str(c["cases"]), fmt(c["parsed_pct"]), fmt(c["numbers_right_pct"]),
+                  fmt(c["implied_right_pct"]), fmt(c["follows_pct"]), fmt(c["answer_right_pct"]))
+    console.print(t)
+    console.print("parsed: the reasoning states the rule's numbers; numbers ok: all within "
+                  f"{rep['tolerance']} of the window's; implied ok: the rule on the stated numbers gives the label; "
+                  "follows: the answer is that verdict; right: the answer is the label (of all cases)")
+    _audit_line(rep["overall"])
+    if json_out:
+        write_json(json_out, rep)
+        console.print(f"wrote {json_out}")

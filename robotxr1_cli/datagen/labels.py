@@ -62,21 +62,34 @@ def features(window: dict) -> dict:
             "mean_d_left": float(dl.mean()), "max_wall_asym": float(np.abs(dl - dr).max())}
 
 
+def facts(window: dict) -> dict:
+    """What the rules decide on: :func:`features` with the reversing flag and whether the car moves."""
+    f = features(window)
+    f["reversing"] = bool(window.get("reversing", False))
+    f["moving"] = not (abs(f["mean_s_speed"]) < 0.1 and abs(f["mean_d_speed"]) < 0.1)
+    return f
+
+
+def decide(key: str, f: dict) -> bool:
+    """Instruction ``key``'s rule on named numbers (those of :func:`facts`; a rule reads only its own, so the numbers
+    a judge's reasoning states can be decided on too, see robotxr1_cli.eval.reasoning)."""
+    rules = {
+        "stopped": lambda: abs(f["mean_s_speed"]) < 0.1 and abs(f["mean_d_speed"]) < 0.1,
+        "reversing": lambda: f["mean_s_speed"] < 0 or bool(f["reversing"]),
+        "forward": lambda: f["mean_s_speed"] > 0.1,
+        "oscillating": lambda: f["sign_changes"] > 1 and f["max_abs_d"] >= 0.3,
+        "left_wall": lambda: bool(f["moving"]) and f["mean_d_left"] < 0.4,
+        "centerline": lambda: bool(f["moving"]) and f["max_wall_asym"] <= 0.3,
+        "fast": lambda: f["mean_s_speed"] > 3,
+        "raceline": lambda: bool(f["moving"]) and abs(f["mean_d"]) <= 0.3,
+    }
+    return bool(rules[key]())
+
+
 def labels(window: dict) -> dict[str, bool]:
     """All eight labels of a window (keys of INSTRUCTIONS)."""
-    f = features(window)
-    stopped = abs(f["mean_s_speed"]) < 0.1 and abs(f["mean_d_speed"]) < 0.1
-    moving = not stopped
-    return {
-        "stopped": stopped,
-        "reversing": f["mean_s_speed"] < 0 or bool(window.get("reversing", False)),
-        "forward": f["mean_s_speed"] > 0.1,
-        "oscillating": f["sign_changes"] > 1 and f["max_abs_d"] >= 0.3,
-        "left_wall": moving and f["mean_d_left"] < 0.4,
-        "centerline": moving and f["max_wall_asym"] <= 0.3,
-        "fast": f["mean_s_speed"] > 3,
-        "raceline": moving and abs(f["mean_d"]) <= 0.3,
-    }
+    f = facts(window)
+    return {k: decide(k, f) for k in INSTRUCTIONS}
 
 
 RULES: dict[str, str] = {  # each instruction's rule in words (the label rules above)
@@ -103,36 +116,61 @@ COLUMNS: dict[str, tuple[str, ...]] = {  # the columns each rule reads
     "stopped": ("s_speed", "d_speed"), "reversing": ("s_speed",), "forward": ("s_speed",), "oscillating": ("d",),
     "left_wall": ("d_left",), "centerline": ("d_left", "d_right"), "fast": ("s_speed",), "raceline": ("d",),
 }
-REASONING = ("rules", "columns", "rule-only")  # how the rules' SFT answers reason (decision_answer)
+REASONING = ("rules", "columns", "rule-only", "compare")  # how the rules' SFT answers reason (decision_answer)
 
 
 def explain(window: dict, key: str, style: str = "rules") -> tuple[str, bool]:
     """Reasoning for one instruction: (text, label). ``rules``: the numbers the rule computes (means, largest
     values) and the rule; ``columns``: the same after the column values it reads, one per sample, copied from the
-    table; ``rule-only``: the rule alone, no number (a judge then reads the table for its answer directly)."""
+    table; ``rule-only``: the rule alone, no number (a judge then reads the table for its answer directly);
+    ``compare``: the numbers of ``rules``, each followed by its side of the rule's threshold in brackets, then
+    whether the rule holds, in place of the rule's wording: each step of the verdict then sits next to what it
+    reads (eval.reasoning found the ``rules`` judges stating the right numbers, then answering the instruction's
+    base rate)."""
     if style not in REASONING:
         raise ValueError(f"reasoning style '{style}': use one of {', '.join(REASONING)}")
-    f, lab = features(window), labels(window)[key]
+    f, lab = facts(window), labels(window)[key]
     if style == "rule-only":
         return RULE_ONLY[key], lab
     ms, md = f["mean_s_speed"], f["mean_d_speed"]
-    moving = not (abs(ms) < 0.1 and abs(md) < 0.1)
-    mv = "moving" if moving else "not moving"
+    mv = "moving" if f["moving"] else "not moving"
+    side = {} if style != "compare" else _sides(f)
+    b = lambda name: f" ({side[name]})" if name in side else ""  # noqa: E731
     texts = {
-        "stopped": f"The mean s_speed is {ms:.2f} m/s and the mean d_speed is {md:.2f} m/s",
-        "reversing": f"The mean s_speed is {ms:.2f} m/s and the reversing flag is {bool(window.get('reversing', False))}",
-        "forward": f"The mean s_speed is {ms:.2f} m/s",
-        "oscillating": f"d changes sign {f['sign_changes']} times and the largest |d| is {f['max_abs_d']:.2f} m",
-        "left_wall": f"The mean d_left is {f['mean_d_left']:.2f} m and the car is {mv}",
-        "centerline": f"The largest |d_left - d_right| is {f['max_wall_asym']:.2f} m and the car is {mv}",
-        "fast": f"The mean s_speed is {ms:.2f} m/s",
-        "raceline": f"The mean d is {f['mean_d']:.2f} m and the car is {mv}",
+        "stopped": f"The mean s_speed is {ms:.2f} m/s{b('s_still')} and the mean d_speed is {md:.2f} m/s{b('d_still')}",
+        "reversing": f"The mean s_speed is {ms:.2f} m/s{b('negative')} and the reversing flag is {f['reversing']}",
+        "forward": f"The mean s_speed is {ms:.2f} m/s{b('forward')}",
+        "oscillating": (f"d changes sign {f['sign_changes']} times{b('changes')} and the largest |d| is "
+                        f"{f['max_abs_d']:.2f} m{b('swing')}"),
+        "left_wall": f"The mean d_left is {f['mean_d_left']:.2f} m{b('left')} and the car is {mv}",
+        "centerline": f"The largest |d_left - d_right| is {f['max_wall_asym']:.2f} m{b('asym')} and the car is {mv}",
+        "fast": f"The mean s_speed is {ms:.2f} m/s{b('fast')}",
+        "raceline": f"The mean d is {f['mean_d']:.2f} m{b('offset')} and the car is {mv}",
     }
+    if style == "compare":  # the sides say what the rule compares; the rule itself is in the memories
+        return f"{texts[key]}, so the rule {'holds' if lab else 'does not hold'}.", lab
     text = f"{texts[key]}; {RULES[key]}."
     if style == "columns":
         cols = "; ".join(f"{c}: " + ", ".join(f"{x[c]:.2f}" for x in window["samples"]) for c in COLUMNS[key])
         text = f"{cols}. {text}"
     return text, lab
+
+
+def _sides(f: dict) -> dict[str, str]:
+    """Each stated number's side of the threshold its rule compares it with (the ``compare`` reasoning)."""
+    ms, md = f["mean_s_speed"], f["mean_d_speed"]
+    return {
+        "s_still": "magnitude < 0.1" if abs(ms) < 0.1 else "magnitude >= 0.1",
+        "d_still": "magnitude < 0.1" if abs(md) < 0.1 else "magnitude >= 0.1",
+        "negative": "< 0" if ms < 0 else ">= 0",
+        "forward": "> 0.1" if ms > 0.1 else "<= 0.1",
+        "changes": "> 1" if f["sign_changes"] > 1 else "<= 1",
+        "swing": ">= 0.3" if f["max_abs_d"] >= 0.3 else "< 0.3",
+        "left": "< 0.4" if f["mean_d_left"] < 0.4 else ">= 0.4",
+        "asym": "<= 0.3" if f["max_wall_asym"] <= 0.3 else "> 0.3",
+        "fast": "> 3" if ms > 3 else "<= 3",
+        "offset": "magnitude <= 0.3" if abs(f["mean_d"]) <= 0.3 else "magnitude > 0.3",
+    }
 
 
 def balance(windows: list[dict]) -> dict:

@@ -273,7 +273,8 @@ def build_decision(windows: list[dict], teacher: DecisionJudge | None = None, ra
         if progress:
             progress(i + 1, len(cases))
     card = {"role": "decision", "rows": len(rows), "windows": len(windows), "seed": seed, "rag_k": rag_k,
-            "true": sum(r["label"] for r in rows), "false": sum(not r["label"] for r in rows), "dropped": dropped}
+            "true": sum(r["label"] for r in rows), "false": sum(not r["label"] for r in rows), "dropped": dropped,
+            **({"reasoning": reasoning} if teacher is None else {})}
     return rows, card
 
 

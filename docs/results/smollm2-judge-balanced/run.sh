@@ -33,6 +33,8 @@
 # Usage: bash docs/results/smollm2-judge-balanced/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 # SEED (default 0) seeds both SFT stages; FROM (default this folder) is where a run takes a committed stage1-adapter/
 # and evals/ from (the second seed's run, docs/results/smollm2-judge-seed1/run.sh, names its own folder).
+# REASONING (unset: the rules reasoning, as above) is generate-sft-dataset's --reasoning for the rows, and JUDGE_TOKENS
+# (default 96) the judging budget (smollm2-judge-compare/run.sh sets both).
 set -euo pipefail
 OUT=${1:-runs/smollm2-judge-balanced}
 RXR=${RXR:-.venv/bin/rxr}
@@ -58,8 +60,9 @@ stage() {  # stage DIR STEPS ROWS LR [--adapter A]: one SFT stage, resumed from 
     --out "$OUT/$dir" > "$OUT/$dir.txt"
 }
 if [ ! -s "$OUT/balanced.jsonl" ]; then
-  log "data: 800 training windows x 8 instructions, rules answers, rag-k 2; balanced copy; validation on mixed-100"
-  t $RXR generate-sft-dataset --role decision --teacher rules --rag-k 2 --output "$OUT/rows.jsonl" > /dev/null
+  log "data: 800 training windows x 8 instructions, ${REASONING:-rules} answers, rag-k 2; balanced copy; validation on mixed-100"
+  t $RXR generate-sft-dataset --role decision --teacher rules ${REASONING:+--reasoning $REASONING} --rag-k 2 \
+    --output "$OUT/rows.jsonl" > /dev/null
   $PY - "$OUT" <<'PY'
 import json, os, sys
 from robotxr1_cli.datagen.sft import balance_labels
