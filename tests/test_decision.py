@@ -270,3 +270,17 @@ def test_the_audit_refuses_completions_of_other_windows_or_instructions():
         audit(ws[2:], recs)
     with pytest.raises(BadData, match="none of the eight decision instructions"):
         audit(ws, [{**recs[0], "instruction": "Do a barrel roll"}])
+    with pytest.raises(BadData, match="without an id or with the same id twice"):
+        audit([{k: v for k, v in w.items() if k != "id"} for w in ws], recs)
+    with pytest.raises(BadData, match="without an id or with the same id twice"):
+        audit(ws[:2] + ws[:1], recs)
+
+
+def test_the_audit_scores_against_the_stored_labels_as_eval_decision_does():
+    from robotxr1_cli.eval.reasoning import audit
+
+    ws = [dict(w) for w in _shipped_windows()[:8]]
+    recs = _records(ws, lambda w, k: w["labels"][k])
+    ws[0] = {**ws[0], "labels": {k: not v for k, v in ws[0]["labels"].items()}}  # a file whose labels say otherwise
+    o = audit(ws, recs)["overall"]
+    assert o["answer_right"] == 64 - 8 and o["implied_right"] <= 64 - 8  # the stored label is the one scored

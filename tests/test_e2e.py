@@ -266,8 +266,8 @@ def test_results_index_lists_every_published_run(rxr, user):
 @ENV
 @covers("audit-judge")
 def test_audit_judge_reads_a_published_judges_completions(rxr, user):
-    """The first SmolLM2 judge's test completions (published): the audit's table, its JSON, and the same accuracy
-    as the run's own eval-decision report."""
+    """The test completions of the two-stage SmolLM2 judge's seed 0 (published): the audit's table, its JSON, and
+    the same accuracy as the run's own eval-decision report."""
     ev = REPO / "docs" / "results" / "smollm2-judge-balanced" / "evals"
     js = user / "audit.json"
     r = rxr("audit-judge", ev / "test-calibrated-50.completions.jsonl", "--json", js)
@@ -276,9 +276,9 @@ def test_audit_judge_reads_a_published_judges_completions(rxr, user):
     assert o["cases"] == run["cases"] == 1600 and o["answer_right_pct"] == pytest.approx(run["accuracy_pct"], abs=0.01)
     assert o["parsed_pct"] == 100 and o["implied_right_pct"] > o["answer_right_pct"] + 5  # it answers off its reasoning
     assert "Reasoning audit" in r.stdout and "follows" in r.stdout
-    bad = rxr("audit-judge", ev / "test-calibrated-50.completions.jsonl", "--dataset", ev / "val-calibrated-50.json",
-              ok=False)
-    assert bad.returncode == 1 and "error:" in bad.stderr
+    bad = rxr("audit-judge", ev / "test-calibrated-50.completions.jsonl", "--dataset",
+              REPO / "datasets" / "decision" / "train.jsonl", ok=False)  # the wrong windows
+    assert bad.returncode == 1 and "not in the windows file" in bad.stderr
     none = user / "empty.jsonl"
     none.write_text("")
     bad = rxr("audit-judge", none, ok=False)

@@ -208,9 +208,10 @@ def eval_decision(
     """Decision accuracy (the paper's decision table): every window x eight instructions, judged True/False."""
     from rich.table import Table
 
-    from robotxr1_cli.datagen.labels import read_windows
+    from robotxr1_cli.datagen.labels import cases, read_windows
     from robotxr1_cli.errors import BadConfig
     from robotxr1_cli.eval.decision import ParallelJudge, run_eval_decision
+    from robotxr1_cli.eval.reasoning import audit_pairs
     from robotxr1_cli.files import write_json
     from robotxr1_cli.llm.backends import load_backend
     from robotxr1_cli.llm.roles import DecisionJudge, write_records
@@ -242,10 +243,12 @@ def eval_decision(
     console.print(f"[bold]overall accuracy: {rep['accuracy_pct']:.2f} %[/]   (always answering False: "
                   f"{rep['always_false_baseline_pct']:.2f} %)   extraction failures: {rep['extraction_failures']}"
                   f"   wall: {rep['wall_seconds']:.1f} s")
-    from robotxr1_cli.eval.reasoning import audit
-
-    rep["reasoning"] = audit(windows, judge.records)
-    _audit_line(rep["reasoning"]["overall"])
+    if len(judge.records) == rep["cases"]:  # the records come in the order the cases were judged
+        try:
+            rep["reasoning"] = audit_pairs([(k, w, r) for (k, _, w, _), r in zip(cases(windows), judge.records)])
+            _audit_line(rep["reasoning"]["overall"])
+        except (KeyError, TypeError, ValueError) as e:  # a window the rules cannot read: the accuracy still stands
+            console.print(f"[yellow]reasoning audit skipped: a window the label rules cannot read ({e!r})[/]")
     if json_out:
         write_json(json_out, rep)
         console.print(f"wrote {json_out}")

@@ -66,12 +66,15 @@ def _right(value, true) -> bool:
 
 def audit(windows: list[dict], records: list[dict]) -> dict:
     """The audit of ``records`` (eval-decision's completions: instruction, window_id, completion, answer) against
-    ``windows`` (labelled, with ids). Counts per instruction key and overall, and the shares in % (of ``parsed``
-    for the three that need a parsed sentence)."""
-    by_id = {w.get("id"): w for w in windows}
+    ``windows`` (labelled, each with its own id), each record matched to its window by id. Counts per instruction
+    key and overall, and the shares in % (of ``parsed`` for the three that need a parsed sentence)."""
+    ids = [w.get("id") for w in windows]
+    if None in ids or len(set(ids)) < len(ids):
+        raise BadData("the windows file has windows without an id or with the same id twice, so completions cannot be "
+                      "matched to their windows; audit windows from `rxr generate-decision-dataset`")
+    by_id = dict(zip(ids, windows))
     key_of = {text: key for key, text in INSTRUCTIONS.items()}
-    per: dict[str, dict[str, Any]] = {k: {"instruction": text, "cases": 0, **{c: 0 for c in COUNTS}}
-                                      for k, text in INSTRUCTIONS.items()}
+    pairs = []
     for r in records:
         if r.get("instruction") not in key_of:
             raise BadData(f"a completion's instruction {r.get('instruction')!r} is none of the eight decision "
@@ -79,8 +82,19 @@ def audit(windows: list[dict], records: list[dict]) -> dict:
         if r.get("window_id") not in by_id:
             raise BadData(f"window {r.get('window_id')!r} of a completion is not in the windows file; pass the "
                           "--dataset the completions were judged on")
-        key, w = key_of[r["instruction"]], by_id[r["window_id"]]
-        label, c = labels(w)[key], per[key]
+        pairs.append((key_of[r["instruction"]], by_id[r["window_id"]], r))
+    return audit_pairs(pairs)
+
+
+def audit_pairs(pairs) -> dict:
+    """The audit of (instruction key, window, record) triples: :func:`audit` once each record has its window
+    (eval-decision pairs them by position, as it judged them). The label is the window's stored one, as
+    eval-decision scores it (computed by the rules where a window stores none)."""
+    per: dict[str, dict[str, Any]] = {k: {"instruction": text, "cases": 0, **{c: 0 for c in COUNTS}}
+                                      for k, text in INSTRUCTIONS.items()}
+    for key, w, r in pairs:
+        label = bool(w["labels"][key]) if "labels" in w else labels(w)[key]
+        c = per[key]
         c["cases"] += 1
         c["answer_right"] += r.get("answer") is not None and r["answer"] == label
         values = stated(key, r.get("completion") or "")
@@ -93,7 +107,7 @@ def audit(windows: list[dict], records: list[dict]) -> dict:
         c["implied_right"] += verdict == label
         c["follows"] += r.get("answer") == verdict
     overall: dict[str, Any] = {"cases": sum(c["cases"] for c in per.values()),
-               **{n: sum(c[n] for c in per.values()) for n in COUNTS}}
+                               **{n: sum(c[n] for c in per.values()) for n in COUNTS}}
     for c in (*per.values(), overall):
         c.update(_shares(c))
     return {"per_instruction": per, "overall": overall, "tolerance": TOLERANCE}

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The SmolLM2 judge with the compare reasoning (issue 34): does a judge whose SFT answers write each number's side of
 # its threshold next to it, then whether the rule holds, answer from what it read? The rules judges do not: on the
-# 48 validation windows their stated numbers imply the right verdict in 86-94 % of the cases, their answers follow
+# 48 validation windows their stated numbers imply the right verdict in 85-95 % of the cases, their answers follow
 # those numbers in 48-91 % (docs/results/smollm2-judge-audit). Fixed before any of it ran:
 #   the plan   the rules judges' plan unchanged (../smollm2-judge-balanced/run.sh through ../smollm2-judge-seed1/run.sh:
 #              the shipped 800 training windows x 8 instructions, 2 memories; stage 1 200 steps on the balanced rows,
