@@ -75,8 +75,10 @@ class PipelineConfig:
     # it reads, copied from the table, first) or rule-only (no number); chosen on the validation windows
     # (docs/results/notes-tiny-pipeline.md)
     decision_reasoning: str = opt("rules", "How the judge stage's SFT answers reason: rules (the numbers each rule "
-                                  "computes), columns (the table values each rule reads, then the numbers) or "
-                                  "rule-only (no number). On validation none beat each instruction's majority label, "
+                                  "computes), columns (the table values each rule reads, then the numbers), "
+                                  "rule-only (no number) or compare (each number's side of its threshold; not tried in "
+                                  "this recipe). On validation none of the first three beat each instruction's "
+                                  "majority label, "
                                   "so rules, the only one that reads the state, stays (docs/training.md).")
     # Each instruction's True and False rows equally often in that stage (the minority repeated; datagen.sft
     # balance_labels): off in the hour (docs/results/tiny-judge-calibrated/notes.md)
@@ -196,7 +198,8 @@ class JudgeConfig:
                           "goes on.")
     seeds: tuple[int, ...] = opt((0, 1, 2), "grpo-decision seeds, comma-separated; the best on validation is tested.")
     grpo_decision_steps: int = opt(8, "grpo-decision steps per seed.")
-    reasoning: str = opt("rules", "How the judge stage's answers reason: rules, columns or rule-only (docs/training.md).")
+    reasoning: str = opt("rules", "How the judge stage's answers reason: rules, columns, rule-only or compare "
+                         "(docs/data.md).")
     # The judge stage sees each instruction's True and False rows equally often, then calibration relearns the labels'
     # prior on the rows as they come (chosen on validation: docs/results/tiny-judge-calibrated/notes.md)
     balance: bool = opt(True, "Give the judge stage each instruction's True and False rows equally often (the minority "
