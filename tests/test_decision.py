@@ -176,8 +176,14 @@ def test_parallel_judges_die_with_their_killed_owner(tiny_q5, kill_owner_and_che
 
 # ---------------------------------------------------------------- the reasoning audit (eval.reasoning)
 
-THRESHOLDS = {"mean_s_speed": (0.1, -0.1, 0.0, 3.0), "mean_d_speed": (0.1, -0.1), "max_abs_d": (0.3,),
-              "mean_d_left": (0.4,), "max_wall_asym": (0.3,), "mean_d": (0.3, -0.3)}
+def _thresholds() -> dict[str, set[float]]:
+    """Each fact's thresholds in the rules (both signs where a rule compares its magnitude)."""
+    from robotxr1_cli.datagen.labels import ATOMS
+
+    out: dict[str, set[float]] = {}
+    for name, magnitude, _, t in ATOMS.values():
+        out.setdefault(name, set()).update({t, -t} if magnitude else {t})
+    return out
 
 
 def _shipped_windows():
@@ -194,7 +200,7 @@ def test_the_audit_reads_back_what_explain_states(style):
     from robotxr1_cli.datagen.labels import INSTRUCTIONS, decide, explain, facts
     from robotxr1_cli.eval.reasoning import stated
 
-    edges = 0
+    edges, thresholds = 0, _thresholds()
     for w in _shipped_windows():
         truth = facts(w)
         for key in INSTRUCTIONS:
@@ -205,7 +211,7 @@ def test_the_audit_reads_back_what_explain_states(style):
                 assert (x == truth[name]) if isinstance(truth[name], (bool, int)) else abs(x - truth[name]) <= 0.0051
             if decide(key, v) != label:  # only a rounding across a threshold may flip it
                 edges += 1
-                assert any(abs(truth[n] - t) <= 0.005 for n in v if n in THRESHOLDS for t in THRESHOLDS[n]), text
+                assert any(abs(truth[n] - t) <= 0.005 for n in v if n in thresholds for t in thresholds[n]), text
     assert edges <= 4  # of 1,600 cases
 
 

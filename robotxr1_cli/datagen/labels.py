@@ -62,26 +62,47 @@ def features(window: dict) -> dict:
             "mean_d_left": float(dl.mean()), "max_wall_asym": float(np.abs(dl - dr).max())}
 
 
+# Each comparison a rule makes: (the fact, compared by its magnitude, the operator, the threshold). The rules below,
+# and the compare reasoning's brackets, are made of these, so each threshold is written once.
+ATOMS: dict[str, tuple[str, bool, str, float]] = {
+    "s_still": ("mean_s_speed", True, "<", 0.1), "d_still": ("mean_d_speed", True, "<", 0.1),
+    "negative": ("mean_s_speed", False, "<", 0), "forward": ("mean_s_speed", False, ">", 0.1),
+    "changes": ("sign_changes", False, ">", 1), "swing": ("max_abs_d", False, ">=", 0.3),
+    "left": ("mean_d_left", False, "<", 0.4), "asym": ("max_wall_asym", False, "<=", 0.3),
+    "fast": ("mean_s_speed", False, ">", 3), "offset": ("mean_d", True, "<=", 0.3),
+}
+_OPS = {"<": float.__lt__, "<=": float.__le__, ">": float.__gt__, ">=": float.__ge__}
+_NOT = {"<": ">=", "<=": ">", ">": "<=", ">=": "<"}
+
+
+def holds(atom: str, f: dict) -> bool:
+    """Whether comparison ``atom`` (a key of ATOMS) holds for the named numbers ``f``."""
+    name, magnitude, op, threshold = ATOMS[atom]
+    x = float(f[name])
+    return _OPS[op](abs(x) if magnitude else x, float(threshold))
+
+
 def facts(window: dict) -> dict:
     """What the rules decide on: :func:`features` with the reversing flag and whether the car moves."""
     f = features(window)
     f["reversing"] = bool(window.get("reversing", False))
-    f["moving"] = not (abs(f["mean_s_speed"]) < 0.1 and abs(f["mean_d_speed"]) < 0.1)
+    f["moving"] = not (holds("s_still", f) and holds("d_still", f))
     return f
 
 
 def decide(key: str, f: dict) -> bool:
     """Instruction ``key``'s rule on named numbers (those of :func:`facts`; a rule reads only its own, so the numbers
     a judge's reasoning states can be decided on too, see robotxr1_cli.eval.reasoning)."""
+    a = lambda atom: holds(atom, f)  # noqa: E731
     rules = {
-        "stopped": lambda: abs(f["mean_s_speed"]) < 0.1 and abs(f["mean_d_speed"]) < 0.1,
-        "reversing": lambda: f["mean_s_speed"] < 0 or bool(f["reversing"]),
-        "forward": lambda: f["mean_s_speed"] > 0.1,
-        "oscillating": lambda: f["sign_changes"] > 1 and f["max_abs_d"] >= 0.3,
-        "left_wall": lambda: bool(f["moving"]) and f["mean_d_left"] < 0.4,
-        "centerline": lambda: bool(f["moving"]) and f["max_wall_asym"] <= 0.3,
-        "fast": lambda: f["mean_s_speed"] > 3,
-        "raceline": lambda: bool(f["moving"]) and abs(f["mean_d"]) <= 0.3,
+        "stopped": lambda: a("s_still") and a("d_still"),
+        "reversing": lambda: a("negative") or bool(f["reversing"]),
+        "forward": lambda: a("forward"),
+        "oscillating": lambda: a("changes") and a("swing"),
+        "left_wall": lambda: bool(f["moving"]) and a("left"),
+        "centerline": lambda: bool(f["moving"]) and a("asym"),
+        "fast": lambda: a("fast"),
+        "raceline": lambda: bool(f["moving"]) and a("offset"),
     }
     return bool(rules[key]())
 
@@ -129,7 +150,8 @@ def explain(window: dict, key: str, style: str = "rules") -> tuple[str, bool]:
     base rate)."""
     if style not in REASONING:
         raise ValueError(f"reasoning style '{style}': use one of {', '.join(REASONING)}")
-    f, lab = facts(window), labels(window)[key]
+    f = facts(window)
+    lab = decide(key, f)
     if style == "rule-only":
         return RULE_ONLY[key], lab
     ms, md = f["mean_s_speed"], f["mean_d_speed"]
@@ -158,19 +180,10 @@ def explain(window: dict, key: str, style: str = "rules") -> tuple[str, bool]:
 
 def _sides(f: dict) -> dict[str, str]:
     """Each stated number's side of the threshold its rule compares it with (the ``compare`` reasoning)."""
-    ms, md = f["mean_s_speed"], f["mean_d_speed"]
-    return {
-        "s_still": "magnitude < 0.1" if abs(ms) < 0.1 else "magnitude >= 0.1",
-        "d_still": "magnitude < 0.1" if abs(md) < 0.1 else "magnitude >= 0.1",
-        "negative": "< 0" if ms < 0 else ">= 0",
-        "forward": "> 0.1" if ms > 0.1 else "<= 0.1",
-        "changes": "> 1" if f["sign_changes"] > 1 else "<= 1",
-        "swing": ">= 0.3" if f["max_abs_d"] >= 0.3 else "< 0.3",
-        "left": "< 0.4" if f["mean_d_left"] < 0.4 else ">= 0.4",
-        "asym": "<= 0.3" if f["max_wall_asym"] <= 0.3 else "> 0.3",
-        "fast": "> 3" if ms > 3 else "<= 3",
-        "offset": "magnitude <= 0.3" if abs(f["mean_d"]) <= 0.3 else "magnitude > 0.3",
-    }
+    out = {}
+    for atom, (_, magnitude, op, threshold) in ATOMS.items():
+        out[atom] = f"{'magnitude ' if magnitude else ''}{op if holds(atom, f) else _NOT[op]} {threshold:g}"
+    return out
 
 
 def balance(windows: list[dict]) -> dict:
