@@ -129,8 +129,8 @@ def generate_sft_dataset(
     limit: int = typer.Option(None, "--limit", help="decision: use N windows spread over the file."),
     reasoning: str = typer.Option("rules", "--reasoning", help="decision, rules teacher: how the answers reason: "
                                   "rules (the numbers each rule computes), columns (the table values it reads first), "
-                                  "rule-only (no number) or compare (rules with each number's side of its threshold "
-                                  "after it, and whether the rule holds). See docs/training.md."),
+                                  "rule-only (no number) or compare (each number followed by its side of the threshold, "
+                                  "then whether the rule holds). See docs/data.md."),
     verify: bool = typer.Option(False, "--keep-verified", help="openai teacher: keep MPC answers whose rollout beats the default / decision answers that match the rule label."),
     rag_k: int = lo.RAG_K, rag_dir: str = lo.RAG_DIR, timeout: float = lo.TIMEOUT,
     seed: int = typer.Option(0, "--seed"),
