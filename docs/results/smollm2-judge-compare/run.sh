@@ -15,7 +15,7 @@
 #   seeds      SEED=0, then 1 and 2 (SEED=N bash run.sh), each its own folder runs/smollm2-judge-compare-sN
 #   verdict    compare replaces rules as the recipe only if its seeds' mean validation accuracy of the chosen
 #              candidates beats the rules seeds' on the same windows (seed 0 with stage 2 on one thread 86.46, seed 1
-#              84.90, seed 2 in ../smollm2-judge-seed2); the test is reported, never used to choose
+#              84.90, seed 2 87.24: their mean 86.20, ../smollm2-judge-seed2); the test is reported, never used to choose
 # Usage: [SEED=N] bash docs/results/smollm2-judge-compare/run.sh [OUT]     STOP_AFTER=stage1|train|validate
 set -euo pipefail
 HERE=$(dirname "$0")
